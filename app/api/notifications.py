@@ -1,0 +1,15 @@
+"""GET /api/v1/notifications/{id}: the signed EC record and the state of its delivery."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.api.dependencies import Context
+from app.services.results import notification_view
+
+router = APIRouter(prefix="/api/v1", tags=["notifications"])
+
+
+@router.get("/notifications/{notification_id}")
+def get_notification(notification_id: str, context: Context) -> dict:
+    return notification_view(context.session_factory, notification_id)

@@ -1,0 +1,30 @@
+"""GET /api/v1/results/{id} (JSON with verdict, deviations and sampling) and its xlsx report."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from fastapi.responses import Response
+
+from app.api.dependencies import Context
+from app.services.results import report_xlsx, result_view
+
+router = APIRouter(prefix="/api/v1", tags=["results"])
+XLSX_MEDIA_TYPE = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
+
+
+@router.get("/results/{result_id}")
+def get_result(result_id: str, context: Context) -> dict:
+    return result_view(context.session_factory, result_id)
+
+
+@router.get(
+    "/results/{result_id}/report.xlsx",
+    response_class=Response,
+    responses={200: {"content": {XLSX_MEDIA_TYPE: {}}}},
+)
+def get_report(result_id: str, context: Context) -> Response:
+    return Response(
+        report_xlsx(context.session_factory, result_id),
+        media_type=XLSX_MEDIA_TYPE,
+        headers={"Content-Disposition": f'attachment; filename="co2ta-report-{result_id}.xlsx"'},
+    )

@@ -1,0 +1,113 @@
+"""POST /api/v1/submissions: a JSON case as the body, or a CO2MPAS workbook as a multipart upload."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+from pydantic import TypeAdapter, ValidationError
+
+from app.api.dependencies import Context
+from app.api.errors import invalid_input_response
+from app.services.submissions import MODES, submit
+
+router = APIRouter(prefix="/api/v1", tags=["submissions"])
+_MODE = TypeAdapter(Literal["ta", "declaration", "engineering"])
+
+_REQUEST_BODY = {
+    "required": True,
+    "content": {
+        "application/json": {"schema": {"type": "object", "description": "a case in the JSON input format"}},
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "properties": {
+                    "file": {"type": "string", "format": "binary", "description": "CO2MPAS input workbook"},
+                    "mode": {"type": "string", "enum": list(MODES)},
+                },
+                "required": ["file"],
+            }
+        },
+    },
+}
+
+
+@router.post(
+    "/submissions",
+    status_code=202,
+    openapi_extra={"requestBody": _REQUEST_BODY},
+    responses={202: {"description": "accepted and queued"}, 413: {"description": "too large"}, 422: {}},
+)
+async def create_submission(
+    request: Request,
+    context: Context,
+    mode: Literal["ta", "declaration", "engineering"] = Query(
+        "declaration", description="how the case is judged"
+    ),
+) -> JSONResponse:
+    """Validates the input synchronously. Invalid input gets 422 with every error and nothing is stored;
+    valid input is stored and queued, and the answer names the job to poll."""
+    content_type = request.headers.get("content-type", "")
+    filename = None
+    if content_type.startswith("multipart/form-data"):
+        form = await request.form(max_files=1, max_fields=5, max_part_size=context.settings.max_upload_bytes)
+        upload = form.get("file")
+        if upload is None or isinstance(upload, str):
+            return invalid_input_response(
+                [
+                    {
+                        "loc": "file",
+                        "value": None,
+                        "rule": "required",
+                        "message": "a multipart upload needs a file field",
+                    }
+                ]
+            )
+        if "mode" in form:
+            try:
+                mode = _MODE.validate_python(form["mode"])
+            except ValidationError:
+                return invalid_input_response(
+                    [
+                        {
+                            "loc": "mode",
+                            "value": str(form["mode"])[:200],
+                            "rule": "one_of",
+                            "message": f"mode must be one of {', '.join(MODES)}",
+                        }
+                    ]
+                )
+        data = await upload.read()
+        filename, content_type = upload.filename, upload.content_type
+    else:
+        data = await request.body()
+    if len(data) > context.settings.max_upload_bytes:
+        raise HTTPException(413, f"input larger than the limit of {context.settings.max_upload_bytes} bytes")
+    accepted = await run_in_threadpool(
+        submit,
+        context.session_factory,
+        context.settings,
+        data,
+        mode=mode,
+        filename=filename,
+        content_type=content_type or None,
+    )
+    job_url = f"/api/v1/jobs/{accepted.job_id}"
+    return JSONResponse(
+        {
+            "job_id": accepted.job_id,
+            "job_url": job_url,
+            "status": "queued",
+            "submission_id": accepted.submission_id,
+            "mode": accepted.mode,
+            "family_id": accepted.family_id,
+            "input_sha256": accepted.input_sha256,
+            "source_format": accepted.source_format,
+            "warnings": accepted.warnings,
+            "result_url": f"/api/v1/results/{accepted.job_id}",
+        },
+        status_code=202,
+        headers={"Location": job_url},
+    )

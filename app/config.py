@@ -1,0 +1,66 @@
+"""The one settings object of the service: every tunable comes from an environment variable ``CO2TA_*``.
+
+Nested values use ``__`` (e.g. ``CO2TA_VERDICT_POLICY__TOLERANCE_PCT=4``). Components receive a
+``Settings`` instance explicitly; nothing reads the environment on its own.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from pydantic import BaseModel, Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class VerdictPolicy(BaseModel):
+    """The versioned verdict and sampling policy; its values are recorded with every result."""
+
+    version: str = "2026.1"
+    tolerance_pct: float = Field(4.0, gt=0, description="largest deviation (%) that still confirms")
+    sampling_rate_pct: int = Field(10, ge=0, le=100, description="share (%) of families drawn for a test")
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="CO2TA_", env_nested_delimiter="__", extra="ignore")
+
+    data_dir: Path = Path("./var")
+    database_url: str | None = Field(
+        None, description="SQLAlchemy URL; default: SQLite file co2ta.sqlite3 in data_dir (WAL mode)"
+    )
+
+    worker_concurrency: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=1)
+    lease_seconds: float = Field(30.0, gt=0, description="a claimed job is re-claimable after this")
+    heartbeat_seconds: float = Field(5.0, gt=0, description="how often a running job renews its lease")
+    poll_interval_seconds: float = Field(0.2, gt=0, description="idle worker's wait between claims")
+    max_attempts: int = Field(3, ge=1)
+    retry_backoff_seconds: float = Field(2.0, ge=0, description="first retry delay; doubles per attempt")
+    job_time_limit_seconds: float = Field(300.0, gt=0)
+    shutdown_grace_seconds: float = Field(
+        10.0, ge=0, description="on SIGTERM a running job may finish within this, else it is released"
+    )
+
+    verdict_policy: VerdictPolicy = VerdictPolicy()
+    authority: str = Field("co2ta type-approval service", description="named as authority in EC records")
+
+    notify_url: str | None = Field(None, description="EC notification receiver; no delivery when unset")
+    notify_timeout_seconds: float = 10.0
+    notify_backoff_seconds: float = Field(2.0, gt=0, description="first redelivery delay; doubles")
+    notify_max_backoff_seconds: float = 600.0
+
+    signing_key_path: Path | None = Field(
+        None, description="Ed25519 private key (PEM); default data_dir/keys/signing-key.pem, created once"
+    )
+
+    max_body_bytes: int = Field(25 * 1024 * 1024, gt=0, description="largest accepted request body")
+    max_upload_bytes: int = Field(20 * 1024 * 1024, gt=0, description="largest accepted input file")
+
+    @property
+    def resolved_database_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'co2ta.sqlite3').resolve()}"
+
+    @property
+    def resolved_signing_key_path(self) -> Path:
+        return self.signing_key_path or self.data_dir / "keys" / "signing-key.pem"

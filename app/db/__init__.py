@@ -1,0 +1,1 @@
+"""Persistence: the tables (``models``) and how to connect to them (``session``)."""

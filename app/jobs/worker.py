@@ -1,0 +1,246 @@
+"""Worker processes: each claims jobs from the queue, runs the correlation and writes the result.
+
+A worker process runs one job at a time. While it runs, a heartbeat thread renews the lease; the job
+runs under a per-job time limit (SIGALRM interrupts a runaway simulation between Python statements).
+SIGTERM (or SIGINT) stops the worker: an idle worker exits at once; a running job may finish within
+``shutdown_grace_seconds``, otherwise it is released back to the queue untouched. Between jobs a worker
+also delivers due EC records from the outbox.
+
+``WorkerPool`` starts N such processes (spawned, so each opens its own database connections) and
+starts a replacement for any that dies unexpectedly.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import signal
+import socket
+import threading
+import time
+import traceback
+from contextlib import contextmanager
+
+import httpx
+
+from app.config import Settings
+from app.db.models import Submission
+from app.db.session import make_engine, make_session_factory
+from app.jobs import queue
+from app.services.results import record_result
+from app.ta import outbox
+from app.ta.signing import load_or_create_key
+
+log = logging.getLogger("co2ta.worker")
+
+
+class JobTimeLimitExceeded(Exception):
+    """The job ran past the per-job time limit."""
+
+
+class ShutdownRequested(Exception):
+    """The worker was asked to stop and the job did not finish within the grace period."""
+
+
+class Worker:
+    """One worker process's loop; ``run`` returns when the worker is asked to stop."""
+
+    def __init__(self, settings: Settings, name: str):
+        self.settings = settings
+        self.name = name
+        self.engine = make_engine(settings.resolved_database_url)
+        self.session_factory = make_session_factory(self.engine)
+        self.key = load_or_create_key(settings.resolved_signing_key_path)
+        self.stopping = False
+        self._computing = False
+        self._deadline = 0.0
+
+    def run(self) -> None:
+        signal.signal(signal.SIGTERM, self._on_stop_signal)
+        signal.signal(signal.SIGINT, self._on_stop_signal)
+        signal.signal(signal.SIGALRM, self._on_alarm)
+        log.info("worker %s started (pid %d)", self.name, os.getpid())
+        with httpx.Client() as client:
+            while not self.stopping:
+                claimed = queue.claim(self.session_factory, self.name, self.settings.lease_seconds)
+                if claimed is not None:
+                    self.run_job(claimed)
+                elif not (
+                    self.settings.notify_url
+                    and outbox.deliver_next(self.session_factory, self.settings, client)
+                ):
+                    time.sleep(self.settings.poll_interval_seconds)
+        self.engine.dispose()
+        log.info("worker %s stopped", self.name)
+
+    def run_job(self, claimed: queue.ClaimedJob) -> None:
+        log.info("job %s: attempt %d claimed by %s", claimed.job_id, claimed.attempt, self.name)
+        with self._heartbeat(claimed):
+            try:
+                self._arm_time_limit()
+                document = self._compute(claimed)
+                self._disarm_time_limit()
+                record_result(self.session_factory, self.settings, self.key, claimed, document)
+                log.info("job %s: succeeded", claimed.job_id)
+            except ShutdownRequested:
+                self._disarm_time_limit()
+                queue.release(self.session_factory, claimed)
+                log.info("job %s: released at shutdown", claimed.job_id)
+            except queue.LeaseLost:
+                self._disarm_time_limit()
+                log.warning("job %s: lease lost; another worker owns it now, nothing written", claimed.job_id)
+            except JobTimeLimitExceeded:
+                self._fail(
+                    claimed, f"time limit of {self.settings.job_time_limit_seconds:g} s exceeded", True
+                )
+            except Exception as error:  # noqa: BLE001 - any failure of one job must not stop the worker
+                self._disarm_time_limit()
+                from app.inputs.errors import InputErrors
+
+                summary = "".join(traceback.format_exception_only(error)).strip()
+                self._fail(claimed, summary, permanent=isinstance(error, InputErrors))
+                log.error("job %s: attempt %d failed: %s", claimed.job_id, claimed.attempt, summary)
+
+    def _compute(self, claimed: queue.ClaimedJob) -> dict:
+        """Re-creates the validated input from the stored bytes and runs the correlation on it."""
+        from app.correlation import run_correlation
+        from app.inputs import load_input
+
+        with self.session_factory() as session:
+            submission = session.get(Submission, claimed.submission_id)
+            raw, mode = submission.raw_input, submission.mode
+            filename, content_type = submission.filename, submission.content_type
+        queue.heartbeat(
+            self.session_factory, claimed, self.settings.lease_seconds, stage="validating", progress=0.1
+        )
+        validated = load_input(raw, filename=filename, content_type=content_type, mode=mode)
+        queue.heartbeat(
+            self.session_factory, claimed, self.settings.lease_seconds, stage="correlating", progress=0.2
+        )
+        return run_correlation(validated)
+
+    def _fail(self, claimed: queue.ClaimedJob, error: str, permanent: bool) -> None:
+        try:
+            status = queue.fail(
+                self.session_factory,
+                claimed,
+                error,
+                permanent=permanent,
+                backoff_seconds=self.settings.retry_backoff_seconds,
+            )
+            log.info("job %s: now %s", claimed.job_id, status)
+        except queue.LeaseLost:
+            log.warning("job %s: lease lost before its failure could be recorded", claimed.job_id)
+
+    @contextmanager
+    def _heartbeat(self, claimed: queue.ClaimedJob):
+        stop = threading.Event()
+
+        def beat() -> None:
+            while not stop.wait(self.settings.heartbeat_seconds):
+                try:
+                    if not queue.heartbeat(self.session_factory, claimed, self.settings.lease_seconds):
+                        log.warning("job %s: lease lost", claimed.job_id)
+                        return
+                except Exception:  # noqa: BLE001 - a failed beat is retried at the next interval
+                    log.exception("job %s: heartbeat failed", claimed.job_id)
+
+        thread = threading.Thread(target=beat, name=f"heartbeat-{claimed.job_id}", daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            thread.join()
+
+    def _arm_time_limit(self) -> None:
+        self._deadline = time.monotonic() + self.settings.job_time_limit_seconds
+        self._computing = True
+        signal.setitimer(signal.ITIMER_REAL, self.settings.job_time_limit_seconds)
+
+    def _disarm_time_limit(self) -> None:
+        self._computing = False
+        signal.setitimer(signal.ITIMER_REAL, 0)
+
+    def _on_alarm(self, _signum, _frame) -> None:
+        if not self._computing:
+            return
+        self._computing = False
+        if time.monotonic() >= self._deadline - 0.05:
+            raise JobTimeLimitExceeded()
+        raise ShutdownRequested()
+
+    def _on_stop_signal(self, _signum, _frame) -> None:
+        self.stopping = True
+        if self._computing:
+            remaining = self._deadline - time.monotonic()
+            signal.setitimer(
+                signal.ITIMER_REAL, max(0.001, min(remaining, self.settings.shutdown_grace_seconds))
+            )
+
+
+def worker_process_main(settings_json: str, name: str) -> None:
+    """Entry point of a spawned worker process."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    Worker(Settings.model_validate_json(settings_json), name).run()
+
+
+class WorkerPool:
+    """N worker processes on this machine; a process that dies unexpectedly is replaced."""
+
+    def __init__(self, settings: Settings, concurrency: int | None = None):
+        self.settings = settings
+        self.concurrency = concurrency or settings.worker_concurrency
+        self._context = multiprocessing.get_context("spawn")
+        self._processes: dict[str, multiprocessing.process.BaseProcess] = {}
+        self._stopping = threading.Event()
+        self._monitor: threading.Thread | None = None
+
+    def start(self) -> None:
+        for index in range(self.concurrency):
+            self._start_process(f"{socket.gethostname()}:{os.getpid()}:worker-{index}")
+        self._monitor = threading.Thread(target=self._replace_dead, name="worker-pool-monitor", daemon=True)
+        self._monitor.start()
+
+    def stop(self, timeout_seconds: float | None = None) -> None:
+        """Sends SIGTERM to every worker and waits for them to finish or release their jobs."""
+        self._stopping.set()
+        if self._monitor is not None:
+            self._monitor.join()
+        for process in self._processes.values():
+            if process.is_alive():
+                process.terminate()
+        wait = timeout_seconds if timeout_seconds is not None else self.settings.shutdown_grace_seconds + 10
+        for process in self._processes.values():
+            process.join(wait)
+            if process.is_alive():
+                process.kill()
+                process.join()
+
+    @property
+    def pids(self) -> list[int]:
+        return [process.pid for process in self._processes.values() if process.is_alive()]
+
+    def _start_process(self, name: str) -> None:
+        process = self._context.Process(
+            target=worker_process_main, args=(self.settings.model_dump_json(), name), name=name, daemon=False
+        )
+        process.start()
+        self._processes[name] = process
+
+    def _replace_dead(self) -> None:
+        while not self._stopping.wait(1.0):
+            for name, process in list(self._processes.items()):
+                if not process.is_alive() and not self._stopping.is_set():
+                    log.warning(
+                        "worker %s exited with code %s; starting a replacement", name, process.exitcode
+                    )
+                    self._start_process(name)
+
+    def __enter__(self) -> WorkerPool:
+        self.start()
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.stop()

@@ -1,0 +1,22 @@
+"""Fetching a row by id, the single place where a missing (or, later, foreign) object becomes NotFound."""
+
+from __future__ import annotations
+
+from typing import TypeVar
+
+from sqlalchemy.orm import Session
+
+Row = TypeVar("Row")
+
+
+class NotFound(LookupError):
+    def __init__(self, kind: str, object_id: str):
+        self.kind, self.object_id = kind, object_id
+        super().__init__(f"no {kind} with id {object_id!r}")
+
+
+def get_or_raise(session: Session, model: type[Row], object_id: str, kind: str) -> Row:
+    row = session.get(model, object_id)
+    if row is None:
+        raise NotFound(kind, object_id)
+    return row

@@ -1,0 +1,270 @@
+"""Writing a job's result (verdict, family draw, EC record, outbox entry) and reading results back."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from sqlalchemy import select, text
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.config import Settings
+from app.db.models import (
+    FamilyDraw,
+    Job,
+    NotificationRecord,
+    OutboxDelivery,
+    Result,
+    Submission,
+    new_id,
+    utc_now,
+)
+from app.jobs.queue import ClaimedJob, complete
+from app.services.lookup import NotFound, get_or_raise
+from app.ta.policy import decide
+from app.ta.records import build_record, record_sha256
+from app.ta.sampling import SignedDraw, draw_record, make_draw
+from app.ta.signing import ServiceKey
+
+# PostgreSQL advisory lock id serialising draws and the EC record chain across worker processes.
+_LEDGER_LOCK_ID = 0x0C02_7A
+
+
+def record_result(
+    session_factory: sessionmaker[Session],
+    settings: Settings,
+    key: ServiceKey,
+    claimed: ClaimedJob,
+    document: dict,
+) -> str:
+    """Writes the result and completes the job in one transaction (raises ``LeaseLost`` and writes nothing
+    when the job is no longer held). TA results also get the family draw, an EC record and its delivery."""
+    document = plain_json(document)
+    with session_factory.begin() as session:
+        complete(session, claimed)
+        submission = session.get(Submission, claimed.submission_id)
+        verdict = decide(document, settings.verdict_policy)
+        result = Result(
+            id=claimed.job_id,
+            submission_id=submission.id,
+            family_id=submission.family_id,
+            document=document,
+            verdict=verdict,
+            policy_version=settings.verdict_policy.version,
+        )
+        session.add(result)
+        session.flush()
+        if submission.mode == "ta" and submission.family_id:
+            _lock_ledger(session)
+            draw, reused = _family_draw(session, key, settings, submission, result)
+            result.draw_id, result.draw_reused = draw.id, reused
+            _append_record(session, key, settings, submission, result, draw, reused)
+    return result.id
+
+
+def _lock_ledger(session: Session) -> None:
+    if session.bind.dialect.name == "postgresql":
+        session.execute(text("SELECT pg_advisory_xact_lock(:lock_id)"), {"lock_id": _LEDGER_LOCK_ID})
+
+
+def _family_draw(
+    session: Session, key: ServiceKey, settings: Settings, submission: Submission, result: Result
+) -> tuple[FamilyDraw, bool]:
+    existing = session.scalars(select(FamilyDraw).where(FamilyDraw.family_id == submission.family_id)).first()
+    if existing is not None:
+        return existing, True
+    record = draw_record(
+        family_id=submission.family_id,
+        result_id=result.id,
+        input_sha256=submission.input_sha256,
+        drawn_at=utc_now(),
+        sampling_rate_pct=settings.verdict_policy.sampling_rate_pct,
+        key_id=key.key_id,
+    )
+    signed = make_draw(key, record)
+    draw = FamilyDraw(
+        family_id=submission.family_id,
+        result_id=result.id,
+        record=signed.record,
+        signature=signed.signature,
+        draw=signed.draw,
+        sampled=signed.sampled,
+    )
+    session.add(draw)
+    session.flush()
+    return draw, False
+
+
+def _append_record(
+    session: Session,
+    key: ServiceKey,
+    settings: Settings,
+    submission: Submission,
+    result: Result,
+    draw: FamilyDraw,
+    reused: bool,
+) -> NotificationRecord:
+    previous = session.scalars(
+        select(NotificationRecord).order_by(NotificationRecord.sequence.desc()).limit(1)
+    ).first()
+    record_id = new_id()
+    record = build_record(
+        key=key,
+        record_id=record_id,
+        sequence=previous.sequence + 1 if previous else 1,
+        previous_record_sha256=previous.record_sha256 if previous else None,
+        result_id=result.id,
+        submission_id=submission.id,
+        family_id=submission.family_id,
+        manufacturer=submission.manufacturer,
+        authority=settings.authority,
+        input_sha256=submission.input_sha256,
+        model_version=result.document.get("model_version"),
+        verdict=result.verdict,
+        draw=SignedDraw(draw.record, draw.signature, draw.draw, draw.sampled),
+        draw_reused=reused,
+        submitted_at=submission.created_at,
+        completed_at=result.created_at or utc_now(),
+    )
+    notification = NotificationRecord(
+        id=record_id,
+        sequence=record["sequence"],
+        result_id=result.id,
+        record=record,
+        record_sha256=record_sha256(record),
+        previous_sha256=record["previous_record_sha256"],
+    )
+    session.add(notification)
+    session.flush()
+    session.add(OutboxDelivery(notification_id=record_id, idempotency_key=record_id))
+    return notification
+
+
+def plain_json(document: dict) -> dict:
+    """The document as plain JSON values (numpy scalars become numbers; NaN and infinities become null)."""
+
+    def finite(value):
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        if isinstance(value, dict):
+            return {str(name): finite(item) for name, item in value.items()}
+        if isinstance(value, list | tuple):
+            return [finite(item) for item in value]
+        return value
+
+    def numpy_to_python(value):
+        if hasattr(value, "tolist"):
+            return value.tolist()
+        raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+    return finite(json.loads(json.dumps(document, default=numpy_to_python, allow_nan=True)))
+
+
+def result_view(session_factory: sessionmaker[Session], result_id: str) -> dict:
+    with session_factory() as session:
+        result = get_or_raise(session, Result, result_id, "result")
+        submission = session.get(Submission, result.submission_id)
+        draw = session.get(FamilyDraw, result.draw_id) if result.draw_id else None
+        notification = session.scalars(
+            select(NotificationRecord.id).where(NotificationRecord.result_id == result.id)
+        ).first()
+        return {
+            "result_id": result.id,
+            "job_id": result.id,
+            "submission_id": result.submission_id,
+            "mode": submission.mode,
+            "family_id": result.family_id,
+            "input_sha256": submission.input_sha256,
+            "created_at": result.created_at.isoformat(),
+            "model_version": result.document.get("model_version"),
+            "policy_version": result.policy_version,
+            "verdict": result.verdict,
+            "deviation_pct": {
+                cycle: values["deviation_pct"] for cycle, values in result.verdict["cycles"].items()
+            },
+            "sampling": _sampling_view(submission.mode, draw, result.draw_reused),
+            "document": result.document,
+            "report_url": f"/api/v1/results/{result.id}/report.xlsx",
+            "notification_id": notification,
+            "notification_url": f"/api/v1/notifications/{notification}" if notification else None,
+        }
+
+
+def _sampling_view(mode: str, draw: FamilyDraw | None, reused: bool | None) -> dict:
+    if draw is None:
+        reason = "engineering runs never draw" if mode == "engineering" else f"no draw in {mode} mode"
+        return {"drawn": False, "message": reason}
+    origin = (
+        f"reused the family's draw made for result {draw.result_id}" if reused else "drawn for this result"
+    )
+    decision = "sampled for a physical test" if draw.sampled else "not sampled"
+    return {
+        "drawn": True,
+        "draw": draw.draw,
+        "sampled": draw.sampled,
+        "reused": reused,
+        "draw_result_id": draw.result_id,
+        "message": f"draw {draw.draw}: {decision} ({origin})",
+        "record": draw.record,
+        "signature": draw.signature,
+    }
+
+
+def report_xlsx(session_factory: sessionmaker[Session], result_id: str) -> bytes:
+    from app.reports.excel import write_report
+
+    with session_factory() as session:
+        result = get_or_raise(session, Result, result_id, "result")
+        return write_report(result.document)
+
+
+def job_view(session_factory: sessionmaker[Session], job_id: str) -> dict:
+    with session_factory() as session:
+        job = get_or_raise(session, Job, job_id, "job")
+        has_result = job.status == "succeeded"
+        return {
+            "job_id": job.id,
+            "submission_id": job.submission_id,
+            "status": job.status,
+            "stage": job.stage,
+            "progress": job.progress,
+            "attempts": job.attempts,
+            "max_attempts": job.max_attempts,
+            "error": job.error,
+            "created_at": job.created_at.isoformat(),
+            "started_at": _iso(job.started_at),
+            "finished_at": _iso(job.finished_at),
+            "heartbeat_at": _iso(job.heartbeat_at),
+            "job_url": f"/api/v1/jobs/{job.id}",
+            "result_url": f"/api/v1/results/{job.id}" if has_result else None,
+        }
+
+
+def notification_view(session_factory: sessionmaker[Session], notification_id: str) -> dict:
+    with session_factory() as session:
+        notification = get_or_raise(session, NotificationRecord, notification_id, "notification")
+        delivery = session.scalars(
+            select(OutboxDelivery).where(OutboxDelivery.notification_id == notification.id)
+        ).first()
+        return {
+            "notification_id": notification.id,
+            "record": notification.record,
+            "record_sha256": notification.record_sha256,
+            "delivery": {
+                "status": delivery.status,
+                "idempotency_key": delivery.idempotency_key,
+                "attempts": delivery.attempts,
+                "next_attempt_at": _iso(delivery.next_attempt_at) if delivery.status == "pending" else None,
+                "last_attempt_at": _iso(delivery.last_attempt_at),
+                "last_status_code": delivery.last_status_code,
+                "last_error": delivery.last_error,
+                "delivered_at": _iso(delivery.delivered_at),
+            },
+        }
+
+
+def _iso(moment) -> str | None:
+    return moment.isoformat() if moment is not None else None
+
+
+__all__ = ["NotFound", "job_view", "notification_view", "record_result", "report_xlsx", "result_view"]

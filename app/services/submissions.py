@@ -1,0 +1,80 @@
+"""Accepting a submission: validate synchronously, then store the input and queue its job together."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.config import Settings
+from app.db.models import Submission
+from app.jobs.queue import enqueue
+from app.ta.signing import sha256_hex
+
+Mode = Literal["ta", "declaration", "engineering"]
+MODES: tuple[str, ...] = ("ta", "declaration", "engineering")
+
+
+@dataclass(frozen=True)
+class AcceptedSubmission:
+    submission_id: str
+    job_id: str
+    mode: str
+    family_id: str | None
+    input_sha256: str
+    source_format: str
+    warnings: list[dict]
+
+
+def submit(
+    session_factory: sessionmaker[Session],
+    settings: Settings,
+    data: bytes,
+    *,
+    mode: Mode,
+    filename: str | None = None,
+    content_type: str | None = None,
+) -> AcceptedSubmission:
+    """Validates ``data`` (raising ``app.inputs.errors.InputErrors`` with every problem) and, when valid,
+    stores it exactly as received with its canonical form and queues its job in the same transaction."""
+    from app.inputs import load_input
+
+    validated = load_input(data, filename=filename, content_type=content_type, mode=mode)
+    warnings = [warning.as_dict() for warning in validated.warnings]
+    with session_factory.begin() as session:
+        submission = Submission(
+            mode=mode,
+            family_id=validated.family_id,
+            manufacturer=manufacturer_of(validated.case),
+            source_format=validated.source_format,
+            filename=filename,
+            content_type=content_type,
+            raw_input=data,
+            raw_sha256=sha256_hex(data),
+            canonical_json=validated.canonical_json(),
+            input_sha256=validated.sha256(),
+            warnings=warnings,
+        )
+        session.add(submission)
+        session.flush()
+        job = enqueue(session, submission.id, settings.max_attempts)
+    return AcceptedSubmission(
+        submission.id,
+        job.id,
+        mode,
+        submission.family_id,
+        submission.input_sha256,
+        submission.source_format,
+        warnings,
+    )
+
+
+def manufacturer_of(case: object) -> str | None:
+    """The manufacturer named in the case's metadata, when the input names one."""
+    metadata = getattr(case, "metadata", None) or getattr(case, "dice", None)
+    return (
+        getattr(metadata, "manufacturer", None)
+        if metadata is not None
+        else getattr(case, "manufacturer", None)
+    )

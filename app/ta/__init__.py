@@ -1,0 +1,1 @@
+"""Type-approval logic: the verdict policy, the family draw, signed EC records and their delivery."""

@@ -1,0 +1,95 @@
+"""The EC notification record: one signed JSON document per TA result, chained to the previous one.
+
+Record fields (schema ``co2ta.ec-notification/1``):
+``record_id``, ``sequence`` (1, 2, … in issue order), ``previous_record_sha256`` (SHA-256 of the previous
+record's canonical JSON including its signature; ``null`` for the first), ``family_id``,
+``manufacturer``, ``authority``, ``result_id``, ``submission_id``, ``input_sha256``, ``model_version``,
+``policy`` (version, tolerance_pct, sampling_rate_pct), ``verdict`` (overall outcome and flags),
+``cycles`` (per ``nedc_h`` / ``nedc_l``: declared_g_km, predicted_g_km, deviation_pct, outcome),
+``draw`` (draw, sampled, reused, and the signed draw record with its signature, so the draw can be
+recomputed), ``submitted_at``, ``completed_at``, ``issued_at`` (ISO 8601 UTC), ``key_id`` and finally
+``signature``: Ed25519 over the canonical JSON of every other field (see ``app.ta.signing``).
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
+
+from app.ta.sampling import SignedDraw, verify_draw
+from app.ta.signing import ServiceKey, canonical_json, sha256_hex, verify_signature
+
+RECORD_SCHEMA = "co2ta.ec-notification/1"
+
+
+def build_record(
+    *,
+    key: ServiceKey,
+    record_id: str,
+    sequence: int,
+    previous_record_sha256: str | None,
+    result_id: str,
+    submission_id: str,
+    family_id: str,
+    manufacturer: str | None,
+    authority: str,
+    input_sha256: str,
+    model_version: str | None,
+    verdict: dict,
+    draw: SignedDraw,
+    draw_reused: bool,
+    submitted_at: datetime,
+    completed_at: datetime,
+) -> dict:
+    unsigned = {
+        "schema": RECORD_SCHEMA,
+        "record_id": record_id,
+        "sequence": sequence,
+        "previous_record_sha256": previous_record_sha256,
+        "family_id": family_id,
+        "manufacturer": manufacturer,
+        "authority": authority,
+        "result_id": result_id,
+        "submission_id": submission_id,
+        "input_sha256": input_sha256,
+        "model_version": model_version,
+        "policy": verdict["policy"],
+        "verdict": {"overall": verdict["overall"], "message": verdict["message"], "flags": verdict["flags"]},
+        "cycles": {
+            cycle: {
+                name: values[name] for name in ("declared_g_km", "predicted_g_km", "deviation_pct", "outcome")
+            }
+            for cycle, values in verdict["cycles"].items()
+        },
+        "draw": {
+            "draw": draw.draw,
+            "sampled": draw.sampled,
+            "reused": draw_reused,
+            "record": draw.record,
+            "signature": draw.signature,
+        },
+        "submitted_at": submitted_at.isoformat(),
+        "completed_at": completed_at.isoformat(),
+        "issued_at": completed_at.isoformat(),
+        "key_id": key.key_id,
+    }
+    return {**unsigned, "signature": key.sign(canonical_json(unsigned))}
+
+
+def record_sha256(record: dict) -> str:
+    return sha256_hex(canonical_json(record))
+
+
+def verify_record(record: dict, public_key: Ed25519PublicKey) -> list[str]:
+    """The problems found with a record (empty when its signature and its draw both verify)."""
+    unsigned = {name: value for name, value in record.items() if name != "signature"}
+    if "signature" not in record or not verify_signature(
+        public_key, canonical_json(unsigned), record["signature"]
+    ):
+        return ["the record's signature does not verify with this public key"]
+    draw = record["draw"]
+    problems = verify_draw(public_key, draw["record"], draw["signature"], draw["draw"], draw["sampled"])
+    if draw["record"]["family_id"] != record["family_id"]:
+        problems.append("the draw belongs to another family")
+    return problems
