@@ -232,7 +232,8 @@ class WorkerPool:
     def _replace_dead(self) -> None:
         while not self._stopping.wait(1.0):
             for name, process in list(self._processes.items()):
-                if not process.is_alive() and not self._stopping.is_set():
+                # exit code 0 is a worker that was asked to stop (e.g. SIGTERM to the whole group)
+                if not process.is_alive() and process.exitcode != 0 and not self._stopping.is_set():
                     log.warning(
                         "worker %s exited with code %s; starting a replacement", name, process.exitcode
                     )

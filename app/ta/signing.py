@@ -102,3 +102,14 @@ def load_or_create_key(path: Path) -> ServiceKey:
     if not isinstance(private_key, Ed25519PrivateKey):
         raise ValueError(f"{path} does not hold an Ed25519 private key")
     return ServiceKey(private_key)
+
+
+def load_public_key(text: str) -> Ed25519PublicKey:
+    """A public key given as PEM (SubjectPublicKeyInfo) or as base64 of the 32 raw bytes."""
+    stripped = text.strip()
+    if stripped.startswith("-----BEGIN"):
+        key = serialization.load_pem_public_key(stripped.encode("ascii"))
+        if not isinstance(key, Ed25519PublicKey):
+            raise ValueError("the PEM key is not an Ed25519 public key")
+        return key
+    return public_key_from_base64(stripped)
