@@ -68,11 +68,11 @@ def claim(session_factory: sessionmaker[Session], worker_id: str, lease_seconds:
             if job is None:
                 return None
             if job.status == RUNNING and job.attempts >= job.max_attempts:
-                _finish(job, FAILED, now)
                 job.error = (
                     f"the worker running attempt {job.attempts} of {job.max_attempts} stopped renewing its "
                     f"lease ({job.lease_owner}); no attempts left"
                 )
+                _finish(job, FAILED, now)
                 continue
             job.status = RUNNING
             job.attempts += 1

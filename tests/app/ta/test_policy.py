@@ -1,0 +1,57 @@
+"""The verdict per NEDC-H/L from predicted and declared values, under the configured policy."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.config import VerdictPolicy
+from app.ta.policy import decide, deviation_pct
+
+
+def document(predicted_h, declared_h, predicted_l, declared_l, failures=()):
+    return {
+        "nedc_h": {"co2_g_km": predicted_h, "declared_g_km": declared_h},
+        "nedc_l": {"co2_g_km": predicted_l, "declared_g_km": declared_l},
+        "failures": list(failures),
+        "model_version": "test",
+    }
+
+
+def test_deviation_is_predicted_over_declared_minus_one_in_percent():
+    assert deviation_pct(104.0, 100.0) == pytest.approx(4.0)
+    assert deviation_pct(95.0, 100.0) == pytest.approx(-5.0)
+
+
+def test_within_tolerance_is_confirmed_and_above_it_is_not():
+    verdict = decide(document(103.9, 100.0, 120.0, 120.0), VerdictPolicy())
+    assert verdict["overall"] == "confirmed"
+    verdict = decide(document(104.5, 100.0, 120.0, 120.0), VerdictPolicy())
+    assert verdict["overall"] == "not_confirmed"
+    assert verdict["cycles"]["nedc_h"]["message"] == "not confirmed: physical test may be requested"
+    assert verdict["cycles"]["nedc_l"]["outcome"] == "confirmed"
+
+
+def test_a_declared_value_above_the_prediction_is_confirmed():
+    assert decide(document(90.0, 100.0, 90.0, 100.0), VerdictPolicy())["overall"] == "confirmed"
+
+
+def test_the_tolerance_and_version_come_from_the_policy_and_are_recorded():
+    policy = VerdictPolicy(version="strict-1", tolerance_pct=2.0)
+    verdict = decide(document(103.0, 100.0, 100.0, 100.0), policy)
+    assert verdict["overall"] == "not_confirmed"
+    assert verdict["policy"] == {"version": "strict-1", "tolerance_pct": 2.0, "sampling_rate_pct": 10}
+
+
+def test_failed_model_quality_is_flagged_not_passed():
+    verdict = decide(
+        document(100.0, 100.0, 100.0, 100.0, failures=["WLTP-H self-check 7 % off"]), VerdictPolicy()
+    )
+    assert verdict["overall"] == "model_quality_failed"
+    assert verdict["flags"] == ["model_quality_failed"]
+    assert verdict["failures"] == ["WLTP-H self-check 7 % off"]
+
+
+def test_without_declared_values_there_is_nothing_to_confirm():
+    verdict = decide(document(100.0, None, 100.0, None), VerdictPolicy())
+    assert verdict["overall"] == "not_declared"
+    assert verdict["cycles"]["nedc_h"]["deviation_pct"] is None
