@@ -1,0 +1,93 @@
+"""Identification of the engine-speed submodels: idle (hot and cold), thermostat, clutch / converter slip."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import nnls
+
+from simcore.clutch_tc import LOCKUP_VELOCITY_KMH, SlipModel, slipping
+from simcore.engine import IdleModel
+
+ENGINE_RUNNING_MIN_RPM = 100.0
+
+
+def identify_thermostat_c(coolant_temperature_c: np.ndarray) -> float:
+    """Warm coolant temperature [°C]: the median of the plateau within 6 K of the maximum."""
+    temperature = np.asarray(coolant_temperature_c, dtype=float)
+    peak = float(np.max(temperature))
+    return float(np.median(temperature[temperature >= peak - 6.0]))
+
+
+def identify_idle(
+    velocity_kmh: np.ndarray,
+    engine_speed_rpm: np.ndarray,
+    coolant_temperature_c: np.ndarray,
+    thermostat_c: float,
+    declared_idle_rpm: float | None,
+) -> IdleModel:
+    """Hot idle speed from warm standstill, and the cold raise as a linear function of the coolant deficit.
+
+    The cold limit is searched on a grid; for each candidate the raise per kelvin follows by least
+    squares. Without warm standstill data the declared idle is used.
+    """
+    speed = np.asarray(engine_speed_rpm, dtype=float)
+    temperature = np.asarray(coolant_temperature_c, dtype=float)
+    idling = (np.asarray(velocity_kmh) <= 0.0) & (speed > ENGINE_RUNNING_MIN_RPM)
+    warm = idling & (temperature >= thermostat_c - 10.0)
+    if warm.sum() >= 5:
+        hot_idle = float(np.median(speed[warm]))
+    elif declared_idle_rpm:
+        hot_idle = float(declared_idle_rpm)
+    elif idling.any():
+        hot_idle = float(np.percentile(speed[idling], 10))
+    else:
+        raise ValueError("the idle speed cannot be identified: no standstill with the engine running")
+    cold = idling & ~warm
+    if cold.sum() < 5:
+        return IdleModel(hot_idle)
+    excess = speed[cold] - hot_idle
+    best = IdleModel(hot_idle)
+    best_error = float(np.mean(excess**2))
+    for limit in np.arange(30.0, thermostat_c + 0.1, 2.0):
+        deficit = np.maximum(limit - temperature[cold], 0.0)
+        denominator = float(deficit @ deficit)
+        if denominator <= 0.0:
+            continue
+        slope = max(float(deficit @ excess) / denominator, 0.0)
+        error = float(np.mean((excess - slope * deficit) ** 2))
+        if error < best_error:
+            best, best_error = IdleModel(hot_idle, float(limit), slope), error
+    return best
+
+
+def identify_slip(
+    kind: str,
+    velocity_kmh: np.ndarray,
+    acceleration_ms2: np.ndarray,
+    engine_speed_rpm: np.ndarray,
+    gearbox_speed_rpm: np.ndarray,
+    gearbox_power_kw: np.ndarray,
+    gears: np.ndarray,
+) -> SlipModel:
+    """Slip model from the measured speed difference engine − gearbox.
+
+    Torque converter: non-negative least squares of the slip on [1, P⁺, a⁺] where it slips.
+    Clutch: the median engine speed while launching in first gear below 12 km/h.
+    """
+    velocity = np.asarray(velocity_kmh, dtype=float)
+    running = engine_speed_rpm > ENGINE_RUNNING_MIN_RPM
+    if kind == "torque_converter":
+        probe = SlipModel("torque_converter", lockup_velocity_kmh=LOCKUP_VELOCITY_KMH)
+        mask = slipping(probe, velocity, acceleration_ms2) & running & (gears > 0) & (velocity > 2.0)
+        if mask.sum() < 20:
+            return probe
+        slip = engine_speed_rpm[mask] - gearbox_speed_rpm[mask]
+        design = np.column_stack(
+            [np.ones(mask.sum()), np.maximum(gearbox_power_kw[mask], 0.0), np.maximum(acceleration_ms2[mask], 0.0)]
+        )
+        keep = np.abs(slip - np.median(slip)) < 4.0 * (np.median(np.abs(slip - np.median(slip))) + 1.0)
+        coefficients, _ = nnls(design[keep], np.maximum(slip[keep], 0.0))
+        return SlipModel("torque_converter", *map(float, coefficients), lockup_velocity_kmh=LOCKUP_VELOCITY_KMH)
+    launching = running & (gears == 1) & (velocity > 0.0) & (velocity < 12.0) & (acceleration_ms2 > 0.0)
+    launch = float(np.median(engine_speed_rpm[launching])) if launching.sum() >= 5 else 0.0
+    return SlipModel("clutch", launch_speed_rpm=launch)

@@ -1,0 +1,267 @@
+"""Calibration of every submodel on one measured WLTP test, in dependency order.
+
+kinematics (radius, ratios, gears) → idle and thermostat → driveline power and slip → shifting (automatic)
+→ electrics → CO2 parameters → coolant balance → start-stop, then a re-simulation of the measured test
+with the complete model, which gives each submodel's fit quality against its stated limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simcore.calibrate.co2 import IdlePoint, OperatingSeries, calibrate_co2
+from simcore.calibrate.electrics import calibrate_electrics
+from simcore.calibrate.engine_speed import ENGINE_RUNNING_MIN_RPM, identify_idle, identify_slip, identify_thermostat_c
+from simcore.calibrate.gears import (
+    coupled_samples,
+    gear_ratios_from_svr,
+    gears_consistency,
+    identify_gears,
+    identify_radius_factor,
+    identify_speed_velocity_ratios,
+)
+from simcore.calibrate.shifting import calibrate_shifting
+from simcore.calibrate.start_stop import calibrate_start_stop
+from simcore.calibrate.thermal import calibrate_thermal
+from simcore.clutch_tc import coupling_power_in_kw
+from simcore.co2 import EngineMapContext, co2_rate_g_s, fuel_rate_g_s, initial_co2_parameters
+from simcore.cycles import WLTC_PHASE_BOUNDS_S
+from simcore.electrics import alternator_power_kw
+from simcore.engine import (
+    auxiliary_power_kw,
+    brake_mean_effective_pressure_bar,
+    engine_inertia_power_kw,
+    full_load_curve,
+    mean_piston_speed_ms,
+)
+from simcore.final_drive import final_drive_power_in_kw
+from simcore.gearbox import gearbox_power_in_kw, gearbox_speed_in_rpm, gearbox_temperature_c, speed_velocity_ratios_rpm_per_kmh
+from simcore.simulate import MIN_DRIVING_SPEED_IDLE_RATIO, VehicleModel, simulate
+from simcore.thermal import waste_heat_kw
+from simcore.types import WLTP_PHASES, CalibrationReport, CycleConditions, FitQuality, VehicleSpec, WltpMeasurement
+from simcore.vehicle import acceleration_ms2, motive_power_kw
+from simcore.wheels import dynamic_rolling_radius_m
+
+# Quality limits (the official tool's selector limits where it has one, notes §2.6).
+CO2_PHASE_ERROR_LIMIT_PCT = 0.5
+ENGINE_SPEED_MAE_LIMIT_RPM = 100.0
+COOLANT_RMS_LIMIT_K = 4.0
+START_STOP_ACCURACY_LIMIT = 0.7
+GEAR_CONSISTENCY_LIMIT = 0.8
+RESIMULATION_CO2_LIMIT_PCT = 3.0
+
+
+def _engine_map_context(spec: VehicleSpec, idle_rpm: float, full_load: tuple[np.ndarray, np.ndarray]) -> EngineMapContext:
+    engine = spec.engine
+    speeds, powers = full_load
+    return EngineMapContext(
+        capacity_cc=engine.capacity_cc,
+        stroke_mm=engine.stroke_mm,
+        lower_heating_value_kj_kg=spec.fuel.lower_heating_value_kj_kg,
+        co2_per_fuel_g_per_g=spec.fuel.co2_per_fuel_g_per_g,
+        fuel_cut_speed_rpm=1.1 * idle_rpm,
+        max_bmep_bar=float(np.max(brake_mean_effective_pressure_bar(powers, speeds, engine.capacity_cc))),
+        max_piston_speed_ms=float(mean_piston_speed_ms(np.max(speeds), engine.stroke_mm)),
+        ignition_type=engine.ignition_type,
+        technologies=spec.technologies,
+    )
+
+
+def _kinematics(spec: VehicleSpec, velocity, engine_speed, acceleration, idle_rpm, warnings: list[str]):
+    """Dynamic radius, gear ratios and speed/velocity ratios."""
+    drivetrain = spec.drivetrain
+    radius = dynamic_rolling_radius_m(drivetrain.tyre_code)
+    coupled = coupled_samples(velocity, engine_speed, idle_rpm, acceleration)
+    if coupled.sum() < 30:
+        raise ValueError("too few samples with the driveline coupled to identify the gears")
+    measured_ratio = engine_speed[coupled] / velocity[coupled]
+    if drivetrain.gear_ratios:
+        svr = speed_velocity_ratios_rpm_per_kmh(drivetrain.gear_ratios, drivetrain.final_drive_ratio, radius)
+        factor = identify_radius_factor(measured_ratio, svr)
+        radius /= factor
+        svr = speed_velocity_ratios_rpm_per_kmh(drivetrain.gear_ratios, drivetrain.final_drive_ratio, radius)
+        return radius, tuple(drivetrain.gear_ratios), svr, coupled
+    svr = identify_speed_velocity_ratios(measured_ratio)
+    warnings.append(f"gear ratios not declared: {svr.size - 1} gears identified from engine speed / velocity")
+    return radius, gear_ratios_from_svr(svr, drivetrain.final_drive_ratio, radius), svr, coupled
+
+
+def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tuple[VehicleModel, CalibrationReport]:
+    """All submodels calibrated on one WLTP test, and the report of their fit quality."""
+    warnings: list[str] = []
+    times = np.asarray(test.times_s, dtype=float)
+    velocity = np.asarray(test.velocity_kmh, dtype=float)
+    engine_speed = np.asarray(test.engine_speed_rpm, dtype=float)
+    coolant = np.asarray(test.coolant_temperature_c, dtype=float)
+    acceleration = acceleration_ms2(times, velocity)
+    engine_on = engine_speed > ENGINE_RUNNING_MIN_RPM
+    thermostat = identify_thermostat_c(coolant)
+    idle = identify_idle(velocity, engine_speed, coolant, thermostat, spec.engine.idle_speed_rpm)
+    radius, gear_ratios, svr, coupled = _kinematics(spec, velocity, engine_speed, acceleration, idle.hot_idle_rpm, warnings)
+    automatic = spec.drivetrain.gearbox_type != "manual"
+    standstill_gear = 1 if automatic else 0
+    gears = None
+    if test.gears is not None:
+        given = np.clip(np.asarray(test.gears, dtype=int), 0, len(gear_ratios))
+        consistency = gears_consistency(given, velocity, engine_speed, svr, coupled)
+        if consistency >= GEAR_CONSISTENCY_LIMIT:
+            gears = np.where(velocity > 0.0, given, standstill_gear) if automatic else given
+        else:
+            warnings.append(f"measured gears match the engine speed in only {consistency:.0%} of samples: re-identified")
+    if gears is None:
+        gears = identify_gears(velocity, engine_speed, svr, standstill_gear)
+    consistency = gears_consistency(gears, velocity, engine_speed, svr, coupled)
+    full_load = full_load_curve(
+        spec.engine.ignition_type,
+        spec.engine.max_power_kw,
+        spec.engine.speed_at_max_power_rpm,
+        spec.engine.full_load_speeds_rpm,
+        spec.engine.full_load_powers_kw,
+    )
+    wheel_power = motive_power_kw(velocity, acceleration, test.road_load)
+    gearbox_out = final_drive_power_in_kw(wheel_power)
+    gearbox_speed = gearbox_speed_in_rpm(velocity, gears, svr)
+    disengaged = (gears == 0) | (velocity <= 0.0)
+    probe_temperature = gearbox_temperature_c(
+        np.maximum(gearbox_power_in_kw(gearbox_out, gearbox_speed, np.full(times.size, 90.0)) - gearbox_out, 0.0),
+        test.initial_temperature_c,
+        test.initial_temperature_c,
+    )
+    gearbox_in = np.where(disengaged, 0.0, gearbox_power_in_kw(gearbox_out, gearbox_speed, probe_temperature))
+    slip_kind = "torque_converter" if spec.drivetrain.has_torque_converter else "clutch"
+    slip = identify_slip(slip_kind, velocity, acceleration, engine_speed, gearbox_speed, gearbox_in, gears)
+    shifting, shifting_scores = None, {}
+    if automatic:
+        shifting, shifting_scores = calibrate_shifting(
+            gears, velocity, wheel_power, gearbox_out, engine_speed, svr,
+            MIN_DRIVING_SPEED_IDLE_RATIO * idle.hot_idle_rpm, full_load,
+        )
+    braking = (wheel_power < 0.0) & (velocity > 0.0)
+    electrics, electric_warnings = calibrate_electrics(
+        spec.electrics, test.alternator_current_a, test.battery_current_a, engine_on, braking
+    )
+    warnings += electric_warnings
+    if test.alternator_current_a is not None:
+        delivered = np.maximum(-np.asarray(test.alternator_current_a, dtype=float), 0.0)
+    else:
+        delivered = np.where(engine_on, electrics.load_current_a + electrics.charging_current_a, 0.0)
+    running_speed = np.where(engine_on, engine_speed, 0.0)
+    engine_power = np.where(
+        engine_on,
+        coupling_power_in_kw(slip, gearbox_in, gearbox_speed, running_speed)
+        + auxiliary_power_kw(running_speed, spec.engine.capacity_cc)
+        + alternator_power_kw(delivered, electrics)
+        + engine_inertia_power_kw(running_speed, times, spec.engine.capacity_cc),
+        0.0,
+    )
+    ctx = _engine_map_context(spec, idle.hot_idle_rpm, full_load)
+    initial = initial_co2_parameters(spec.engine.ignition_type, spec.engine.is_turbo, thermostat)
+    idle_point = None
+    if spec.engine.idle_fuel_g_s:
+        idle_power = float(
+            auxiliary_power_kw(np.array([idle.hot_idle_rpm]), spec.engine.capacity_cc)[0]
+            + alternator_power_kw(np.array([electrics.load_current_a]), electrics)[0]
+        )
+        idle_point = IdlePoint(idle.hot_idle_rpm, idle_power, spec.engine.idle_fuel_g_s)
+    series = OperatingSeries(times, velocity, running_speed, engine_power, coolant)
+    bags = np.array([test.bag_co2_g_km[p] for p in WLTP_PHASES])
+    co2_fit = calibrate_co2(series, bags, WLTC_PHASE_BOUNDS_S, ctx, initial, idle_point)
+    fuel = fuel_rate_g_s(engine_power, running_speed, coolant, co2_fit.parameters, ctx)
+    heat = waste_heat_kw(fuel * spec.fuel.lower_heating_value_kj_kg / 1000.0, engine_power)
+    thermal, coolant_rms = calibrate_thermal(heat, coolant, test.initial_temperature_c, thermostat)
+    start_stop, start_stop_accuracy = calibrate_start_stop(
+        spec.technologies.has_start_stop, spec.technologies.start_stop_activation_time_s,
+        times, velocity, engine_on, coolant,
+    )
+    model = VehicleModel(
+        spec=spec,
+        dynamic_radius_m=radius,
+        gear_ratios=gear_ratios,
+        speed_velocity_ratios=svr,
+        idle=idle,
+        slip=slip,
+        shifting=shifting,
+        thermal=thermal,
+        electrics=electrics,
+        start_stop=start_stop,
+        co2=co2_fit.parameters,
+        engine_map=ctx,
+        full_load_speeds_rpm=full_load[0],
+        full_load_powers_kw=full_load[1],
+    )
+    # Re-simulate the measured test with the complete model: the end-to-end check of the calibration.
+    resimulated = simulate(
+        model,
+        CycleConditions(
+            name=name, road_load=test.road_load, times_s=times, velocity_kmh=velocity,
+            phase_names=WLTP_PHASES, phase_bounds_s=WLTC_PHASE_BOUNDS_S,
+            initial_temperature_c=test.initial_temperature_c, initial_state_of_charge_pct=90.0,
+            gears=None if automatic else gears,
+        ),
+    )
+    moving = (velocity > 0.0) & engine_on & (resimulated.series["engine_speed_rpm"] > 0.0)
+    speed_mae = float(np.mean(np.abs(resimulated.series["engine_speed_rpm"][moving] - engine_speed[moving])))
+    measured_combined = float(np.sum(bags * _phase_km(times, velocity)) / np.sum(_phase_km(times, velocity)))
+    resimulation_error = (resimulated.co2_g_km / measured_combined - 1.0) * 100.0
+    quality = [
+        FitQuality("gears", "share of samples matching the engine speed", consistency, GEAR_CONSISTENCY_LIMIT,
+                   consistency >= GEAR_CONSISTENCY_LIMIT),
+        FitQuality("co2_params", "max |phase error| [%]", max(abs(e) for e in co2_fit.phase_errors_pct),
+                   CO2_PHASE_ERROR_LIMIT_PCT,
+                   max(abs(e) for e in co2_fit.phase_errors_pct) <= CO2_PHASE_ERROR_LIMIT_PCT and not co2_fit.at_bounds,
+                   f"parameters at bounds: {', '.join(co2_fit.at_bounds)}" if co2_fit.at_bounds else ""),
+        FitQuality("engine_speed_model", "MAE on the measured trace [rpm]", speed_mae, ENGINE_SPEED_MAE_LIMIT_RPM,
+                   speed_mae <= ENGINE_SPEED_MAE_LIMIT_RPM),
+        FitQuality("engine_coolant_temperature_model", "RMS error [K]", coolant_rms, COOLANT_RMS_LIMIT_K,
+                   coolant_rms <= COOLANT_RMS_LIMIT_K),
+        FitQuality("start_stop_model", "accuracy at standstill", start_stop_accuracy, START_STOP_ACCURACY_LIMIT,
+                   start_stop_accuracy >= START_STOP_ACCURACY_LIMIT),
+        FitQuality("resimulation", "CO2 of the re-simulated measured test vs bags [%]", resimulation_error,
+                   RESIMULATION_CO2_LIMIT_PCT, abs(resimulation_error) <= RESIMULATION_CO2_LIMIT_PCT),
+    ]
+    if co2_fit.idle_fuel_error_pct is not None:
+        quality.append(FitQuality("idle_fuel", "hot idle fuel vs declared [%]", co2_fit.idle_fuel_error_pct, 15.0,
+                                  abs(co2_fit.idle_fuel_error_pct) <= 15.0))
+    parameters = {
+        **{f"co2_{k}": float(getattr(co2_fit.parameters, k)) for k in ("a", "b", "c", "a2", "l", "l2", "t", "trg_c")},
+        "co2_rescaling_iterations": float(co2_fit.iterations),
+        "co2_rescaling_mean": co2_fit.rescaling_mean,
+        "co2_rescaling_std": co2_fit.rescaling_std,
+        "dynamic_radius_m": radius,
+        "idle_speed_rpm": idle.hot_idle_rpm,
+        "cold_idle_limit_c": idle.cold_limit_c,
+        "cold_idle_raise_rpm_per_k": idle.cold_raise_rpm_per_k,
+        "thermostat_c": thermostat,
+        "thermal_k_heat_k_per_kj": thermal.k_heat_k_per_kj,
+        "thermal_k_loss_per_s": thermal.k_loss_per_s,
+        "electric_load_a": electrics.load_current_a,
+        "charging_current_a": electrics.charging_current_a,
+        "recuperation_current_a": electrics.recuperation_current_a,
+        "start_stop_delay_s": start_stop.stop_delay_s,
+        "start_stop_min_coolant_c": start_stop.min_coolant_c,
+        **{f"gear_ratio_{i + 1}": r for i, r in enumerate(gear_ratios)},
+        **{f"shifting_mae_{k}_rpm": v for k, v in shifting_scores.items()},
+    }
+    co2_identified = co2_rate_g_s(fuel, ctx)
+    report = CalibrationReport(
+        cycle=name,
+        parameters=parameters,
+        quality=tuple(quality),
+        series={
+            "times_s": times,
+            "engine_speed_measured_rpm": engine_speed,
+            "engine_speed_simulated_rpm": resimulated.series["engine_speed_rpm"],
+            "coolant_measured_c": coolant,
+            "coolant_simulated_c": resimulated.series["coolant_temperature_c"],
+            "co2_identified_g_s": co2_identified,
+            "co2_simulated_g_s": resimulated.series["co2_g_s"],
+        },
+        warnings=tuple(warnings),
+    )
+    return model, report
+
+
+def _phase_km(times, velocity):
+    from simcore.cycles import phase_distances_km
+
+    return phase_distances_km(times, velocity, WLTC_PHASE_BOUNDS_S)

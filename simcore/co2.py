@@ -1,0 +1,165 @@
+"""CO2 emissions: the extended Willans model (Fontaras et al. 2018, eq. 22–26).
+
+With n the mean piston speed [m/s], bmep the brake mean effective pressure [bar], fmep the fuel
+mean effective pressure [bar] (the fuel energy per cycle and displacement) and acr the share of
+active cylinders, the engine map is
+
+    bmep = (a + b·n + c·n²)·fmep + (a2 + b2·n)·fmep² + (l + l2·n²)·θ^(−t)            (eq. 22–24)
+
+solved for fmep. ``a`` is the indicated efficiency, ``a2`` its fall at high load, ``l`` and ``l2`` the
+friction mean effective pressure (negative) and θ = (T + 273)/(T_trg + 273) ≤ 1 the coolant temperature
+ratio, whose exponent ``t`` raises friction while the engine is cold (eq. 25). Fuel flow [g/s] is
+fmep · n_rpm · V / (1200 · LHV) (eq. 26), CO2 [g/s] = fuel · carbon factor. No fuel is injected when the
+engine is motored (fmep ≤ 0) above the fuel cut-off speed, or when the engine is off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from simcore.engine import brake_mean_effective_pressure_bar, mean_piston_speed_ms
+from simcore.types import Technologies
+
+# Technology multipliers and activation regions (share of the maximum bmep, share of maximum piston speed).
+_VVA = {"a": 0.98, "l": 0.92}
+_LEAN_BURN = {"a": 1.1, "b": 0.72, "c": 0.76, "a2": 1.25, "l2": 2.85}
+_EGR = {
+    "positive": {"a": 1.02, "b": 1.1, "c": 1.5, "a2": 1.1},
+    "compression": {"b": 1.08, "c": 1.15, "a2": 1.1},
+}
+_REGION_CYLINDER_DEACTIVATION = (0.45, 0.60)
+_REGION_LEAN_BURN = (0.40, 0.60)
+_REGION_EGR = (0.50, 0.50)
+
+
+@dataclass(frozen=True)
+class CO2Parameters:
+    """Extended Willans parameters; ``trg_c`` is the warm coolant temperature [°C] where θ reaches 1."""
+
+    a: float
+    b: float
+    c: float
+    a2: float
+    l: float  # noqa: E741 - the paper's name
+    l2: float
+    t: float
+    trg_c: float
+    b2: float = 0.0
+
+    def scaled(self, multipliers: dict[str, float]) -> CO2Parameters:
+        return replace(self, **{k: getattr(self, k) * m for k, m in multipliers.items()})
+
+
+def initial_co2_parameters(ignition_type: str, is_turbo: bool, trg_c: float = 90.0) -> CO2Parameters:
+    """Initial guesses per engine type (the official tool's defaults, notes §2.3)."""
+    if ignition_type == "compression":
+        return CO2Parameters(0.391197, 0.028604, -0.00196, -0.0012, -1.55291, -0.0076, 2.5, trg_c)
+    if is_turbo:
+        return CO2Parameters(0.468678, 0.011859, -0.00069, -0.00266, -2.14063, -0.0025, 2.5, trg_c)
+    return CO2Parameters(0.4851, 0.01193, -0.00065, -0.00385, -2.39882, -0.00286, 2.5, trg_c)
+
+
+def temperature_factor(coolant_temperature_c: np.ndarray, params: CO2Parameters) -> np.ndarray:
+    """θ^(−t) with θ = (T + 273)/(T_trg + 273) capped at 1: > 1 while the engine is cold."""
+    theta = np.minimum((np.asarray(coolant_temperature_c, dtype=float) + 273.0) / (params.trg_c + 273.0), 1.0)
+    return theta ** (-params.t)
+
+
+def fuel_mean_effective_pressure_bar(
+    bmep_bar: np.ndarray,
+    piston_speed_ms: np.ndarray,
+    friction_factor: np.ndarray,
+    params: CO2Parameters,
+    active_cylinder_ratio: float = 1.0,
+) -> np.ndarray:
+    """fmep [bar] solving eq. 22–24, in the form stable for a2 → 0: fmep = −2C / (B + √(B² − 4AC))."""
+    n = np.asarray(piston_speed_ms, dtype=float)
+    acr = active_cylinder_ratio
+    quad = (params.a2 + params.b2 * n) / acr**2
+    lin = (params.a + (params.b + params.c * n) * n) / acr
+    const = (params.l + params.l2 * n * n) * friction_factor - np.asarray(bmep_bar, dtype=float) / acr
+    root = np.sqrt(np.abs(lin * lin - 4.0 * quad * const))
+    return -2.0 * const / (lin + root)
+
+
+@dataclass(frozen=True)
+class EngineMapContext:
+    """What the fuel map needs to know about the engine besides the Willans parameters."""
+
+    capacity_cc: float
+    stroke_mm: float
+    lower_heating_value_kj_kg: float
+    co2_per_fuel_g_per_g: float
+    fuel_cut_speed_rpm: float
+    max_bmep_bar: float
+    max_piston_speed_ms: float
+    ignition_type: str
+    technologies: Technologies = Technologies()
+
+
+def _in_region(bmep, piston_speed, ctx: EngineMapContext, region: tuple[float, float]) -> np.ndarray:
+    return (bmep <= region[0] * ctx.max_bmep_bar) & (piston_speed <= region[1] * ctx.max_piston_speed_ms)
+
+
+def fmep_with_technologies_bar(
+    bmep_bar: np.ndarray,
+    piston_speed_ms: np.ndarray,
+    friction_factor: np.ndarray,
+    params: CO2Parameters,
+    ctx: EngineMapContext,
+) -> np.ndarray:
+    """fmep [bar] with the declared technologies, each active in its bmep / piston-speed region.
+
+    VVA acts everywhere; EGR, lean burn and cylinder deactivation only in their regions, where the
+    lowest fuel of the alternatives is taken (the engine control chooses the cheaper mode).
+    """
+    tech = ctx.technologies
+    base = params.scaled(_VVA) if tech.has_variable_valve_actuation else params
+    fmep = fuel_mean_effective_pressure_bar(bmep_bar, piston_speed_ms, friction_factor, base)
+    alternatives: list[tuple[CO2Parameters, float, tuple[float, float]]] = []
+    if tech.has_exhaust_gas_recirculation:
+        egr = _EGR["compression" if ctx.ignition_type == "compression" else "positive"]
+        alternatives.append((base.scaled(egr), 1.0, _REGION_EGR))
+    if tech.has_lean_burn and ctx.ignition_type == "positive":
+        alternatives.append((base.scaled(_LEAN_BURN), 1.0, _REGION_LEAN_BURN))
+    if tech.has_cylinder_deactivation:
+        for ratio in tech.active_cylinder_ratios:
+            if 0.0 < ratio < 1.0:
+                alternatives.append((base, ratio, _REGION_CYLINDER_DEACTIVATION))
+    for alt_params, acr, region in alternatives:
+        inside = _in_region(bmep_bar, piston_speed_ms, ctx, region)
+        alt = fuel_mean_effective_pressure_bar(bmep_bar, piston_speed_ms, friction_factor, alt_params, acr)
+        fmep = np.where(inside, np.minimum(fmep, alt), fmep)
+    return fmep
+
+
+def fuel_rate_g_s(
+    engine_power_kw: np.ndarray,
+    engine_speed_rpm: np.ndarray,
+    coolant_temperature_c: np.ndarray,
+    params: CO2Parameters,
+    ctx: EngineMapContext,
+) -> np.ndarray:
+    """Fuel flow [g/s]; 0 where the engine is off (speed 0) or cut off on overrun."""
+    speed = np.asarray(engine_speed_rpm, dtype=float)
+    power = np.asarray(engine_power_kw, dtype=float)
+    bmep = brake_mean_effective_pressure_bar(power, speed, ctx.capacity_cc)
+    piston = mean_piston_speed_ms(speed, ctx.stroke_mm)
+    fmep = fmep_with_technologies_bar(bmep, piston, temperature_factor(coolant_temperature_c, params), params, ctx)
+    fuel = fmep * speed * ctx.capacity_cc / (1200.0 * ctx.lower_heating_value_kj_kg)
+    cut_off = (power <= 0.0) & (speed > ctx.fuel_cut_speed_rpm)
+    return np.where((speed > 0.0) & ~cut_off, np.maximum(fuel, 0.0), 0.0)
+
+
+def co2_rate_g_s(fuel_g_s: np.ndarray, ctx: EngineMapContext) -> np.ndarray:
+    """CO2 flow [g/s] from fuel flow [g/s]."""
+    return np.asarray(fuel_g_s, dtype=float) * ctx.co2_per_fuel_g_per_g
+
+
+def fuel_consumption_l_100km(co2_g_km: float, co2_per_fuel_g_per_g: float, density_g_l: float | None) -> float | None:
+    """Fuel consumption [l/100 km] from CO2 [g/km], where the fuel density is known."""
+    if not density_g_l:
+        return None
+    return co2_g_km / co2_per_fuel_g_per_g / density_g_l * 100.0

@@ -1,0 +1,192 @@
+"""The type-approval correlation: calibrate on WLTP-H/L, predict NEDC-H/L.
+
+Regulatory rule (Impl. Reg. 2017/1153 Annex I, as the official tool implements it): NEDC-H is predicted
+with the models calibrated on WLTP-H and NEDC-L with those of WLTP-L. NEDC boundary conditions: 25 °C
+start, battery state of charge 99 %, one dyno axis, the NEDC profile for the gearbox type (the R83
+schedule for manual boxes), the declared start-stop activation time. Every result also carries the
+self-prediction of each WLTP test on the theoretical WLTC, the calibration's own quality signal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from simcore import MODEL_VERSION
+from simcore.calibrate.vehicle import calibrate_vehicle
+from simcore.cycles import Cycle, nedc, wltc, wltc_class
+from simcore.simulate import VehicleModel, simulate
+from simcore.types import (
+    CalibrationReport,
+    CorrelationCase,
+    CorrelationResult,
+    CycleConditions,
+    CycleResult,
+    RoadLoad,
+    WltpMeasurement,
+)
+
+NEDC_INITIAL_TEMPERATURE_C = 25.0
+NEDC_INITIAL_SOC_PCT = 99.0
+WLTP_INITIAL_SOC_PCT = 90.0
+NEDC_DYNO_AXES = 1
+# Beyond this deviation of the WLTP self-prediction from the measured WLTP the calibration is not trusted.
+WLTP_SELF_CHECK_TOLERANCE_PCT = 4.0
+
+
+def nedc_conditions(model: VehicleModel, road_load: RoadLoad, name: str, declared: float | None) -> tuple[CycleConditions, Cycle]:
+    """NEDC boundary conditions for one vehicle."""
+    gearbox = model.spec.drivetrain.gearbox_type
+    cycle = nedc(gearbox, len(model.gear_ratios) if gearbox == "manual" else None)
+    conditions = CycleConditions(
+        name=name,
+        road_load=replace(road_load, n_dyno_axes=NEDC_DYNO_AXES),
+        times_s=cycle.times_s,
+        velocity_kmh=cycle.velocity_kmh,
+        phase_names=cycle.phase_names,
+        phase_bounds_s=cycle.phase_bounds_s,
+        initial_temperature_c=NEDC_INITIAL_TEMPERATURE_C,
+        initial_state_of_charge_pct=NEDC_INITIAL_SOC_PCT,
+        gears=cycle.gears,
+        declared_co2_g_km=declared,
+    )
+    return conditions, cycle
+
+
+def theoretical_wltc_conditions(model: VehicleModel, test: WltpMeasurement, name: str) -> tuple[CycleConditions, list[str]]:
+    """The theoretical WLTC of the vehicle's class for the WLTP self-prediction.
+
+    Manual boxes keep the gears identified on the measured test (the theoretical trace and the driven
+    one agree within the trace tolerance); that is flagged, as the official tool does, because those
+    gears are not the legally computed ones.
+    """
+    warnings = []
+    mass = test.road_load.mass_running_order_kg or test.road_load.test_mass_kg
+    cycle = wltc(wltc_class(model.spec.engine.max_power_kw * 1000.0 / mass, 130.0))
+    gears = None
+    if model.spec.drivetrain.gearbox_type == "manual":
+        measured_gears = np.asarray(test.gears if test.gears is not None else [], dtype=int)
+        if measured_gears.size == cycle.times_s.size:
+            gears = measured_gears
+        else:
+            gears = _gears_from_velocity_bands(model, cycle.velocity_kmh)
+        warnings.append(f"{name}: manual gears on the theoretical WLTC are taken from the measured test, not from the legal gear-shift calculation")
+    conditions = CycleConditions(
+        name=name,
+        road_load=test.road_load,
+        times_s=cycle.times_s,
+        velocity_kmh=cycle.velocity_kmh,
+        phase_names=cycle.phase_names,
+        phase_bounds_s=cycle.phase_bounds_s,
+        initial_temperature_c=test.initial_temperature_c,
+        initial_state_of_charge_pct=WLTP_INITIAL_SOC_PCT,
+        gears=gears,
+        declared_co2_g_km=test.declared_co2_g_km,
+    )
+    return conditions, warnings
+
+
+def _gears_from_velocity_bands(model: VehicleModel, velocity_kmh: np.ndarray) -> np.ndarray:
+    """The highest gear keeping the engine above 1.3 × idle (a fallback when no gears were measured)."""
+    svr = model.speed_velocity_ratios
+    speeds = np.asarray(velocity_kmh)[:, None] * svr[None, 1:]
+    usable = speeds >= 1.3 * model.idle.hot_idle_rpm
+    highest = np.where(usable.any(axis=1), usable.shape[1] - np.argmax(usable[:, ::-1], axis=1), 1)
+    return np.where(np.asarray(velocity_kmh) > 0.0, highest, 0)
+
+
+def _declared_equivalent(result: CycleResult, case: CorrelationCase) -> CycleResult:
+    """Ki applied: the value comparable with the declared (Ki-corrected) NEDC figure."""
+    def corrected(value: float) -> float:
+        return value * case.ki_multiplicative + case.ki_additive_g_km
+
+    return replace(
+        result,
+        co2_g_km=corrected(result.co2_g_km),
+        phases_g_km={k: corrected(v) for k, v in result.phases_g_km.items()},
+    )
+
+
+def deviation_pct(predicted: float, declared: float | None) -> float | None:
+    """(predicted / declared − 1) · 100, or None without a declared value."""
+    if declared is None or declared <= 0.0:
+        return None
+    return (predicted / declared - 1.0) * 100.0
+
+
+def _failures(report: CalibrationReport) -> list[str]:
+    return [
+        f"{report.cycle}: {q.submodel} failed its quality limit ({q.metric} = {q.value:.3g}, limit {q.limit:g})"
+        + (f"; {q.detail}" if q.detail else "")
+        for q in report.quality
+        if not q.passed
+    ]
+
+
+def correlate(case: CorrelationCase) -> CorrelationResult:
+    """Calibrate on each WLTP test and predict the NEDC of the same vehicle (see the module docstring)."""
+    failures: list[str] = []
+    warnings: list[str] = []
+    calibrations: dict[str, CalibrationReport] = {}
+    predictions: dict[str, CycleResult] = {}
+    self_checks: dict[str, CycleResult] = {}
+    pairs = (
+        ("wltp_h", case.wltp_h, "nedc_h", case.nedc_h, case.nedc_h_declared_g_km),
+        ("wltp_l", case.wltp_l, "nedc_l", case.nedc_l, case.nedc_l_declared_g_km),
+        ("wltp_m", case.wltp_m, None, None, None),
+    )
+    models: dict[str, VehicleModel] = {}
+    for wltp_name, test, nedc_name, nedc_road_load, declared in pairs:
+        if test is None:
+            continue
+        model, report = calibrate_vehicle(case.vehicle, test, wltp_name)
+        models[wltp_name] = model
+        calibrations[wltp_name] = report
+        failures += _failures(report)
+        warnings += list(report.warnings)
+        conditions, wltc_warnings = theoretical_wltc_conditions(model, test, wltp_name)
+        warnings += wltc_warnings
+        self_check = simulate(model, conditions)
+        self_checks[wltp_name] = self_check
+        measured = _measured_combined(test)
+        check = deviation_pct(self_check.co2_g_km, measured)
+        if check is not None and abs(check) > WLTP_SELF_CHECK_TOLERANCE_PCT:
+            failures.append(
+                f"{wltp_name}: the WLTP self-prediction deviates {check:+.2f} % from the measured "
+                f"{measured:.2f} g/km (tolerance ±{WLTP_SELF_CHECK_TOLERANCE_PCT:g} %)"
+            )
+        if nedc_name is not None and nedc_road_load is not None:
+            nedc_cond, cycle = nedc_conditions(model, nedc_road_load, nedc_name, declared)
+            predicted = simulate(model, nedc_cond, cycle.clutch_disengaged)
+            predictions[nedc_name] = _declared_equivalent(predicted, case)
+    for extra in case.extra_cycles:
+        warnings.append(f"{extra.name}: engineering cycle predicted with the WLTP-H models")
+    extras = tuple(_declared_equivalent(simulate(models["wltp_h"], extra), case) for extra in case.extra_cycles)
+    deviations = {
+        name: deviation_pct(predictions[name].co2_g_km, predictions[name].declared_co2_g_km) if name in predictions else None
+        for name in ("nedc_h", "nedc_l")
+    }
+    return CorrelationResult(
+        model_version=MODEL_VERSION,
+        nedc_h=predictions["nedc_h"],
+        wltp_h=self_checks["wltp_h"],
+        calibrations=calibrations,
+        deviation_pct=deviations,
+        nedc_l=predictions.get("nedc_l"),
+        wltp_l=self_checks.get("wltp_l"),
+        wltp_m=self_checks.get("wltp_m"),
+        extra_cycles=extras,
+        failures=tuple(failures),
+        warnings=tuple(warnings),
+    )
+
+
+def _measured_combined(test: WltpMeasurement) -> float | None:
+    """Distance-weighted combination of the measured bags on the measured trace."""
+    from simcore.cycles import WLTC_PHASE_BOUNDS_S, phase_distances_km
+    from simcore.types import WLTP_PHASES
+
+    distances = phase_distances_km(test.times_s, test.velocity_kmh, WLTC_PHASE_BOUNDS_S)
+    bags = np.array([test.bag_co2_g_km[p] for p in WLTP_PHASES])
+    return float(np.sum(bags * distances) / np.sum(distances))

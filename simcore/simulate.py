@@ -1,0 +1,251 @@
+"""The forward chain for one cycle: vehicle → wheels → final drive → gearbox → clutch/converter → engine.
+
+Everything that does not depend on the engine's thermal and electrical state is computed once,
+vectorised, over the whole trace. The coupled per-second state — coolant temperature, start-stop and
+battery state of charge — is one tight loop over plain floats. The waste heat that drives the coolant
+depends on the fuel flow, which depends on the coolant temperature through friction: the loop runs
+twice, the second time with the fuel flow of the first pass's temperatures (the fixed point changes by
+well under 0.1 % after that).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from simcore.clutch_tc import SlipModel, coupling_power_in_kw, slip_speed_rpm
+from simcore.co2 import CO2Parameters, EngineMapContext, co2_rate_g_s, fuel_consumption_l_100km, fuel_rate_g_s
+from simcore.cycles import phase_distances_km, phase_integrals
+from simcore.electrics import (
+    ElectricsModel,
+    alternator_delivered_current_a,
+    alternator_power_kw,
+    state_of_charge_step_pct,
+)
+from simcore.engine import IdleModel, auxiliary_power_kw, engine_inertia_power_kw, engine_speed_rpm
+from simcore.final_drive import final_drive_power_in_kw
+from simcore.gearbox import GearboxLossParameters, gearbox_power_in_kw, gearbox_speed_in_rpm, gearbox_temperature_c
+from simcore.gearshift.automatic import ShiftLimits, feasible_gears, nedc_corrected, predict_gears
+from simcore.start_stop import StartStopModel, engine_should_run
+from simcore.thermal import ThermalModel, coolant_step_c, waste_heat_kw
+from simcore.types import CycleConditions, CycleResult, VehicleSpec
+from simcore.vehicle import acceleration_ms2, motive_power_kw
+
+# Below this speed [rpm per idle speed] a gear is not used for driving (the box shifts down).
+MIN_DRIVING_SPEED_IDLE_RATIO = 1.05
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """All calibrated submodels of one vehicle (one WLTP test), ready to predict any cycle."""
+
+    spec: VehicleSpec
+    dynamic_radius_m: float
+    gear_ratios: tuple[float, ...]
+    speed_velocity_ratios: np.ndarray  # [rpm/(km/h)] index 0 = neutral
+    idle: IdleModel
+    slip: SlipModel
+    shifting: ShiftLimits | None
+    thermal: ThermalModel
+    electrics: ElectricsModel
+    start_stop: StartStopModel
+    co2: CO2Parameters
+    engine_map: EngineMapContext
+    full_load_speeds_rpm: np.ndarray
+    full_load_powers_kw: np.ndarray
+    gearbox_losses: GearboxLossParameters = GearboxLossParameters()
+
+
+@dataclass(frozen=True)
+class Driveline:
+    """The kinematics and mechanical power of a trace, independent of the engine's state."""
+
+    acceleration_ms2: np.ndarray
+    wheel_power_kw: np.ndarray
+    gears: np.ndarray
+    gearbox_speed_rpm: np.ndarray
+    coupled_speed_rpm: np.ndarray  # engine speed when running and coupled, before idle limits
+    disengaged: np.ndarray  # neutral, clutch open or standstill: the engine idles
+    power_at_engine_kw: np.ndarray  # power into clutch / converter from the engine side
+
+
+def predict_driveline(
+    model: VehicleModel, conditions: CycleConditions, clutch_disengaged: np.ndarray | None = None
+) -> Driveline:
+    """Gears, speeds and the power demanded at the engine flange for a speed trace (vectorised)."""
+    times = np.asarray(conditions.times_s, dtype=float)
+    velocity = np.asarray(conditions.velocity_kmh, dtype=float)
+    acceleration = acceleration_ms2(times, velocity)
+    wheel_power = motive_power_kw(velocity, acceleration, conditions.road_load)
+    gearbox_out = final_drive_power_in_kw(wheel_power)
+    svr = model.speed_velocity_ratios
+    if conditions.gears is not None:
+        gears = np.clip(np.asarray(conditions.gears, dtype=int), 0, len(model.gear_ratios))
+    else:
+        gears = predict_automatic_gears(model, velocity, wheel_power, conditions.name)
+    gearbox_speed = gearbox_speed_in_rpm(velocity, gears, svr)
+    disengaged = (gears == 0) | (velocity <= 0.0)
+    if clutch_disengaged is not None:
+        disengaged |= np.asarray(clutch_disengaged, dtype=bool)
+    hot_power = gearbox_power_in_kw(gearbox_out, gearbox_speed, np.full(times.size, 90.0), model.gearbox_losses)
+    oil_temperature = gearbox_temperature_c(
+        np.maximum(hot_power - gearbox_out, 0.0),
+        conditions.initial_temperature_c,
+        conditions.initial_temperature_c,
+        model.gearbox_losses,
+    )
+    gearbox_in = gearbox_power_in_kw(gearbox_out, gearbox_speed, oil_temperature, model.gearbox_losses)
+    gearbox_in = np.where(disengaged, 0.0, gearbox_in)
+    slip = slip_speed_rpm(model.slip, velocity, acceleration, gearbox_in)
+    coupled = gearbox_speed + slip
+    launching = (gears == 1) & (velocity > 0.0) & (acceleration > 0.0)
+    if model.slip.kind == "clutch" and model.slip.launch_speed_rpm > 0.0:
+        coupled = np.where(launching, np.maximum(coupled, model.slip.launch_speed_rpm), coupled)
+    engine_side = coupling_power_in_kw(model.slip, gearbox_in, gearbox_speed, np.maximum(coupled, 1.0))
+    return Driveline(acceleration, wheel_power, gears, gearbox_speed, coupled, disengaged, engine_side)
+
+
+def predict_automatic_gears(
+    model: VehicleModel, velocity_kmh: np.ndarray, wheel_power_kw: np.ndarray, cycle_name: str
+) -> np.ndarray:
+    """Gears of an automatic box from its calibrated shifting model, with the full-load and minimum-speed checks."""
+    if model.shifting is None:
+        raise ValueError("the vehicle model has no automatic shifting model: give gears for this cycle")
+    limits = nedc_corrected(model.shifting) if cycle_name.upper().startswith("NEDC") else model.shifting
+    feasible = feasible_gears(
+        velocity_kmh,
+        final_drive_power_in_kw(wheel_power_kw),
+        model.speed_velocity_ratios,
+        MIN_DRIVING_SPEED_IDLE_RATIO * model.idle.hot_idle_rpm,
+        model.full_load_speeds_rpm,
+        model.full_load_powers_kw,
+    )
+    return predict_gears(limits, velocity_kmh, wheel_power_kw, feasible)
+
+
+def _engine_state_loop(
+    model: VehicleModel,
+    conditions: CycleConditions,
+    waste_heat_on_kw: np.ndarray,
+    braking: np.ndarray,
+    standstill_s: np.ndarray,
+    moving_off: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The coupled per-second state: coolant [°C], engine on, alternator current [A], SOC [%]."""
+    n = len(conditions.times_s)
+    times = np.asarray(conditions.times_s, dtype=float).tolist()
+    heat = waste_heat_on_kw.tolist()
+    brake = braking.tolist()
+    still = standstill_s.tolist()
+    leaving = moving_off.tolist()
+    ss, thermal, electrics = model.start_stop, model.thermal, model.electrics
+    cell = conditions.initial_temperature_c
+    temperature = conditions.initial_temperature_c
+    soc = conditions.initial_state_of_charge_pct
+    on = True
+    on_time = 0.0
+    temperatures = [0.0] * n
+    engine_on = [True] * n
+    currents = [0.0] * n
+    socs = [0.0] * n
+    load = electrics.load_current_a
+    capacity = electrics.battery_capacity_ah
+    for i in range(n):
+        was_on = on
+        on = engine_should_run(ss, times[i], still[i], leaving[i], temperature, on_time, on)
+        on_time = on_time + 1.0 if (on and was_on) else 0.0
+        delivered = alternator_delivered_current_a(electrics, on, brake[i], soc >= 100.0)
+        soc = state_of_charge_step_pct(soc, delivered - load, capacity)
+        temperatures[i] = temperature
+        engine_on[i] = on
+        currents[i] = delivered
+        socs[i] = soc
+        temperature = coolant_step_c(temperature, heat[i] if on else 0.0, cell, thermal)
+    return (
+        np.asarray(temperatures),
+        np.asarray(engine_on, dtype=bool),
+        np.asarray(currents),
+        np.asarray(socs),
+    )
+
+
+def _standstill_durations_s(velocity_kmh: np.ndarray) -> np.ndarray:
+    """Seconds the vehicle has already stood still at each sample (0 while moving)."""
+    still = np.asarray(velocity_kmh) <= 0.0
+    counts = np.zeros(still.size)
+    run = 0.0
+    for i, s in enumerate(still.tolist()):
+        run = run + 1.0 if s else 0.0
+        counts[i] = run
+    return counts
+
+
+def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged: np.ndarray | None = None) -> CycleResult:
+    """Simulate one cycle with all submodels and return CO2 per phase and combined, with the 1 Hz series."""
+    times = np.asarray(conditions.times_s, dtype=float)
+    velocity = np.asarray(conditions.velocity_kmh, dtype=float)
+    drive = predict_driveline(model, conditions, clutch_disengaged)
+    standstill = _standstill_durations_s(velocity)
+    # The driver releases the brake a moment before the trace moves: the engine restarts then.
+    next_velocity = np.append(velocity[1:], velocity[-1])
+    moving_off = (velocity > 0.0) | (next_velocity > 0.0)
+    braking = (drive.wheel_power_kw < 0.0) & (velocity > 0.0)
+    capacity = model.engine_map.capacity_cc
+
+    def engine_power_and_speed(temperature_c, on, delivered_a):
+        idle = model.idle.idle_speed_rpm(temperature_c)
+        speed = engine_speed_rpm(drive.coupled_speed_rpm, 0.0, idle, drive.disengaged)
+        speed = np.where(on, speed, 0.0)
+        power = (
+            drive.power_at_engine_kw
+            + auxiliary_power_kw(speed, capacity)
+            + alternator_power_kw(delivered_a, model.electrics)
+            + engine_inertia_power_kw(speed, times, capacity)
+        )
+        return speed, np.where(on, power, 0.0)
+
+    # Pass 1: waste heat of a hot engine, everything on, the electric load alone.
+    all_on = np.ones(times.size, dtype=bool)
+    hot = np.full(times.size, model.co2.trg_c)
+    delivered0 = np.full(times.size, model.electrics.load_current_a)
+    speed, power = engine_power_and_speed(hot, all_on, delivered0)
+    fuel = fuel_rate_g_s(power, speed, hot, model.co2, model.engine_map)
+    for _ in range(2):
+        heat = waste_heat_kw(fuel * model.engine_map.lower_heating_value_kj_kg / 1000.0, power)
+        temperature, on, delivered, soc = _engine_state_loop(model, conditions, heat, braking, standstill, moving_off)
+        speed, power = engine_power_and_speed(temperature, on, delivered)
+        fuel = fuel_rate_g_s(power, speed, temperature, model.co2, model.engine_map)
+    co2 = co2_rate_g_s(fuel, model.engine_map)
+    return cycle_result(model, conditions, drive, speed, power, temperature, on, soc, fuel, co2)
+
+
+def cycle_result(model, conditions, drive, speed, power, temperature, on, soc, fuel, co2) -> CycleResult:
+    """Per-phase and combined figures from simulated series."""
+    times = np.asarray(conditions.times_s, dtype=float)
+    distances = phase_distances_km(times, conditions.velocity_kmh, conditions.phase_bounds_s)
+    phase_co2_g = phase_integrals(times, co2, conditions.phase_bounds_s)
+    phases = {name: float(g / km) for name, g, km in zip(conditions.phase_names, phase_co2_g, distances, strict=True)}
+    combined = float(phase_co2_g.sum() / distances.sum())
+    fuel_spec = model.spec.fuel
+    return CycleResult(
+        name=conditions.name,
+        co2_g_km=combined,
+        phases_g_km=phases,
+        distance_km=float(distances.sum()),
+        fuel_l_100km=fuel_consumption_l_100km(combined, fuel_spec.co2_per_fuel_g_per_g, fuel_spec.density_g_l),
+        declared_co2_g_km=conditions.declared_co2_g_km,
+        series={
+            "times_s": times,
+            "velocity_kmh": np.asarray(conditions.velocity_kmh, dtype=float),
+            "gear": drive.gears,
+            "engine_speed_rpm": speed,
+            "engine_power_kw": power,
+            "wheel_power_kw": drive.wheel_power_kw,
+            "coolant_temperature_c": temperature,
+            "state_of_charge_pct": soc,
+            "engine_on": on,
+            "fuel_g_s": fuel,
+            "co2_g_s": co2,
+        },
+    )
