@@ -46,7 +46,7 @@ def submit(
         submission = Submission(
             mode=mode,
             family_id=validated.family_id,
-            manufacturer=manufacturer_of(validated.case),
+            manufacturer=manufacturer_of(validated.family_id),
             source_format=validated.source_format,
             filename=filename,
             content_type=content_type,
@@ -70,11 +70,11 @@ def submit(
     )
 
 
-def manufacturer_of(case: object) -> str | None:
-    """The manufacturer named in the case's metadata, when the input names one."""
-    metadata = getattr(case, "metadata", None) or getattr(case, "dice", None)
-    return (
-        getattr(metadata, "manufacturer", None)
-        if metadata is not None
-        else getattr(case, "manufacturer", None)
-    )
+def manufacturer_of(family_id: str | None) -> str | None:
+    """The manufacturer as the input identifies it: the World Manufacturer Identifier, the third part of
+    the official family id (``IP-nn-WMI-…``). Until submitters are authenticated organisations this is
+    the only manufacturer identity an input carries."""
+    if family_id is None:
+        return None
+    parts = family_id.split("-")
+    return parts[2] if len(parts) >= 3 else None

@@ -1,0 +1,142 @@
+"""Writing results: one transaction with the job's completion, idempotent, draw once per family, chained
+EC records with an outbox entry each."""
+
+from __future__ import annotations
+
+import hashlib
+
+import pytest
+from sqlalchemy import func, select
+
+from app.db.models import FamilyDraw, NotificationRecord, OutboxDelivery, Result, Submission
+from app.jobs import queue
+from app.services.results import record_result, result_view
+from app.services.submissions import manufacturer_of
+from app.ta.records import record_sha256, verify_record
+from app.ta.signing import load_or_create_key
+
+FAMILY = "IP-10-WMI-2017-0001"
+
+
+def correlation_document(predicted_h=121.0, declared_h=120.0, failures=()):
+    """A result document in the shape ``app.correlation.run_correlation`` returns."""
+    return {
+        "family_id": FAMILY,
+        "model_version": "test-model",
+        "engineering": False,
+        "nedc_h": {
+            "co2_g_km": predicted_h,
+            "declared_g_km": declared_h,
+            "phases_g_km": {"udc": 150.0, "eudc": 100.0},
+        },
+        "nedc_l": {"co2_g_km": 99.0, "declared_g_km": 101.0, "phases_g_km": {"udc": 120.0, "eudc": 85.0}},
+        "deviation_pct": {"nedc_h": (predicted_h / declared_h - 1) * 100, "nedc_l": (99.0 / 101.0 - 1) * 100},
+        "failures": list(failures),
+    }
+
+
+def claimed_job(session_factory, mode="ta", family_id=FAMILY, raw=b"{}") -> queue.ClaimedJob:
+    with session_factory.begin() as session:
+        submission = Submission(
+            mode=mode,
+            family_id=family_id,
+            manufacturer=manufacturer_of(family_id),
+            source_format="json",
+            raw_input=raw,
+            raw_sha256=hashlib.sha256(raw).hexdigest(),
+            canonical_json=raw,
+            input_sha256=hashlib.sha256(raw).hexdigest(),
+            warnings=[],
+        )
+        session.add(submission)
+        session.flush()
+        queue.enqueue(session, submission.id, 3)
+    return queue.claim(session_factory, "worker-test", 30)
+
+
+def count(session_factory, model) -> int:
+    with session_factory() as session:
+        return session.scalar(select(func.count()).select_from(model))
+
+
+def test_a_ta_result_gets_verdict_draw_record_and_delivery_in_one_go(session_factory, settings):
+    key = load_or_create_key(settings.resolved_signing_key_path)
+    claimed = claimed_job(session_factory)
+    result_id = record_result(session_factory, settings, key, claimed, correlation_document())
+    view = result_view(session_factory, result_id)
+    assert view["verdict"]["overall"] == "confirmed"
+    assert view["deviation_pct"]["nedc_h"] == pytest.approx((121 / 120 - 1) * 100)
+    assert view["sampling"]["drawn"] and view["sampling"]["reused"] is False
+    with session_factory() as session:
+        record = session.get(NotificationRecord, view["notification_id"])
+        assert verify_record(record.record, key.public_key) == []
+        assert record.record["manufacturer"] == "WMI" and record.record["sequence"] == 1
+        delivery = session.scalars(select(OutboxDelivery)).one()
+        assert delivery.idempotency_key == record.id and delivery.status == "pending"
+
+
+def test_writing_a_result_twice_is_refused_and_writes_nothing(session_factory, settings):
+    key = load_or_create_key(settings.resolved_signing_key_path)
+    claimed = claimed_job(session_factory)
+    record_result(session_factory, settings, key, claimed, correlation_document())
+    with pytest.raises(queue.LeaseLost):
+        record_result(session_factory, settings, key, claimed, correlation_document())
+    assert [
+        count(session_factory, model) for model in (Result, FamilyDraw, NotificationRecord, OutboxDelivery)
+    ] == [
+        1,
+        1,
+        1,
+        1,
+    ]
+
+
+def test_later_results_of_a_family_reuse_its_draw_and_extend_the_chain(session_factory, settings):
+    key = load_or_create_key(settings.resolved_signing_key_path)
+    first = record_result(
+        session_factory, settings, key, claimed_job(session_factory), correlation_document()
+    )
+    tweaked = claimed_job(session_factory, raw=b'{"tweaked": true}')
+    second = record_result(session_factory, settings, key, tweaked, correlation_document(predicted_h=130.0))
+    first_view, second_view = result_view(session_factory, first), result_view(session_factory, second)
+    assert second_view["sampling"]["reused"] is True
+    assert second_view["sampling"]["draw"] == first_view["sampling"]["draw"]
+    assert second_view["sampling"]["draw_result_id"] == first
+    assert second_view["verdict"]["overall"] == "not_confirmed"
+    with session_factory() as session:
+        records = session.scalars(select(NotificationRecord).order_by(NotificationRecord.sequence)).all()
+    assert [record.sequence for record in records] == [1, 2]
+    assert (
+        records[1].record["previous_record_sha256"]
+        == record_sha256(records[0].record)
+        == records[0].record_sha256
+    )
+    assert records[1].record["draw"]["reused"] is True
+
+
+def test_engineering_and_declaration_results_never_draw(session_factory, settings):
+    key = load_or_create_key(settings.resolved_signing_key_path)
+    for mode in ("engineering", "declaration"):
+        result_id = record_result(
+            session_factory, settings, key, claimed_job(session_factory, mode=mode), correlation_document()
+        )
+        view = result_view(session_factory, result_id)
+        assert view["sampling"]["drawn"] is False and view["notification_id"] is None
+    assert count(session_factory, FamilyDraw) == 0
+
+
+def test_a_quality_failure_is_recorded_in_the_signed_record(session_factory, settings):
+    key = load_or_create_key(settings.resolved_signing_key_path)
+    claimed = claimed_job(session_factory)
+    result_id = record_result(
+        session_factory,
+        settings,
+        key,
+        claimed,
+        correlation_document(failures=["WLTP-H CO2 self-check off by 6 %"]),
+    )
+    view = result_view(session_factory, result_id)
+    assert view["verdict"]["overall"] == "model_quality_failed"
+    with session_factory() as session:
+        record = session.get(NotificationRecord, view["notification_id"]).record
+    assert record["verdict"]["flags"] == ["model_quality_failed"]
