@@ -211,11 +211,11 @@ def _sampling_view(mode: str, draw: FamilyDraw | None, reused: bool | None) -> d
 
 
 def report_xlsx(session_factory: sessionmaker[Session], result_id: str) -> bytes:
+    with session_factory() as session:
+        document = get_or_raise(session, Result, result_id, "result").document
     from app.reports.excel import write_report
 
-    with session_factory() as session:
-        result = get_or_raise(session, Result, result_id, "result")
-        return write_report(result.document)
+    return write_report(document)
 
 
 def job_view(session_factory: sessionmaker[Session], job_id: str) -> dict:
