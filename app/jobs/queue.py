@@ -156,11 +156,12 @@ def _held(claimed: ClaimedJob):
 
 
 def _no_lease() -> dict:
-    return {"lease_token": None, "lease_owner": None, "lease_expires_at": None}
+    """Ends the lease; ``lease_owner`` stays, naming the worker that last held the job."""
+    return {"lease_token": None, "lease_expires_at": None}
 
 
 def _finish(job: Job, status: str, now: datetime) -> None:
     job.status = status
     job.finished_at = now
     job.stage = status
-    job.lease_token = job.lease_owner = job.lease_expires_at = None
+    job.lease_token = job.lease_expires_at = None

@@ -230,6 +230,7 @@ def job_view(session_factory: sessionmaker[Session], job_id: str) -> dict:
             "progress": job.progress,
             "attempts": job.attempts,
             "max_attempts": job.max_attempts,
+            "worker": job.lease_owner,
             "error": job.error,
             "created_at": job.created_at.isoformat(),
             "started_at": _iso(job.started_at),

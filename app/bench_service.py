@@ -1,0 +1,161 @@
+"""Service benchmark: submission latency with concurrent clients, and jobs per minute.
+
+    python -m app.bench_service [--url URL] [--clients 50] [--submissions 200]
+
+Without ``--url`` it starts its own service (``co2ta migrate`` + ``co2ta serve`` with one worker per
+core on a fresh SQLite database in a temporary folder, loopback only). Each submission is the shipped
+CO2MPAS TA demo input in its canonical JSON form (validation + persistence, no workbook parsing).
+Jobs per minute is measured from the first job's start to the last job's end, and compared with the
+ideal ``cores × 60 / per-case model time`` (the model time is measured here on one case).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from datetime import datetime
+from importlib.resources import files
+
+import httpx
+import numpy as np
+
+DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
+
+
+def demo_case_json() -> tuple[bytes, float]:
+    """The demo input's canonical JSON and the time (s) one correlation of it takes here."""
+    from app.correlation import run_correlation
+    from app.inputs import load_input
+
+    validated = load_input(
+        files("app.data").joinpath(DEMO_INPUT).read_bytes(), filename=DEMO_INPUT, mode="declaration"
+    )
+    started = time.perf_counter()
+    run_correlation(validated)
+    return validated.canonical_json(), time.perf_counter() - started
+
+
+@contextmanager
+def own_service(concurrency: int):
+    with tempfile.TemporaryDirectory(prefix="co2ta-bench-") as data_dir:
+        environment = {**os.environ, "CO2TA_DATA_DIR": data_dir}
+        environment.pop("CO2TA_DATABASE_URL", None)
+        command = [sys.executable, "-m", "app.cli"]
+        subprocess.run([*command, "migrate"], env=environment, check=True, capture_output=True)
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = probe.getsockname()[1]
+        server = subprocess.Popen(
+            [*command, "serve", "--port", str(port), "--concurrency", str(concurrency)],
+            env=environment,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        url = f"http://127.0.0.1:{port}"
+        try:
+            for _ in range(300):
+                try:
+                    if httpx.get(f"{url}/readyz").status_code == 200:
+                        break
+                except httpx.TransportError:
+                    time.sleep(0.2)
+            yield url
+        finally:
+            server.terminate()
+            server.wait(60)
+
+
+async def submit_all(
+    url: str, body: bytes, clients: int, submissions: int
+) -> tuple[list[float], list[str], int]:
+    latencies_s: list[float] = []
+    job_ids: list[str] = []
+    failures = 0
+    remaining = iter(range(submissions))
+    limits = httpx.Limits(max_connections=clients)
+    async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits) as client:
+
+        async def one_client() -> None:
+            nonlocal failures
+            for _ in remaining:
+                started = time.perf_counter()
+                response = await client.post(
+                    "/api/v1/submissions?mode=declaration",
+                    content=body,
+                    headers={"content-type": "application/json"},
+                )
+                latencies_s.append(time.perf_counter() - started)
+                if response.status_code == 202:
+                    job_ids.append(response.json()["job_id"])
+                else:
+                    failures += 1
+
+        await asyncio.gather(*(one_client() for _ in range(clients)))
+    return latencies_s, job_ids, failures
+
+
+def wait_for_jobs(url: str, job_ids: list[str], timeout_seconds: float) -> list[dict]:
+    deadline = time.monotonic() + timeout_seconds
+    with httpx.Client(base_url=url, timeout=60) as client:
+        while True:
+            jobs = [client.get(f"/api/v1/jobs/{job_id}").json() for job_id in job_ids]
+            if all(job["status"] in ("succeeded", "failed") for job in jobs) or time.monotonic() > deadline:
+                return jobs
+            time.sleep(2)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--url", help="a running service; default: start one")
+    parser.add_argument("--clients", type=int, default=50)
+    parser.add_argument("--submissions", type=int, default=200)
+    parser.add_argument(
+        "--concurrency", type=int, default=os.cpu_count() or 1, help="workers of the own service"
+    )
+    parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the jobs")
+    options = parser.parse_args(argv)
+
+    body, model_seconds = demo_case_json()
+    print(
+        f"input: {DEMO_INPUT} as canonical JSON ({len(body)} bytes); one correlation here: {model_seconds:.2f} s"
+    )
+    service = own_service(options.concurrency) if options.url is None else _existing(options.url)
+    with service as url:
+        latencies_s, job_ids, failures = asyncio.run(
+            submit_all(url, body, options.clients, options.submissions)
+        )
+        latencies_ms = np.array(latencies_s) * 1000
+        print(
+            f"submissions: {len(latencies_s)} with {options.clients} concurrent clients, {failures} refused; "
+            f"latency p50 {np.percentile(latencies_ms, 50):.1f} ms, p99 {np.percentile(latencies_ms, 99):.1f} ms "
+            f"(target p99 <= 50 ms)"
+        )
+        jobs = wait_for_jobs(url, job_ids, options.timeout)
+    done = [job for job in jobs if job["status"] == "succeeded"]
+    if not done:
+        print("no job succeeded")
+        return
+    first_start = min(datetime.fromisoformat(job["started_at"]) for job in done)
+    last_end = max(datetime.fromisoformat(job["finished_at"]) for job in done)
+    minutes = (last_end - first_start).total_seconds() / 60
+    ideal = options.concurrency * 60 / model_seconds
+    print(
+        f"jobs: {len(done)} succeeded, {len(jobs) - len(done)} not; {len(done) / minutes:.1f} jobs/min with "
+        f"{options.concurrency} workers (ideal {ideal:.1f} = {options.concurrency} x 60 / {model_seconds:.2f} s)"
+    )
+
+
+@contextmanager
+def _existing(url: str):
+    yield url
+
+
+if __name__ == "__main__":
+    main()

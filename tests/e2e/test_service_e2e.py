@@ -1,0 +1,157 @@
+"""End to end on a started server: `co2ta migrate`, `co2ta serve` (uvicorn and its embedded worker) in
+subprocesses on a free loopback port; the CO2MPAS TA demo workbook goes through over HTTP."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from importlib.resources import files
+from pathlib import Path
+
+import httpx
+import openpyxl
+import pytest
+
+from app.services.verification import published_key, verify_document
+
+pytestmark = pytest.mark.slow
+XLSX = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
+CO2TA = [sys.executable, "-m", "app.cli"]
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    data_dir = tmp_path_factory.mktemp("service")
+    environment = {**os.environ, "CO2TA_DATA_DIR": str(data_dir), "CO2TA_LEASE_SECONDS": "10"}
+    environment.pop("CO2TA_DATABASE_URL", None)
+    refused = subprocess.run(
+        [*CO2TA, "serve", "--port", str(free_port())], env=environment, capture_output=True
+    )
+    assert refused.returncode != 0 and b"co2ta migrate" in refused.stderr
+    subprocess.run([*CO2TA, "migrate"], env=environment, check=True, capture_output=True)
+    port = free_port()
+    log_path = data_dir / "serve.log"
+    with log_path.open("wb") as log:
+        process = subprocess.Popen(
+            [*CO2TA, "serve", "--port", str(port), "--concurrency", "1"],
+            env=environment,
+            stdout=log,
+            stderr=log,
+        )
+    base_url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(f"{base_url}/readyz").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert process.poll() is None and time.monotonic() < deadline, log_path.read_text()
+            time.sleep(0.2)
+        yield base_url
+    finally:
+        process.terminate()
+        process.wait(60)
+
+
+def submit_workbook(client: httpx.Client, data: bytes, mode: str = "ta") -> httpx.Response:
+    return client.post(
+        "/api/v1/submissions",
+        data={"mode": mode},
+        files={"file": ("co2mpas_conventional_ta.xlsx", data, XLSX)},
+    )
+
+
+def wait_for(client: httpx.Client, job_url: str) -> dict:
+    deadline = time.monotonic() + 300
+    while (job := client.get(job_url).json())["status"] not in ("succeeded", "failed"):
+        assert time.monotonic() < deadline, job
+        time.sleep(0.3)
+    return job
+
+
+def test_a_ta_submission_over_http_gives_result_report_and_a_verifiable_record(server, tmp_path):
+    workbook = files("app.data").joinpath("co2mpas_conventional_ta.xlsx").read_bytes()
+    with httpx.Client(base_url=server, timeout=60) as client:
+        accepted = submit_workbook(client, workbook)
+        assert accepted.status_code == 202, accepted.text
+        job = wait_for(client, accepted.json()["job_url"])
+        assert job["status"] == "succeeded", job
+        result = client.get(job["result_url"]).json()
+        verdict = result["verdict"]
+        for cycle in ("nedc_h", "nedc_l"):
+            values = verdict["cycles"][cycle]
+            expected = (values["predicted_g_km"] / values["declared_g_km"] - 1) * 100
+            assert values["deviation_pct"] == pytest.approx(expected)
+        assert verdict["overall"] in ("confirmed", "not_confirmed", "model_quality_failed")
+        assert result["sampling"]["drawn"] and result["sampling"]["reused"] is False
+
+        report = client.get(result["report_url"])
+        assert report.status_code == 200 and report.headers["content-type"] == XLSX
+        assert openpyxl.load_workbook(io.BytesIO(report.content)).sheetnames
+
+        notification = client.get(result["notification_url"]).json()
+        record = notification["record"]
+        assert record["family_id"] == result["family_id"] and record["input_sha256"] == result["input_sha256"]
+        assert record["cycles"]["nedc_h"]["deviation_pct"] == verdict["cycles"]["nedc_h"]["deviation_pct"]
+        key = published_key(server, record["key_id"])
+        assert verify_document(notification, key)[0] == []
+        record_file = tmp_path / "record.json"
+        record_file.write_text(json.dumps(record))
+        verified = subprocess.run(
+            [*CO2TA, "verify", str(record_file), "--url", server], capture_output=True, text=True
+        )
+        assert verified.returncode == 0 and "valid" in verified.stdout, verified.stderr
+        record["draw"]["draw"] = (record["draw"]["draw"] + 1) % 100
+        record_file.write_text(json.dumps(record))
+        tampered = subprocess.run(
+            [*CO2TA, "verify", str(record_file), "--url", server], capture_output=True, text=True
+        )
+        assert tampered.returncode != 0
+
+        again = submit_workbook(client, workbook)
+        second = client.get(wait_for(client, again.json()["job_url"])["result_url"]).json()
+        assert second["sampling"]["reused"] is True
+        assert second["sampling"]["draw"] == result["sampling"]["draw"]
+        assert second["sampling"]["draw_result_id"] == result["result_id"]
+        second_record = client.get(second["notification_url"]).json()["record"]
+        assert second_record["previous_record_sha256"] == notification["record_sha256"]
+
+
+def test_invalid_input_is_a_422_with_every_error_and_nothing_is_queued(server):
+    with httpx.Client(base_url=server, timeout=60) as client:
+        before = client.get("/readyz").json()["jobs"]
+        refused = client.post(
+            "/api/v1/submissions?mode=ta",
+            content=b'{"vehicle_family_id": 7}',
+            headers={"content-type": "application/json"},
+        )
+        assert refused.status_code == 422
+        errors = refused.json()["errors"]
+        assert len(errors) > 1 and all(set(error) == {"loc", "value", "rule", "message"} for error in errors)
+        broken = submit_workbook(client, b"PK\x03\x04 not really a workbook")
+        assert broken.status_code == 422 and broken.json()["errors"]
+        assert client.get("/readyz").json()["jobs"] == before
+
+
+def test_the_cli_submits_and_prints_the_summary(server):
+    workbook = Path(str(files("app.data").joinpath("co2mpas_conventional_ta.xlsx")))
+    done = subprocess.run(
+        [*CO2TA, "submit", str(workbook), "--url", server, "--mode", "engineering"],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "NEDC-H: predicted" in done.stdout and "engineering runs never draw" in done.stdout
