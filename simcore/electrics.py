@@ -4,9 +4,10 @@ Currents follow the CO2MPAS convention: the alternator current is negative while
 delivers, the battery current positive while the battery charges. The electric load of the vehicle is
 the current the alternator delivers minus what goes into the battery.
 
-While the engine runs the alternator covers the load and charges the battery with a constant charging
-current until the battery is full; on braking with energy recuperation it delivers up to its maximum.
-With the engine off (start-stop) the battery alone carries the load.
+While the engine runs the alternator delivers its calibrated running current (the battery takes or gives
+the difference to the load), but no more than the load once the battery is full; on braking with energy
+recuperation it delivers its recuperation current. With the engine off (start-stop) the battery alone
+carries the load.
 """
 
 from __future__ import annotations
@@ -18,19 +19,15 @@ import numpy as np
 
 @dataclass(frozen=True)
 class ElectricsModel:
-    """Currents [A] delivered by the alternator and battery data."""
+    """Currents [A]: the vehicle's electric load and what the alternator delivers, and battery data."""
 
     load_current_a: float
-    charging_current_a: float
+    running_current_a: float
     recuperation_current_a: float
     alternator_voltage_v: float
     alternator_efficiency: float
     battery_capacity_ah: float
     has_energy_recuperation: bool = False
-
-    @property
-    def max_alternator_current_a(self) -> float:
-        return max(self.load_current_a + self.charging_current_a, self.recuperation_current_a)
 
 
 def alternator_delivered_current_a(
@@ -42,8 +39,8 @@ def alternator_delivered_current_a(
     if braking and model.has_energy_recuperation:
         return model.recuperation_current_a
     if battery_full:
-        return model.load_current_a
-    return model.load_current_a + model.charging_current_a
+        return min(model.running_current_a, model.load_current_a)
+    return model.running_current_a
 
 
 def alternator_power_kw(delivered_current_a: np.ndarray, model: ElectricsModel) -> np.ndarray:

@@ -205,10 +205,10 @@ def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged
         )
         return speed, np.where(on, power, 0.0)
 
-    # Pass 1: waste heat of a hot engine, everything on, the electric load alone.
+    # Pass 1: waste heat of a hot engine, everything on, the alternator at its running current.
     all_on = np.ones(times.size, dtype=bool)
     hot = np.full(times.size, model.co2.trg_c)
-    delivered0 = np.full(times.size, model.electrics.load_current_a)
+    delivered0 = np.full(times.size, model.electrics.running_current_a)
     speed, power = engine_power_and_speed(hot, all_on, delivered0)
     fuel = fuel_rate_g_s(power, speed, hot, model.co2, model.engine_map)
     for _ in range(2):

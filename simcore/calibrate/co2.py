@@ -45,7 +45,7 @@ FINAL_FIT_PARAMETERS = ("a", "b", "l", "t")
 # Prior widths of the final fit: how far from the iterated values each parameter may move cheaply.
 PRIOR_SIGMA = {"a": 0.05, "b": 0.01, "l": 0.6, "t": 2.0}
 BAG_SIGMA_RELATIVE = 0.001
-IDLE_FUEL_SIGMA_RELATIVE = 0.05
+IDLE_FUEL_SIGMA_RELATIVE = 0.005
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ def calibrate_electrics(
     engine_on: np.ndarray,
     braking: np.ndarray,
 ) -> tuple[ElectricsModel, list[str]]:
-    """Load, charging and recuperation currents [A] as robust medians of the measured states.
+    """Load, running and recuperation currents [A] as robust medians of the measured states.
 
     Alternator current is negative while delivering and battery current positive while charging, so
     the vehicle's load is (−I_alternator) − I_battery.
@@ -37,17 +37,17 @@ def calibrate_electrics(
             f"{DEFAULT_LOAD_SHARE:.0%} of the alternator's nominal current"
         )
         load = DEFAULT_LOAD_SHARE * nominal_current
-        return ElectricsModel(load, 0.0, nominal_current if spec.has_energy_recuperation else load, **base), warnings
+        return ElectricsModel(load, load, nominal_current if spec.has_energy_recuperation else load, **base), warnings
     delivered = -np.asarray(alternator_current_a, dtype=float)
     battery = np.asarray(battery_current_a, dtype=float)
     on = np.asarray(engine_on, dtype=bool)
     load_samples = (delivered - battery)[on] if on.any() else -battery
     load = float(max(np.median(load_samples), 0.0))
     normal = on & ~np.asarray(braking, dtype=bool)
-    charging = float(max(np.median(battery[normal]), 0.0)) if normal.any() else 0.0
+    running = float(max(np.median(delivered[normal]), 0.0)) if normal.any() else load
     recuperating = on & np.asarray(braking, dtype=bool)
     if spec.has_energy_recuperation and recuperating.sum() >= 5:
         recuperation = float(np.median(delivered[recuperating]))
     else:
-        recuperation = load + charging
-    return ElectricsModel(load, charging, max(recuperation, 0.0), **base), warnings
+        recuperation = running
+    return ElectricsModel(load, running, max(recuperation, 0.0), **base), warnings

@@ -144,7 +144,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     if test.alternator_current_a is not None:
         delivered = np.maximum(-np.asarray(test.alternator_current_a, dtype=float), 0.0)
     else:
-        delivered = np.where(engine_on, electrics.load_current_a + electrics.charging_current_a, 0.0)
+        delivered = np.where(engine_on, electrics.running_current_a, 0.0)
     running_speed = np.where(engine_on, engine_speed, 0.0)
     engine_power = np.where(
         engine_on,
@@ -235,7 +235,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         "thermal_k_heat_k_per_kj": thermal.k_heat_k_per_kj,
         "thermal_k_loss_per_s": thermal.k_loss_per_s,
         "electric_load_a": electrics.load_current_a,
-        "charging_current_a": electrics.charging_current_a,
+        "alternator_running_current_a": electrics.running_current_a,
         "recuperation_current_a": electrics.recuperation_current_a,
         "start_stop_delay_s": start_stop.stop_delay_s,
         "start_stop_min_coolant_c": start_stop.min_coolant_c,

@@ -69,7 +69,8 @@ def predict_gears(
     limits: ShiftLimits, velocity_kmh: np.ndarray, wheel_power_kw: np.ndarray, feasible: np.ndarray
 ) -> np.ndarray:
     """Gear per second [int, 1..G] for a speed trace."""
-    up = np.append(np.asarray(limits.up_kmh, dtype=float), np.inf)
+    # Index by the 1-based gear number: position 0 is never read.
+    up = np.insert(np.asarray(limits.up_kmh, dtype=float), 0, np.inf)
     down = np.insert(np.asarray(limits.down_kmh, dtype=float), 0, -np.inf)
     shift_offset = limits.slope_kmh_per_kw * np.maximum(np.asarray(wheel_power_kw, dtype=float), 0.0)
     top = limits.n_gears
