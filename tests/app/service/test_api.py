@@ -73,3 +73,9 @@ def test_the_openapi_document_describes_both_submission_forms(client):
     body = schema["paths"]["/api/v1/submissions"]["post"]["requestBody"]["content"]
     assert set(body) == {"application/json", "multipart/form-data"}
     assert {"/api/v1/jobs/{job_id}", "/api/v1/keys", "/readyz"} <= set(schema["paths"])
+
+
+def test_a_streamed_body_growing_past_the_limit_is_refused(client):
+    chunks = iter([b"{" + b" " * 6000, b" " * 6000 + b"}"])
+    response = client.post("/api/v1/submissions", content=chunks, headers={"content-type": "application/json"})
+    assert response.status_code == 413
