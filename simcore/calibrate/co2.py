@@ -4,8 +4,8 @@ Only per-phase bag totals are measured, so the instantaneous CO2 is first rebuil
 
 1. Rescaling: the current model's instantaneous CO2 is scaled per phase so that each phase integral
    equals its bag (the identified CO2).
-2. Hot fit: where the engine is warm (θ = 1), eq. 22–24 is linear in (a, b, c, a2, l, l2) once fmep is
-   known, so those six are a linear least-squares fit of bmep on the identified fmep.
+2. Hot fit: where the engine is warm (θ = 1), eq. 22–24 is linear in the parameters once fmep is known:
+   the efficiency a and friction l are a linear least-squares fit of bmep on the identified fmep.
 3. Cold fit: the friction exponent t on the warm-up samples (a bounded scalar search).
 4. Repeat 1–3 until the rescaling factors move by less than 1e-4 (at most 100 iterations).
 5. Final fit on the phase integrals themselves: a, b, l and t adjusted so the simulated bags match the
@@ -89,16 +89,20 @@ def _simulated_bags_g(series: OperatingSeries, params: CO2Parameters, ctx: Engin
 
 
 def _hot_fit(series, identified_fuel, params: CO2Parameters, ctx: EngineMapContext, hot: np.ndarray) -> CO2Parameters:
-    """Linear least squares of bmep on the identified fmep at θ = 1 (eq. 22–24 solved for bmep)."""
+    """Linear least squares at θ = 1 of bmep on the identified fmep (eq. 22–24 solved for bmep).
+
+    Only the level terms a (efficiency) and l (friction) are fitted; the shape terms b, c, a2, l2 keep
+    their engine-type values: four bag values cannot tell them apart, and free shape terms extrapolate
+    badly to the NEDC's low loads.
+    """
     speed = series.engine_speed_rpm[hot]
     fmep = identified_fuel[hot] * 1200.0 * ctx.lower_heating_value_kj_kg / (speed * ctx.capacity_cc)
     bmep = brake_mean_effective_pressure_bar(series.engine_power_kw[hot], speed, ctx.capacity_cc)
     n = mean_piston_speed_ms(speed, ctx.stroke_mm)
-    design = np.column_stack([fmep, n * fmep, n * n * fmep, fmep * fmep, np.ones_like(n), n * n])
-    solution, *_ = np.linalg.lstsq(design, bmep, rcond=None)
-    names = ("a", "b", "c", "a2", "l", "l2")
-    values = {k: float(np.clip(v, *BOUNDS[k])) for k, v in zip(names, solution, strict=True)}
-    return replace(params, **values)
+    shape = (params.b * n + params.c * n * n) * fmep + (params.a2 + params.b2 * n) * fmep * fmep + params.l2 * n * n
+    design = np.column_stack([fmep, np.ones_like(n)])
+    (a, l_friction), *_ = np.linalg.lstsq(design, bmep - shape, rcond=None)
+    return replace(params, a=float(np.clip(a, *BOUNDS["a"])), l=float(np.clip(l_friction, *BOUNDS["l"])))
 
 
 def _cold_fit(series, identified_co2, params, ctx, cold: np.ndarray) -> CO2Parameters:
