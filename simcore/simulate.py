@@ -217,7 +217,11 @@ def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged
         speed, power = engine_power_and_speed(temperature, on, delivered)
         fuel = fuel_rate_g_s(power, speed, temperature, model.co2, model.engine_map)
     co2 = co2_rate_g_s(fuel, model.engine_map)
-    return cycle_result(model, conditions, drive, speed, power, temperature, on, soc, fuel, co2)
+    result = cycle_result(model, conditions, drive, speed, power, temperature, on, soc, fuel, co2)
+    # CO2MPAS sign convention: alternator current negative while delivering, battery positive while charging.
+    result.series["alternator_current_a"] = -delivered
+    result.series["battery_current_a"] = delivered - model.electrics.load_current_a
+    return result
 
 
 def cycle_result(model, conditions, drive, speed, power, temperature, on, soc, fuel, co2) -> CycleResult:
