@@ -1,0 +1,146 @@
+"""The input layer: CO2MPAS workbooks and the JSON form become one validated, typed case.
+
+``load_input`` detects the format (an xlsx is a zip; anything else must be JSON), reads it, checks
+the schema, the mode, the rules and the data quality, and raises ``InputErrors`` with every problem
+at once. A ``ValidatedInput`` keeps the canonical case, the warnings and the hash of the raw bytes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Literal, get_args
+
+from app.inputs.errors import InputError, InputErrors, InputWarning, Locator
+from app.inputs.excel import read_workbook
+from app.inputs.jsonform import build_case, parse_json
+from app.inputs.quality import check_quality
+from app.inputs.rules import Findings, validate_case
+from app.inputs.schema import CaseInput
+from simcore.types import CorrelationCase
+
+Mode = Literal["ta", "declaration", "engineering"]
+MODES: tuple[str, ...] = get_args(Mode)
+SourceFormat = Literal["xlsx", "json"]
+MAX_UPLOAD_BYTES = 20 * 1024 * 1024
+
+ZIP_MAGIC = b"PK\x03\x04"
+OLE_MAGIC = b"\xd0\xcf\x11\xe0"
+
+__all__ = [
+    "MAX_UPLOAD_BYTES", "MODES", "CaseInput", "InputError", "InputErrors", "InputWarning", "Mode",
+    "ValidatedInput", "demo_path", "load_input", "load_input_path",
+]
+
+
+@dataclass(frozen=True)
+class ValidatedInput:
+    """A case that passed every rule of its mode. ``case`` is canonical (what was kept)."""
+
+    mode: Mode
+    case: CaseInput
+    warnings: tuple[InputWarning, ...]
+    source_format: SourceFormat
+    family_id: str | None
+    raw_sha256: str
+
+    def canonical_json(self) -> bytes:
+        """Deterministic JSON of ``case``: sorted keys, no whitespace."""
+        return json.dumps(self.case.model_dump(mode="json"), sort_keys=True, separators=(",", ":"),
+                          allow_nan=False).encode()
+
+    def sha256(self) -> str:
+        """SHA-256 (hex) of the raw bytes as received."""
+        return self.raw_sha256
+
+    def to_simcore(self) -> CorrelationCase:
+        from app.inputs.to_simcore import correlation_case
+
+        return correlation_case(self.case)
+
+
+def _format_of(data: bytes, filename: str | None, content_type: str | None) -> SourceFormat:
+    if data.startswith(ZIP_MAGIC):
+        return "xlsx"
+    if data.startswith(OLE_MAGIC):
+        raise InputErrors([InputError("file", filename, "format",
+                                      "This is an old binary .xls workbook; save it as .xlsx (Excel 2007+).")])
+    declared_xlsx = (filename or "").lower().endswith((".xlsx", ".xlsm")) or "spreadsheet" in (content_type or "")
+    if declared_xlsx:
+        raise InputErrors([InputError("file", filename, "xlsx_container",
+                                      "The file is named or typed as xlsx but is not a zip workbook "
+                                      "(truncated or damaged).")])
+    return "json"
+
+
+def load_input(data: bytes, *, filename: str | None = None, content_type: str | None = None,
+               mode: Mode = "declaration") -> ValidatedInput:
+    """Read and validate one input (xlsx workbook or JSON form). Raises ``InputErrors`` with all errors."""
+    if mode not in MODES:
+        raise InputErrors([InputError("mode", mode, "mode", f"Mode {mode!r} is not one of {', '.join(MODES)}.")])
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise InputErrors([InputError("file", type(data).__name__, "bytes", "The input must be the file's bytes.")])
+    data = bytes(data)
+    if not data:
+        raise InputErrors([InputError("file", 0, "empty", "The input is empty.")])
+    if len(data) > MAX_UPLOAD_BYTES:
+        raise InputErrors([InputError("file", len(data), "max_upload_size",
+                                      f"The input has {len(data) / 2**20:.1f} MiB, more than the limit of "
+                                      f"{MAX_UPLOAD_BYTES / 2**20:.0f} MiB.")])
+    source_format = _format_of(data, filename, content_type)
+    skip_paths: set[str] = set()
+    warnings: list[InputWarning] = []
+    if source_format == "xlsx":
+        workbook = read_workbook(data)
+        document, locator, errors = workbook.document, workbook.locator, list(workbook.errors)
+        warnings.extend(workbook.warnings)
+        skip_paths = workbook.unreadable
+        if not document:
+            raise InputErrors(errors)
+    else:
+        document, errors = parse_json(data)
+        locator = Locator()
+        if document is None:
+            raise InputErrors(errors)
+    case, schema_errors = build_case(document, locator, skip_paths)
+    errors.extend(schema_errors)
+    if case is None:
+        raise InputErrors(errors)
+    findings = Findings(locator)
+    case = validate_case(case, mode, findings)
+    check_quality(case, findings)
+    errors.extend(findings.errors)
+    if errors:
+        raise InputErrors(errors)
+    return ValidatedInput(
+        mode=mode,
+        case=case,
+        warnings=tuple(warnings + findings.warnings),
+        source_format=source_format,
+        family_id=case.vehicle_family_id,
+        raw_sha256=hashlib.sha256(data).hexdigest(),
+    )
+
+
+def load_input_path(path: str | Path, *, mode: Mode = "declaration") -> ValidatedInput:
+    """``load_input`` on a file; a missing or oversized file is an ``InputErrors`` too."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_UPLOAD_BYTES:
+            raise InputErrors([InputError("file", size, "max_upload_size",
+                                          f"{path.name} has {size / 2**20:.1f} MiB, more than the limit of "
+                                          f"{MAX_UPLOAD_BYTES / 2**20:.0f} MiB.")])
+        data = path.read_bytes()
+    except OSError as error:
+        raise InputErrors([InputError("file", str(path), "file", f"Cannot read {path}: {error.strerror}.")]) from None
+    return load_input(data, filename=path.name, mode=mode)
+
+
+def demo_path(ta: bool = False) -> Path:
+    """The shipped official demo input (``app/data``); ``ta=True`` for its copy with a family id."""
+    name = "co2mpas_conventional_ta.xlsx" if ta else "co2mpas_conventional.xlsx"
+    return Path(str(resources.files("app") / "data" / name))

@@ -1,0 +1,280 @@
+"""Data-quality checks on the measured WLTP tests, beyond the official tool's rules.
+
+The worst in-use correlation errors (> 10 %) trace back to input problems such as a wrong time
+alignment, so each WLTP test is checked for:
+
+* a **time shift** of the OBD velocity against the dyno velocity (normalised cross-correlation over
+  ±``MAX_SHIFT_S``) and of the engine speed against the dyno velocity. For the engine speed a plain
+  cross-correlation is biased by the physics (engine speed leads velocity during accelerations: on the
+  synthetic dev cases its peak sits at −4 s with perfectly aligned data), so the shift is the lag at
+  which the engine-speed-to-velocity ratio is most nearly piecewise constant (gears): the mean
+  absolute step of log(n/v), capped per step so that gear changes weigh the same at every lag;
+* series that look like **wrong units**: coolant in kelvin, velocity in m/s or mph (distance against
+  the theoretical WLTC), engine speed not in rpm, and currents with the wrong sign (the CO2MPAS rule:
+  the alternator current, negative while charging, has an outlier-robust mean ≤ 1 A; the battery
+  current, positive while charging, moves against it);
+* **flat or stuck** signals: no variation at all, or a value frozen while the vehicle drives;
+* **bag CO2 inconsistent with the fuel and the distance**: phase distances against the theoretical
+  WLTC, the combined value against the distance-weighted bags, and the CO2 implied by the declared
+  fuel consumption (density and carbon content of the fuel) against the bags.
+
+Each finding is a warning with its number, or an error where the run cannot be trusted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from app.inputs.rules import Findings, expected_wltc_class
+from app.inputs.schema import CaseInput, WltpTest
+from simcore import cycles
+from simcore.fuels import fuel_properties
+
+MAX_SHIFT_S = 15
+SHIFT_WARNING_S = 1
+SHIFT_ERROR_S = 3
+MOVING_KMH = 15.0
+MIN_SHIFT_SAMPLES = 200
+RATIO_STEP_CAP = 0.05
+"""Cap of |Δ log(n/v)| per second: larger steps are gear changes, counted once whatever their size."""
+
+ALTERNATOR_MAX_MEAN_A = 1.0
+CURRENT_CORRELATION_LIMIT = 0.3
+KELVIN_MEDIAN_C = 200.0
+COOLANT_MAX_C = 130.0
+STUCK_ENGINE_SPEED_S = 30
+DISTANCE_WARNING = 0.05
+COMBINED_WARNING = 0.02
+FUEL_WARNING = 0.05
+FUEL_ERROR = 0.25
+MPS_TO_KMH = 3.6
+MPH_TO_KMH = 1.609344
+
+
+def check_quality(case: CaseInput, findings: Findings) -> None:
+    """Run every data-quality check on every WLTP test of ``case``."""
+    for cycle, test in case.wltp_tests().items():
+        key = cycle.lower().replace("-", "_")
+        wltc = cycles.wltc(expected_wltc_class(case, test))
+        series = test.series
+        if series.times_s.size != wltc.times_s.size or not _all_finite(series):
+            continue  # the series rules already reported why the signals cannot be compared
+        _check_units(cycle, key, test, wltc, findings)
+        _check_time_shift(cycle, key, test, case.drivetrain.gearbox_type, findings)
+        _check_flat(cycle, key, test, findings)
+        _check_currents(cycle, key, test, findings)
+        _check_bag_consistency(case, cycle, key, test, wltc, findings)
+
+
+def _all_finite(series) -> bool:
+    return all(
+        values is None or (values.size == series.times_s.size and np.isfinite(values).all())
+        for values in (getattr(series, name) for name in type(series).model_fields)
+    )
+
+
+def velocity_shift_s(reference_kmh: np.ndarray, other_kmh: np.ndarray, max_shift_s: int = MAX_SHIFT_S) -> int:
+    """Lag [s] maximising the normalised cross-correlation; > 0 when ``other`` lags ``reference``."""
+    reference = (reference_kmh - reference_kmh.mean()) / (reference_kmh.std() or 1.0)
+    other = (other_kmh - other_kmh.mean()) / (other_kmh.std() or 1.0)
+    full = np.correlate(other, reference, mode="full")
+    centre = reference.size - 1
+    lags = np.arange(-max_shift_s, max_shift_s + 1)
+    overlap = reference.size - np.abs(lags)
+    scores = full[centre + lags] / overlap
+    return int(lags[int(np.argmax(scores))])
+
+
+def engine_speed_shift_s(velocity_kmh: np.ndarray, engine_speed_rpm: np.ndarray,
+                         max_shift_s: int = MAX_SHIFT_S) -> int | None:
+    """Lag [s] at which log(engine speed / velocity) is most nearly piecewise constant; > 0 when the
+    engine speed lags the velocity. ``None`` when too few driving samples are available."""
+    best_cost, best_lag = np.inf, None
+    for lag in range(-max_shift_s, max_shift_s + 1):
+        if lag >= 0:
+            velocity, speed = velocity_kmh[: velocity_kmh.size - lag], engine_speed_rpm[lag:]
+        else:
+            velocity, speed = velocity_kmh[-lag:], engine_speed_rpm[: engine_speed_rpm.size + lag]
+        driving = (velocity > MOVING_KMH) & (speed > 0)
+        if driving.sum() < MIN_SHIFT_SAMPLES:
+            return None
+        log_ratio = np.log(speed[driving] / velocity[driving])
+        cost = np.minimum(np.abs(np.diff(log_ratio)), RATIO_STEP_CAP).mean()
+        if cost < best_cost:
+            best_cost, best_lag = cost, lag
+    return best_lag
+
+
+def _report_shift(findings: Findings, path: str, cycle: str, what: str, shift: int) -> None:
+    if abs(shift) < SHIFT_WARNING_S:
+        return
+    message = (f"{cycle}: {what} is shifted by {shift:+d} s against the dyno velocity "
+               f"({'lags' if shift > 0 else 'leads'}); synchronise the signals (e.g. with the CO2MPAS "
+               "datasync tool).")
+    if abs(shift) >= SHIFT_ERROR_S:
+        findings.error(path, shift, "time_shift", message + f" A shift of {SHIFT_ERROR_S} s or more makes the "
+                       "calibration untrustworthy.")
+    else:
+        findings.warn(path, "time_shift", message, float(shift))
+
+
+def _check_time_shift(cycle: str, key: str, test: WltpTest, gearbox_type: str, findings: Findings) -> None:
+    series = test.series
+    if series.velocity_kmh is None:
+        return
+    if series.obd_velocity_kmh is not None:
+        shift = velocity_shift_s(series.velocity_kmh, series.obd_velocity_kmh)
+        _report_shift(findings, f"{key}.series.obd_velocity_kmh", cycle, "the OBD velocity", shift)
+    if gearbox_type != "cvt":
+        shift = engine_speed_shift_s(series.velocity_kmh, series.engine_speed_rpm)
+        if shift is not None:
+            _report_shift(findings, f"{key}.series.engine_speed_rpm", cycle, "the engine speed", shift)
+
+
+def _check_units(cycle: str, key: str, test: WltpTest, wltc: cycles.Cycle, findings: Findings) -> None:
+    series = test.series
+    coolant = series.coolant_temperature_c
+    median = float(np.median(coolant))
+    path = f"{key}.series.coolant_temperature_c"
+    if median > KELVIN_MEDIAN_C:
+        findings.error(path, median, "unit_kelvin",
+                       f"{cycle}: the coolant temperature has a median of {median:.1f}: it looks like kelvin; "
+                       "give °C (subtract 273.15).")
+    elif coolant.max() > COOLANT_MAX_C:
+        findings.error(path, float(coolant.max()), "coolant_range",
+                       f"{cycle}: a coolant temperature of {coolant.max():.1f} °C is not plausible (limit "
+                       f"{COOLANT_MAX_C:g} °C).")
+    theoretical_km = np.trapezoid(wltc.velocity_kmh, wltc.times_s) / 3600.0
+    for name in ("velocity_kmh", "obd_velocity_kmh"):
+        velocity = getattr(series, name)
+        if velocity is None:
+            continue
+        ratio = np.trapezoid(velocity, series.times_s) / 3600.0 / theoretical_km
+        path = f"{key}.series.{name}"
+        if abs(ratio * MPS_TO_KMH - 1) < 0.1:
+            findings.error(path, round(ratio, 3), "unit_mps",
+                           f"{cycle}: {name} covers {ratio:.0%} of the {wltc.name} distance: it looks like m/s; "
+                           "give km/h (multiply by 3.6).")
+        elif abs(ratio * MPH_TO_KMH - 1) < 0.05:
+            findings.error(path, round(ratio, 3), "unit_mph",
+                           f"{cycle}: {name} covers {ratio:.0%} of the {wltc.name} distance: it looks like mph; "
+                           "give km/h (multiply by 1.609).")
+        elif abs(ratio - 1) > DISTANCE_WARNING:
+            findings.warn(path, "distance", f"{cycle}: {name} gives a distance {ratio - 1:+.1%} off the "
+                          f"{wltc.name} distance of {theoretical_km:.2f} km.", round((ratio - 1) * 100, 2))
+    speed = series.engine_speed_rpm
+    if speed.max() < 200:
+        findings.error(f"{key}.series.engine_speed_rpm", float(speed.max()), "unit_rpm",
+                       f"{cycle}: the engine speed never exceeds {speed.max():g}: it is not in rpm.")
+
+
+def _longest_run(mask: np.ndarray) -> int:
+    """Length of the longest run of ``True``."""
+    if not mask.any():
+        return 0
+    padded = np.concatenate(([False], mask, [False])).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    return int((edges[1::2] - edges[::2]).max())
+
+
+def _check_flat(cycle: str, key: str, test: WltpTest, findings: Findings) -> None:
+    series = test.series
+    limits = {"velocity_kmh": 1.0, "obd_velocity_kmh": 1.0, "engine_speed_rpm": 50.0, "coolant_temperature_c": 0.5}
+    for name, minimum_range in limits.items():
+        values = getattr(series, name)
+        if values is not None and np.ptp(values) < minimum_range:
+            findings.error(f"{key}.series.{name}", float(np.ptp(values)), "flat_signal",
+                           f"{cycle}: {name} is flat (range {np.ptp(values):g}); the signal is missing or stuck.")
+    coolant_rise = float(np.ptp(series.coolant_temperature_c))
+    if limits["coolant_temperature_c"] <= coolant_rise < 10.0:
+        findings.warn(f"{key}.series.coolant_temperature_c", "flat_signal",
+                      f"{cycle}: the coolant temperature changes by only {coolant_rise:.1f} °C over a cold-start "
+                      "WLTP; is the sensor stuck?", coolant_rise)
+    velocity = series.velocity_kmh if series.velocity_kmh is not None else series.obd_velocity_kmh
+    if velocity is None:
+        return
+    driving = (velocity[1:] > MOVING_KMH) & (np.abs(np.diff(velocity)) > 0.5)
+    frozen = np.diff(series.engine_speed_rpm) == 0
+    run = _longest_run(driving & frozen)
+    if run >= STUCK_ENGINE_SPEED_S:
+        findings.warn(f"{key}.series.engine_speed_rpm", "stuck_signal",
+                      f"{cycle}: the engine speed stays at one value for {run} s while the vehicle accelerates "
+                      "or brakes; is the signal frozen?", float(run))
+
+
+def _robust_mean(values: np.ndarray) -> float:
+    low, high = np.percentile(values, [5, 95])
+    inside = values[(values >= low) & (values <= high)]
+    return float(inside.mean()) if inside.size else float(values.mean())
+
+
+def _check_currents(cycle: str, key: str, test: WltpTest, findings: Findings) -> None:
+    series = test.series
+    alternator, battery = series.alternator_current_a, series.battery_current_a
+    alternator_sign = 1.0
+    if alternator is not None:
+        mean = _robust_mean(alternator)
+        if mean > ALTERNATOR_MAX_MEAN_A:
+            alternator_sign = -1.0
+            findings.error(f"{key}.series.alternator_current_a", round(mean, 2), "current_sign",
+                           f"{cycle}: the alternator current has a mean of {mean:+.1f} A: it probably has the wrong "
+                           "sign (negative = alternator delivering).")
+        if np.ptp(alternator) == 0:
+            findings.warn(f"{key}.series.alternator_current_a", "flat_signal",
+                          f"{cycle}: the alternator current is constant ({alternator[0]:g} A) throughout.")
+    if alternator is not None and battery is not None and np.ptp(alternator) > 0 and np.ptp(battery) > 0:
+        correlation = float(np.corrcoef(alternator_sign * alternator, battery)[0, 1])
+        if correlation > CURRENT_CORRELATION_LIMIT:
+            findings.error(f"{key}.series.battery_current_a", round(correlation, 2), "current_sign",
+                           f"{cycle}: the battery current rises with the alternator current magnitude falling "
+                           f"(correlation {correlation:+.2f}): it probably has the wrong sign (positive = charging).")
+
+
+def _check_bag_consistency(case: CaseInput, cycle: str, key: str, test: WltpTest, wltc: cycles.Cycle,
+                           findings: Findings) -> None:
+    series = test.series
+    velocity = series.velocity_kmh if series.velocity_kmh is not None else series.obd_velocity_kmh
+    if velocity is None or len(wltc.phase_names) != 4:
+        return
+    measured_km = cycles.phase_distances_km(series.times_s, velocity, wltc.phase_bounds_s)
+    theoretical_km = cycles.phase_distances_km(wltc.times_s, wltc.velocity_kmh, wltc.phase_bounds_s)
+    bags = test.bag_co2_g_km
+    bag_values = np.array([bags.low, bags.medium, bags.high, bags.extra_high])
+    for phase, measured, theoretical in zip(wltc.phase_names, measured_km, theoretical_km, strict=True):
+        deviation = measured / theoretical - 1
+        if abs(deviation) > DISTANCE_WARNING:
+            findings.warn(f"{key}.bag_co2_g_km.{phase}", "phase_distance",
+                          f"{cycle}: the {phase} phase covers {measured:.2f} km, {deviation:+.1%} off the theoretical "
+                          f"{theoretical:.2f} km; its bag g/km value may not fit the driven trace.",
+                          round(deviation * 100, 2))
+    combined = float((bag_values * measured_km).sum() / measured_km.sum())
+    targets = test.targets
+    if targets.co2_emission_value_g_km is not None:
+        deviation = targets.co2_emission_value_g_km / combined - 1
+        if abs(deviation) > COMBINED_WARNING:
+            findings.warn(f"{key}.targets.co2_emission_value_g_km", "combined_co2",
+                          f"{cycle}: the combined CO2 {targets.co2_emission_value_g_km:g} g/km is {deviation:+.1%} off "
+                          f"the distance-weighted bag values ({combined:.2f} g/km).", round(deviation * 100, 2))
+    density = case.engineering.fuel_density_g_l if case.engineering is not None else None
+    fuel = fuel_properties(case.fuel.fuel_type, case.fuel.lower_heating_value_kj_kg,
+                           case.fuel.carbon_content_pct, density)
+    if fuel.density_g_l is None:
+        return
+    consumptions = []
+    if targets.fuel_consumption_l_100km is not None:
+        consumptions.append(("targets.fuel_consumption_l_100km", "declared fuel consumption",
+                             targets.fuel_consumption_l_100km))
+    if targets.fuel_consumed_l is not None:
+        consumptions.append(("targets.fuel_consumed_l", "fuel consumed (OBFCM)",
+                             targets.fuel_consumed_l / measured_km.sum() * 100.0))
+    for path, label, litres_100km in consumptions:
+        co2_from_fuel = litres_100km * fuel.density_g_l / 100.0 * fuel.co2_per_fuel_g_per_g
+        deviation = co2_from_fuel / combined - 1
+        message = (f"{cycle}: the {label} ({litres_100km:.3f} l/100 km of {fuel.fuel_type} at "
+                   f"{fuel.density_g_l:g} g/l) implies {co2_from_fuel:.1f} g CO2/km, {deviation:+.1%} off the bag "
+                   f"values ({combined:.1f} g/km).")
+        if abs(deviation) > FUEL_ERROR:
+            findings.error(f"{key}.{path}", round(deviation * 100, 2), "bag_co2_fuel",
+                           message + " The bag values or the fuel data are wrong.")
+        elif abs(deviation) > FUEL_WARNING:
+            findings.warn(f"{key}.{path}", "bag_co2_fuel", message, round(deviation * 100, 2))
