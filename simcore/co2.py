@@ -81,7 +81,10 @@ def fuel_mean_effective_pressure_bar(
     lin = (params.a + (params.b + params.c * n) * n) / acr
     const = (params.l + params.l2 * n * n) * friction_factor - np.asarray(bmep_bar, dtype=float) / acr
     root = np.sqrt(np.abs(lin * lin - 4.0 * quad * const))
-    return -2.0 * const / (lin + root)
+    denominator = lin + root
+    # A zero denominator only occurs with the engine stopped (n = 0 and a = 0 cannot both hold otherwise).
+    safe = np.where(denominator != 0.0, denominator, 1.0)
+    return np.where(denominator != 0.0, -2.0 * const / safe, 0.0)
 
 
 @dataclass(frozen=True)
