@@ -164,5 +164,110 @@ def demo(timeout: float) -> None:
     click.echo(f"database: {settings.resolved_database_url}")
 
 
+@main.command()
+@click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--workers", type=click.IntRange(min=1), help="worker processes [one per core]")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def validate(folder: Path, workers: int | None, as_json: bool) -> None:
+    """Correlate every case folder under FOLDER and print the accuracy table against truth.json."""
+    import json
+
+    from app.validation import case_folders, summary
+    from app.validation import validate as validate_cases
+
+    total = len(case_folders(folder))
+    if total == 0:
+        raise click.ClickException(f"no case folder (with a case.xlsx) under {folder}")
+    with click.progressbar(length=total, label="cases", file=click.get_text_stream("stderr")) as bar:
+        outcomes = validate_cases(folder, workers, on_done=lambda _: bar.update(1))
+    table = summary(outcomes)
+    if as_json:
+        cases = [
+            {"case": o.case, "predicted_g_km": o.predicted_g_km, "truth_g_km": o.truth_g_km,
+             "error_pct": {c: o.error_pct(c) for c in ("nedc_h", "nedc_l")}, "error": o.error}
+            for o in outcomes
+        ]
+        click.echo(json.dumps({"summary": table, "cases": cases}, indent=1))
+        return
+    for o in outcomes:
+        errors = "  ".join(
+            f"{c} {e:+6.2f} %" if (e := o.error_pct(c)) is not None else f"{c}    n/a" for c in ("nedc_h", "nedc_l")
+        )
+        click.echo(f"{o.case:<16} {errors}" + (f"  ERROR {o.error}" if o.error else ""))
+    click.echo(f"\n{'':8}{'n':>4}{'mean':>8}{'std':>8}{'min':>8}{'max':>8}{'±2.5%':>8}{'±4%':>8}{'IQR':>8}")
+    for cycle, row in table.items():
+        click.echo(
+            f"{cycle:<8}{row['count']:>4}{row['mean_pct']:>8.2f}{row['std_pct']:>8.2f}{row['min_pct']:>8.2f}"
+            f"{row['max_pct']:>8.2f}{row['within_2_5_pct']:>7.0f}%{row['within_4_pct']:>7.0f}%{row['iqr_pct']:>8.2f}"
+        )
+
+
+INPUT_MODES = click.Choice(["ta", "declaration", "engineering"])
+EXIT_INVALID_INPUT = 2
+
+
+def _load_or_exit(file: Path, mode: str, as_json: bool):
+    """The validated input, or the list of its errors and exit 2 (never a traceback)."""
+    import json
+
+    from app.inputs import InputErrors, load_input_path
+
+    try:
+        return load_input_path(file, mode=mode)
+    except InputErrors as error:
+        if as_json:
+            click.echo(json.dumps({"valid": False, "mode": mode, "errors": error.as_list()}, indent=2))
+        else:
+            click.echo(f"{file}: INVALID in {mode} mode, {len(error.errors)} error(s):", err=True)
+            for item in error.errors:
+                click.echo(f"  - {item.loc}: {item.message} [rule {item.rule}; value {item.value!r}]", err=True)
+        raise SystemExit(EXIT_INVALID_INPUT) from None
+
+
+@main.command()
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--mode", type=INPUT_MODES, default="declaration", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="print the outcome as JSON")
+def check(file: Path, mode: str, as_json: bool) -> None:
+    """Validate FILE (CO2MPAS xlsx or JSON case): exit 0 when valid, 2 with the list of errors."""
+    import json
+
+    validated = _load_or_exit(file, mode, as_json)
+    if as_json:
+        click.echo(json.dumps({
+            "valid": True, "mode": mode, "family_id": validated.family_id, "source_format": validated.source_format,
+            "input_sha256": validated.sha256(), "warnings": [w.as_dict() for w in validated.warnings],
+        }, indent=2))
+        return
+    click.echo(f"{file}: valid in {mode} mode ({validated.source_format}, family "
+               f"{validated.family_id or '-'}), {len(validated.warnings)} warning(s)")
+    for warning in validated.warnings:
+        click.echo(f"  ! {warning.loc}: {warning.message}")
+
+
+@main.command()
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--mode", type=INPUT_MODES, default="declaration", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="print the whole result document as JSON")
+@click.option("--report", type=click.Path(dir_okay=False, path_type=Path), help="also write the xlsx report here")
+def run(file: Path, mode: str, as_json: bool, report: Path | None) -> None:
+    """Correlate FILE locally (no service): WLTP calibration and NEDC prediction, printed."""
+    import json
+
+    from app.correlation import run_correlation
+    from app.reports.document import summary_lines
+
+    validated = _load_or_exit(file, mode, as_json)
+    document = run_correlation(validated)
+    if report is not None:
+        from app.reports.excel import write_report
+
+        report.write_bytes(write_report(document))
+    if as_json:
+        click.echo(json.dumps(document, allow_nan=False))
+    else:
+        click.echo("\n".join(summary_lines(document)))
+
+
 if __name__ == "__main__":
     main()

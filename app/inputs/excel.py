@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import io
 import re
+import warnings
 import zipfile
 from dataclasses import dataclass, field
 from typing import Any
@@ -527,7 +528,10 @@ def read_workbook(data: bytes) -> WorkbookCase:
     if container_errors:
         return WorkbookCase({}, Locator(), container_errors)
     try:
-        workbook = load_workbook(io.BytesIO(data), read_only=True, data_only=True)
+        with warnings.catch_warnings():
+            # openpyxl warns about Excel extensions it skips (conditional formats, data validation)
+            warnings.simplefilter("ignore", UserWarning)
+            workbook = load_workbook(io.BytesIO(data), read_only=True, data_only=True)
     except Exception as error:  # openpyxl raises many types for damaged parts; all mean "unreadable"
         return WorkbookCase({}, Locator(), [InputError("file", None, "xlsx_unreadable",
                                                        f"The workbook cannot be read: {type(error).__name__}: {error}")])

@@ -230,6 +230,20 @@ def _check_currents(cycle: str, key: str, test: WltpTest, findings: Findings) ->
                            f"(correlation {correlation:+.2f}): it probably has the wrong sign (positive = charging).")
 
 
+def combined_bag_co2_g_km(case: CaseInput, test: WltpTest) -> float | None:
+    """The bag values combined with the distances driven in each phase [g/km] (``None`` without a
+    velocity series or for a class-1 vehicle, whose WLTC has other phases)."""
+    series = test.series
+    velocity = series.velocity_kmh if series.velocity_kmh is not None else series.obd_velocity_kmh
+    wltc = cycles.wltc(expected_wltc_class(case, test))
+    if velocity is None or len(wltc.phase_names) != 4 or series.times_s.size != wltc.times_s.size:
+        return None
+    distances_km = cycles.phase_distances_km(series.times_s, velocity, wltc.phase_bounds_s)
+    bags = test.bag_co2_g_km
+    values = np.array([bags.low, bags.medium, bags.high, bags.extra_high])
+    return float((values * distances_km).sum() / distances_km.sum())
+
+
 def _check_bag_consistency(case: CaseInput, cycle: str, key: str, test: WltpTest, wltc: cycles.Cycle,
                            findings: Findings) -> None:
     series = test.series
@@ -238,8 +252,6 @@ def _check_bag_consistency(case: CaseInput, cycle: str, key: str, test: WltpTest
         return
     measured_km = cycles.phase_distances_km(series.times_s, velocity, wltc.phase_bounds_s)
     theoretical_km = cycles.phase_distances_km(wltc.times_s, wltc.velocity_kmh, wltc.phase_bounds_s)
-    bags = test.bag_co2_g_km
-    bag_values = np.array([bags.low, bags.medium, bags.high, bags.extra_high])
     for phase, measured, theoretical in zip(wltc.phase_names, measured_km, theoretical_km, strict=True):
         deviation = measured / theoretical - 1
         if abs(deviation) > DISTANCE_WARNING:
@@ -247,7 +259,7 @@ def _check_bag_consistency(case: CaseInput, cycle: str, key: str, test: WltpTest
                           f"{cycle}: the {phase} phase covers {measured:.2f} km, {deviation:+.1%} off the theoretical "
                           f"{theoretical:.2f} km; its bag g/km value may not fit the driven trace.",
                           round(deviation * 100, 2))
-    combined = float((bag_values * measured_km).sum() / measured_km.sum())
+    combined = combined_bag_co2_g_km(case, test)
     targets = test.targets
     if targets.co2_emission_value_g_km is not None:
         deviation = targets.co2_emission_value_g_km / combined - 1

@@ -1,0 +1,1 @@
+"""Result writers: the JSON result document and the Excel report."""

@@ -1,0 +1,184 @@
+"""The result document: one correlation as plain JSON (what ``co2ta run --json`` prints and the
+service stores).
+
+Cycle figures are g/km; ``deviation_pct`` is ``(predicted / declared − 1) · 100``. ``series`` holds
+the full 1 Hz signals for plots (WLTP measured vs simulated engine speed and coolant temperature,
+cumulative CO2; the NEDC per phase), rounded to 0.001 of their unit to keep the document small.
+Engineering-mode results carry ``"engineering": true``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from app.inputs import ValidatedInput
+from app.inputs.quality import combined_bag_co2_g_km
+from simcore.types import CalibrationReport, CorrelationResult, CycleResult
+
+DOCUMENT_SCHEMA = "co2ta.result/1"
+SERIES_DECIMALS = 3
+WLTP_PLOT_SERIES = (
+    "engine_speed_measured_rpm",
+    "engine_speed_simulated_rpm",
+    "coolant_measured_c",
+    "coolant_simulated_c",
+    "co2_identified_g_s",
+    "co2_simulated_g_s",
+)
+CYCLE_PLOT_SERIES = ("velocity_kmh", "gear", "engine_speed_rpm", "coolant_temperature_c", "co2_g_s")
+
+
+def _number(value) -> float | None:
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _rounded(values: np.ndarray) -> list[float | None]:
+    array = np.round(np.asarray(values, dtype=float), SERIES_DECIMALS)
+    return [item if math.isfinite(item) else None for item in array.tolist()]
+
+
+def _cumulative_g(times_s: np.ndarray, co2_g_s: np.ndarray) -> np.ndarray:
+    """Running trapezoidal integral of a g/s series [g]."""
+    steps = 0.5 * (co2_g_s[1:] + co2_g_s[:-1]) * np.diff(times_s)
+    return np.concatenate(([0.0], np.cumsum(steps)))
+
+
+def _cycle(result: CycleResult) -> dict:
+    return {
+        "co2_g_km": _number(result.co2_g_km),
+        "phases_g_km": {phase: _number(value) for phase, value in result.phases_g_km.items()},
+        "distance_km": _number(result.distance_km),
+        "fuel_l_100km": _number(result.fuel_l_100km),
+    }
+
+
+def _cycle_series(result: CycleResult) -> dict:
+    series = result.series
+    times = np.asarray(series["times_s"], dtype=float)
+    plotted = {"times_s": _rounded(times)}
+    for name in CYCLE_PLOT_SERIES:
+        if name in series:
+            plotted[name] = _rounded(series[name])
+    if "co2_g_s" in series:
+        plotted["co2_cumulative_g"] = _rounded(_cumulative_g(times, np.asarray(series["co2_g_s"], dtype=float)))
+    return plotted
+
+
+def _calibration(report: CalibrationReport) -> dict:
+    return {
+        "parameters": {name: _number(value) for name, value in report.parameters.items()},
+        "quality": [
+            {
+                "submodel": quality.submodel,
+                "metric": quality.metric,
+                "value": _number(quality.value),
+                "limit": _number(quality.limit),
+                "passed": bool(quality.passed),
+                "detail": quality.detail,
+            }
+            for quality in report.quality
+        ],
+        "warnings": list(report.warnings),
+    }
+
+
+def _calibration_series(report: CalibrationReport) -> dict:
+    series = report.series
+    times = np.asarray(series["times_s"], dtype=float)
+    plotted = {"times_s": _rounded(times)}
+    for name in WLTP_PLOT_SERIES:
+        if name in series:
+            plotted[name] = _rounded(series[name])
+    for source, target in (("co2_identified_g_s", "co2_cumulative_identified_g"),
+                           ("co2_simulated_g_s", "co2_cumulative_simulated_g")):
+        if source in series:
+            plotted[target] = _rounded(_cumulative_g(times, np.asarray(series[source], dtype=float)))
+    return plotted
+
+
+def result_document(result: CorrelationResult, validated: ValidatedInput) -> dict:
+    """The JSON-able document of one correlation of ``validated``."""
+    case = validated.case
+    document: dict = {
+        "schema": DOCUMENT_SCHEMA,
+        "model_version": result.model_version,
+        "mode": validated.mode,
+        "engineering": validated.mode == "engineering",
+        "family_id": validated.family_id,
+        "input_sha256": validated.sha256(),
+        "deviation_pct": {name: _number(value) for name, value in result.deviation_pct.items()},
+        "failures": list(result.failures),
+        "warnings": [warning.as_dict() for warning in validated.warnings]
+        + [{"loc": "model", "code": "model", "message": message, "value": None} for message in result.warnings],
+        "calibration": {name: _calibration(report) for name, report in result.calibrations.items()},
+        "series": {},
+    }
+    nedc_tests = {"nedc_h": case.nedc_h, "nedc_l": case.nedc_l}
+    for name, test in nedc_tests.items():
+        predicted = getattr(result, name)
+        if predicted is None:
+            document[name] = None
+            continue
+        document[name] = {**_cycle(predicted), "declared_g_km": _number(test.declared_co2_g_km) if test else None}
+        document["series"][name] = _cycle_series(predicted)
+    wltp_tests = {"wltp_h": case.wltp_h, "wltp_l": case.wltp_l, "wltp_m": case.wltp_m}
+    for name, test in wltp_tests.items():
+        simulated = getattr(result, name)
+        if simulated is None or test is None:
+            document[name] = None
+            continue
+        measured = combined_bag_co2_g_km(case, test)
+        document[name] = {
+            **_cycle(simulated),
+            "measured_g_km": _number(measured),
+            "measured_phases_g_km": test.bag_co2_g_km.model_dump(),
+            "declared_g_km": _number(test.targets.declared_co2_emission_value_g_km),
+            "self_check_deviation_pct": _number((simulated.co2_g_km / measured - 1) * 100) if measured else None,
+        }
+        document["series"][f"{name}_prediction"] = _cycle_series(simulated)
+    for name, report in result.calibrations.items():
+        document["series"][name] = _calibration_series(report)
+    document["extra_cycles"] = [
+        {"name": extra.name, **_cycle(extra)} for extra in result.extra_cycles
+    ]
+    return document
+
+
+def summary_lines(document: dict) -> list[str]:
+    """A person's view of a result document (``co2ta run``)."""
+    lines = [
+        f"family {document.get('family_id') or '-'}  mode {document['mode']}  model {document['model_version']}"
+        + ("  [ENGINEERING RESULT: not for type approval]" if document.get("engineering") else ""),
+    ]
+    for name in ("nedc_h", "nedc_l"):
+        values = document.get(name)
+        if not values:
+            continue
+        phases = "  ".join(f"{phase} {value:.2f}" for phase, value in values["phases_g_km"].items())
+        declared = values.get("declared_g_km")
+        deviation = document["deviation_pct"].get(name)
+        lines.append(
+            f"  {name.upper().replace('_', '-')}: predicted {values['co2_g_km']:.2f} g/km ({phases})"
+            + (f"  declared {declared:.2f}  deviation {deviation:+.2f} %" if declared is not None else "")
+        )
+    for name in ("wltp_h", "wltp_l", "wltp_m"):
+        values = document.get(name)
+        if values:
+            measured = values.get("measured_g_km")
+            lines.append(
+                f"  {name.upper().replace('_', '-')} self-check: simulated {values['co2_g_km']:.2f} g/km"
+                + (f" vs bags {measured:.2f} ({values['self_check_deviation_pct']:+.2f} %)" if measured else "")
+            )
+    failures = document.get("failures") or []
+    lines.append(f"  quality failures: {len(failures)}" + ("" if failures else " (all fits within their limits)"))
+    lines += [f"    x {failure}" for failure in failures]
+    warnings = document.get("warnings") or []
+    if warnings:
+        lines.append(f"  warnings: {len(warnings)}")
+        lines += [f"    ! {warning['message']}" for warning in warnings]
+    return lines
