@@ -1,0 +1,128 @@
+"""Automatic shifting: limits and hysteresis on synthetic traces, the NEDC correction, fitting limits back."""
+
+import math
+
+import numpy as np
+import pytest
+
+from simcore import cycles
+from simcore.gearshift.automatic import ShiftLimits, feasible_gears, fit_limits, nedc_corrected, predict_gears
+
+UP_KMH = (15.0, 30.0, 45.0, 60.0, 75.0, math.inf)
+DOWN_KMH = (0.0, 10.0, 25.0, 40.0, 55.0, 70.0)
+CMV = ShiftLimits("CMV", UP_KMH, DOWN_KMH)
+
+
+def all_feasible(n_samples: int, n_gears: int = 6) -> np.ndarray:
+    feasible = np.ones((n_samples, n_gears + 1), dtype=bool)
+    feasible[:, 0] = False
+    return feasible
+
+
+def check_limits_hold(gears, velocity, limits, offset=None):
+    """At every moving sample the gear is one the limits allow: below its up-shift, above its down-shift."""
+    offset = np.zeros(len(velocity)) if offset is None else offset
+    for gear, v, o in zip(gears, velocity, offset, strict=True):
+        if v <= 0.0:
+            assert gear == 1
+            continue
+        assert v <= limits.up_kmh[gear - 1] + o or gear == limits.n_gears
+        assert v >= limits.down_kmh[gear - 1] + o or gear == 1
+
+
+def test_ramp_up_and_down_shifts_at_the_limits():
+    velocity = np.concatenate([np.arange(0.0, 121.0), np.arange(119.0, -1.0, -1.0)])
+    gears = predict_gears(CMV, velocity, np.zeros(velocity.size), all_feasible(velocity.size))
+    check_limits_hold(gears, velocity, CMV)
+    rising, falling = gears[:121], gears[121:]
+    assert np.all(np.diff(rising) >= 0) and np.all(np.diff(falling) <= 0)
+    # Up-shift at the first velocity above each limit (1 km/h steps): 16 → 2nd, 31 → 3rd, … 76 → 6th.
+    for gear, limit in enumerate(UP_KMH[:-1], start=2):
+        assert np.argmax(rising == gear) == int(limit) + 1
+    # Down-shift at the first velocity below each down limit: 69 → 5th, 54 → 4th, … 9 → 1st.
+    for gear, limit in zip(range(5, 0, -1), DOWN_KMH[:0:-1], strict=True):
+        assert velocity[121 + np.argmax(falling == gear)] == limit - 1.0
+
+
+def test_hysteresis_holds_the_gear_while_the_speed_wavers_around_a_limit():
+    # Accelerate to 32 km/h (3rd), then waver 28-32 km/h: above the 25 km/h down-shift limit, stay in 3rd.
+    waver = np.tile([28.0, 32.0], 20)
+    velocity = np.concatenate([np.arange(0.0, 33.0), waver])
+    gears = predict_gears(CMV, velocity, np.zeros(velocity.size), all_feasible(velocity.size))
+    assert np.all(gears[33:] == 3)
+    check_limits_hold(gears, velocity, CMV)
+
+
+def test_infeasible_gears_are_never_used():
+    velocity = np.concatenate([np.arange(0.0, 121.0), np.full(30, 120.0)])
+    feasible = all_feasible(velocity.size)
+    feasible[:, 6] = False  # e.g. 6th cannot deliver the power
+    feasible[130:, 5] = False
+    gears = predict_gears(CMV, velocity, np.zeros(velocity.size), feasible)
+    assert gears.max() == 5
+    assert np.all(gears[130:] == 4)
+
+
+def test_gspv_holds_gears_longer_under_load():
+    gspv = ShiftLimits("GSPV", UP_KMH, DOWN_KMH, slope_kmh_per_kw=0.2)
+    velocity = np.arange(0.0, 121.0)
+    light = predict_gears(gspv, velocity, np.zeros(velocity.size), all_feasible(velocity.size))
+    loaded_power = np.full(velocity.size, 25.0)  # limits moved up by 5 km/h
+    loaded = predict_gears(gspv, velocity, loaded_power, all_feasible(velocity.size))
+    check_limits_hold(loaded, velocity, gspv, 0.2 * loaded_power)
+    assert np.argmax(loaded == 2) == np.argmax(light == 2) + 5
+    assert np.all(loaded <= light)
+
+
+def test_feasibility_from_minimum_speed_and_full_load():
+    svr = np.array([0.0, 100.0, 50.0])  # rpm per km/h
+    velocity = np.array([10.0, 10.0, 40.0])
+    power = np.array([5.0, 5.0, 50.0])
+    full_load = (np.array([500.0, 4000.0]), np.array([10.0, 80.0]))
+    feasible = feasible_gears(velocity, power, svr, 900.0, *full_load)
+    # 2nd at 10 km/h turns 500 rpm, below 900: not feasible; at 40 km/h 2000 rpm gives 40 kW < 50 kW.
+    np.testing.assert_array_equal(feasible, [[False, True, False], [False, True, False], [False, True, False]])
+    assert feasible_gears(np.array([40.0]), np.array([30.0]), svr, 900.0, *full_load)[0, 2]
+
+
+def test_nedc_correction_moves_limits_near_the_cruise_speeds_only():
+    limits = ShiftLimits("CMV", (13.0, 33.0, 45.0, 71.0, 90.0, math.inf), (0.0, 10.0, 32.0, 48.0, 60.0, 80.0))
+    corrected = nedc_corrected(limits)
+    # Up-shifts within 3.5 km/h of 15, 32, 50, 70 km/h: 13, 33, 71 (45 is 5 km/h off 50).
+    assert corrected.up_kmh == (12.5, 32.5, 45.0, 70.5, 90.0, math.inf)
+    # Down-shifts within 3.5 km/h of 35 and 50 km/h: 32 and 48.
+    assert corrected.down_kmh == (0.0, 10.0, 31.0, 47.0, 60.0, 80.0)
+    assert corrected.kind == limits.kind and corrected.slope_kmh_per_kw == limits.slope_kmh_per_kw
+
+
+@pytest.mark.parametrize("wltc_class", ["3b", "2"])
+def test_fit_limits_recovers_the_limits_that_generated_the_gears(wltc_class):
+    cycle = cycles.wltc(wltc_class)
+    velocity = np.asarray(cycle.velocity_kmh, dtype=float)
+    truth = ShiftLimits("CMV", (17.0, 33.0, 48.0, 63.0, 82.0, math.inf), (0.0, 11.0, 24.0, 38.0, 52.0, 68.0))
+    gears = predict_gears(truth, velocity, np.zeros(velocity.size), all_feasible(velocity.size))
+    fitted = fit_limits(gears, velocity, np.zeros(velocity.size), 6, "CMV")
+    used = set(np.unique(gears[velocity > 0]))
+    for gear in range(1, 7):
+        # A shift is seen one sample after the crossing: within one second of the trace's acceleration.
+        if gear < 6 and gear + 1 in used:
+            assert fitted.up_kmh[gear - 1] == pytest.approx(truth.up_kmh[gear - 1], abs=1.5)
+        if gear > 1 and gear in used and gear - 1 in used:
+            assert fitted.down_kmh[gear - 1] == pytest.approx(truth.down_kmh[gear - 1], abs=1.5)
+    refit_gears = predict_gears(fitted, velocity, np.zeros(velocity.size), all_feasible(velocity.size))
+    assert np.mean(refit_gears == gears) > 0.95
+
+
+def test_fit_limits_recovers_a_gspv_power_slope():
+    cycle = cycles.wltc("3b")
+    velocity = np.asarray(cycle.velocity_kmh, dtype=float)
+    acceleration = np.gradient(velocity / 3.6)
+    # A road-load-like wheel power [kW] for a 1500 kg car.
+    power = (1500.0 * acceleration + 150.0 + 0.04 * velocity**2) * velocity / 3600.0
+    truth = ShiftLimits("GSPV", (15.0, 30.0, 45.0, 60.0, 78.0, math.inf), (0.0, 8.0, 20.0, 33.0, 46.0, 62.0), 0.3)
+    gears = predict_gears(truth, velocity, power, all_feasible(velocity.size))
+    fitted = fit_limits(gears, velocity, power, 6, "GSPV")
+    assert fitted.kind == "GSPV"
+    assert fitted.slope_kmh_per_kw == pytest.approx(0.3, abs=0.05)
+    refit_gears = predict_gears(fitted, velocity, power, all_feasible(velocity.size))
+    assert np.mean(refit_gears == gears) > 0.97
