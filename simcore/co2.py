@@ -146,11 +146,25 @@ def fuel_rate_g_s(
     ctx: EngineMapContext,
 ) -> np.ndarray:
     """Fuel flow [g/s]; 0 where the engine is off (speed 0) or cut off on overrun."""
+    return fuel_rate_at_friction_g_s(
+        engine_power_kw, engine_speed_rpm, temperature_factor(coolant_temperature_c, params), params, ctx
+    )
+
+
+def fuel_rate_at_friction_g_s(
+    engine_power_kw: np.ndarray,
+    engine_speed_rpm: np.ndarray,
+    friction_factor: np.ndarray | float,
+    params: CO2Parameters,
+    ctx: EngineMapContext,
+) -> np.ndarray:
+    """Fuel flow [g/s] for a given friction factor θ^(−t) (1 = warm engine)."""
     speed = np.asarray(engine_speed_rpm, dtype=float)
     power = np.asarray(engine_power_kw, dtype=float)
     bmep = brake_mean_effective_pressure_bar(power, speed, ctx.capacity_cc)
     piston = mean_piston_speed_ms(speed, ctx.stroke_mm)
-    fmep = fmep_with_technologies_bar(bmep, piston, temperature_factor(coolant_temperature_c, params), params, ctx)
+    factor = np.broadcast_to(np.asarray(friction_factor, dtype=float), speed.shape)
+    fmep = fmep_with_technologies_bar(bmep, piston, factor, params, ctx)
     fuel = fmep * speed * ctx.capacity_cc / (1200.0 * ctx.lower_heating_value_kj_kg)
     cut_off = (power <= 0.0) & (speed > ctx.fuel_cut_speed_rpm)
     return np.where((speed > 0.0) & ~cut_off, np.maximum(fuel, 0.0), 0.0)

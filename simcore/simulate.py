@@ -3,9 +3,9 @@
 Everything that does not depend on the engine's thermal and electrical state is computed once,
 vectorised, over the whole trace. The coupled per-second state — coolant temperature, start-stop and
 battery state of charge — is one tight loop over plain floats. The waste heat that drives the coolant
-depends on the fuel flow, which depends on the coolant temperature through friction: the loop runs
-twice, the second time with the fuel flow of the first pass's temperatures (the fixed point changes by
-well under 0.1 % after that).
+depends on the fuel flow, which depends on the coolant temperature through friction: the loop evaluates
+each second's fuel at that second's temperature (see ``_engine_state_loop``). It runs twice: the second
+pass uses the cold-idle speeds, engine states and alternator currents of the first.
 """
 
 from __future__ import annotations
@@ -15,7 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from simcore.clutch_tc import SlipModel, coupling_power_in_kw, slip_speed_rpm
-from simcore.co2 import CO2Parameters, EngineMapContext, co2_rate_g_s, fuel_consumption_l_100km, fuel_rate_g_s
+from simcore.co2 import (
+    CO2Parameters,
+    EngineMapContext,
+    co2_rate_g_s,
+    fuel_consumption_l_100km,
+    fuel_rate_at_friction_g_s,
+    fuel_rate_g_s,
+)
 from simcore.cycles import phase_distances_km, phase_integrals
 from simcore.electrics import (
     ElectricsModel,
@@ -28,7 +35,7 @@ from simcore.final_drive import final_drive_power_in_kw
 from simcore.gearbox import GearboxLossParameters, gearbox_power_in_kw, gearbox_speed_in_rpm, gearbox_temperature_c
 from simcore.gearshift.automatic import ShiftLimits, feasible_gears, nedc_corrected, predict_gears
 from simcore.start_stop import StartStopModel, engine_should_run
-from simcore.thermal import ThermalModel, coolant_step_c, waste_heat_kw
+from simcore.thermal import ThermalModel, coolant_step_c
 from simcore.types import CycleConditions, CycleResult, VehicleSpec
 from simcore.vehicle import acceleration_ms2, motive_power_kw
 
@@ -67,13 +74,13 @@ class Driveline:
     gearbox_speed_rpm: np.ndarray
     coupled_speed_rpm: np.ndarray  # engine speed when running and coupled, before idle limits
     disengaged: np.ndarray  # neutral, clutch open or standstill: the engine idles
-    power_at_engine_kw: np.ndarray  # power into clutch / converter from the engine side
+    gearbox_power_in_kw: np.ndarray  # power at the gearbox input (0 where disengaged)
 
 
 def predict_driveline(
     model: VehicleModel, conditions: CycleConditions, clutch_disengaged: np.ndarray | None = None
 ) -> Driveline:
-    """Gears, speeds and the power demanded at the engine flange for a speed trace (vectorised)."""
+    """Gears, speeds and the power demanded at the gearbox input for a speed trace (vectorised)."""
     times = np.asarray(conditions.times_s, dtype=float)
     velocity = np.asarray(conditions.velocity_kmh, dtype=float)
     acceleration = acceleration_ms2(times, velocity)
@@ -102,8 +109,7 @@ def predict_driveline(
     launching = (gears == 1) & (velocity > 0.0) & (acceleration > 0.0)
     if model.slip.kind == "clutch" and model.slip.launch_speed_rpm > 0.0:
         coupled = np.where(launching, np.maximum(coupled, model.slip.launch_speed_rpm), coupled)
-    engine_side = coupling_power_in_kw(model.slip, gearbox_in, gearbox_speed, np.maximum(coupled, 1.0))
-    return Driveline(acceleration, wheel_power, gears, gearbox_speed, coupled, disengaged, engine_side)
+    return Driveline(acceleration, wheel_power, gears, gearbox_speed, coupled, disengaged, gearbox_in)
 
 
 def predict_automatic_gears(
@@ -127,19 +133,31 @@ def predict_automatic_gears(
 def _engine_state_loop(
     model: VehicleModel,
     conditions: CycleConditions,
-    waste_heat_on_kw: np.ndarray,
+    fuel_warm_g_s: np.ndarray,
+    fuel_per_friction_g_s: np.ndarray,
+    brake_power_kw: np.ndarray,
     braking: np.ndarray,
     standstill_s: np.ndarray,
     moving_off: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The coupled per-second state: coolant [°C], engine on, alternator current [A], SOC [%]."""
+    """The coupled per-second state: coolant [°C], engine on, alternator current [A], SOC [%].
+
+    Fuel is linear in the friction factor f = θ^(−t) at a fixed operating point (exactly so for
+    a2 = 0), so each second's waste heat is evaluated at that second's own coolant temperature from two
+    precomputed series: fuel(f) = fuel_warm + (f − 1) · fuel_per_friction.
+    """
     n = len(conditions.times_s)
     times = np.asarray(conditions.times_s, dtype=float).tolist()
-    heat = waste_heat_on_kw.tolist()
-    brake = braking.tolist()
+    fuel_warm = fuel_warm_g_s.tolist()
+    fuel_slope = fuel_per_friction_g_s.tolist()
+    brake = np.maximum(brake_power_kw, 0.0).tolist()
+    decelerating = braking.tolist()
     still = standstill_s.tolist()
     leaving = moving_off.tolist()
     ss, thermal, electrics = model.start_stop, model.thermal, model.electrics
+    heating_value_mj_kg = model.engine_map.lower_heating_value_kj_kg / 1000.0
+    warm_k = model.co2.trg_c + 273.0
+    exponent = -model.co2.t
     cell = conditions.initial_temperature_c
     temperature = conditions.initial_temperature_c
     soc = conditions.initial_state_of_charge_pct
@@ -155,13 +173,18 @@ def _engine_state_loop(
         was_on = on
         on = engine_should_run(ss, times[i], still[i], leaving[i], temperature, on_time, on)
         on_time = on_time + 1.0 if (on and was_on) else 0.0
-        delivered = alternator_delivered_current_a(electrics, on, brake[i], soc >= 100.0)
+        delivered = alternator_delivered_current_a(electrics, on, decelerating[i], soc >= 100.0)
         soc = state_of_charge_step_pct(soc, delivered - load, capacity)
         temperatures[i] = temperature
         engine_on[i] = on
         currents[i] = delivered
         socs[i] = soc
-        temperature = coolant_step_c(temperature, heat[i] if on else 0.0, cell, thermal)
+        heat = 0.0
+        if on:
+            friction = min((temperature + 273.0) / warm_k, 1.0) ** exponent
+            fuel = fuel_warm[i] + (friction - 1.0) * fuel_slope[i]
+            heat = max(fuel * heating_value_mj_kg - brake[i], 0.0)
+        temperature = coolant_step_c(temperature, heat, cell, thermal)
     return (
         np.asarray(temperatures),
         np.asarray(engine_on, dtype=bool),
@@ -198,24 +221,27 @@ def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged
         speed = engine_speed_rpm(drive.coupled_speed_rpm, 0.0, idle, drive.disengaged)
         speed = np.where(on, speed, 0.0)
         power = (
-            drive.power_at_engine_kw
+            coupling_power_in_kw(model.slip, drive.gearbox_power_in_kw, drive.gearbox_speed_rpm, speed)
             + auxiliary_power_kw(speed, capacity)
             + alternator_power_kw(delivered_a, model.electrics)
             + engine_inertia_power_kw(speed, times, capacity)
         )
         return speed, np.where(on, power, 0.0)
 
-    # Pass 1: waste heat of a hot engine, everything on, the alternator at its running current.
-    all_on = np.ones(times.size, dtype=bool)
-    hot = np.full(times.size, model.co2.trg_c)
-    delivered0 = np.full(times.size, model.electrics.running_current_a)
-    speed, power = engine_power_and_speed(hot, all_on, delivered0)
-    fuel = fuel_rate_g_s(power, speed, hot, model.co2, model.engine_map)
+    # Pass 1 assumes a warm idle, the engine always on and the alternator at its running current; pass 2
+    # repeats the state loop with the speeds, engine states and currents of pass 1.
+    temperature = np.full(times.size, model.co2.trg_c)
+    on = np.ones(times.size, dtype=bool)
+    delivered = np.full(times.size, model.electrics.running_current_a)
     for _ in range(2):
-        heat = waste_heat_kw(fuel * model.engine_map.lower_heating_value_kj_kg / 1000.0, power)
-        temperature, on, delivered, soc = _engine_state_loop(model, conditions, heat, braking, standstill, moving_off)
         speed, power = engine_power_and_speed(temperature, on, delivered)
-        fuel = fuel_rate_g_s(power, speed, temperature, model.co2, model.engine_map)
+        fuel_warm = fuel_rate_at_friction_g_s(power, speed, 1.0, model.co2, model.engine_map)
+        fuel_per_friction = fuel_rate_at_friction_g_s(power, speed, 2.0, model.co2, model.engine_map) - fuel_warm
+        temperature, on, delivered, soc = _engine_state_loop(
+            model, conditions, fuel_warm, fuel_per_friction, power, braking, standstill, moving_off
+        )
+    speed, power = engine_power_and_speed(temperature, on, delivered)
+    fuel = fuel_rate_g_s(power, speed, temperature, model.co2, model.engine_map)
     co2 = co2_rate_g_s(fuel, model.engine_map)
     result = cycle_result(model, conditions, drive, speed, power, temperature, on, soc, fuel, co2)
     # CO2MPAS sign convention: alternator current negative while delivering, battery positive while charging.

@@ -28,7 +28,7 @@ def calibrate_shifting(
     scores: dict[str, float] = {}
     best: ShiftLimits | None = None
     for kind in ("CMV", "GSPV"):
-        limits = fit_limits(gears, velocity_kmh, wheel_power_kw, n_gears, kind)
+        limits = fit_limits(gears, velocity_kmh, wheel_power_kw, n_gears, kind, feasible)
         predicted = predict_gears(limits, velocity_kmh, wheel_power_kw, feasible)
         error = float(np.mean(np.abs(velocity_kmh[moving] * svr[predicted[moving]] - velocity_kmh[moving] * svr[gears[moving]])))
         scores[kind] = error

@@ -30,7 +30,8 @@ def calibrate_start_stop(
     stopped = [(s, e) for s, e in events if not on[s:e].all()]
     if not declared or not stopped:
         return StartStopModel(False), float(np.mean(on[np.asarray(velocity_kmh) <= 0.0])) if on.size else 1.0
-    delays = [int(np.argmin(on[s:e])) for s, e in stopped]
+    # Counted like the model's standstill clock: the first standstill second counts 1.
+    delays = [int(np.argmin(on[s:e])) + 1 for s, e in stopped]
     stop_delay = float(np.median(delays))
     off_temperatures = [coolant_temperature_c[s] for s, _ in stopped]
     stayed_on = [coolant_temperature_c[s] for s, e in events if on[s:e].all() and e - s > stop_delay + 2]

@@ -94,53 +94,87 @@ def predict_gears(
     return np.asarray(gears, dtype=int)
 
 
-def _shift_events(gears: np.ndarray, velocity_kmh: np.ndarray):
-    """(from_gear, to_gear, velocity, index) of every gear change while moving."""
-    g = np.asarray(gears, dtype=int)
-    idx = np.flatnonzero((g[1:] != g[:-1]) & (g[1:] > 0) & (g[:-1] > 0) & (velocity_kmh[1:] > 0.0)) + 1
-    return g[idx - 1], g[idx], np.asarray(velocity_kmh, dtype=float)[idx], idx
+def _best_threshold(values: np.ndarray, exceeds: np.ndarray) -> float | None:
+    """Threshold with the fewest misclassified samples for the rule ``value > threshold ⇔ exceeds``.
+
+    A decision stump: every midpoint between sorted neighbours is a candidate, errors are counted with
+    cumulative sums. None without samples of both classes.
+    """
+    if values.size == 0 or exceeds.all() or not exceeds.any():
+        return None
+    order = np.argsort(values, kind="stable")
+    x, y = values[order], exceeds[order]
+    # errors(k) with the threshold just above x[k-1]: exceeding samples at or below + holding ones above.
+    exceeding_below = np.concatenate(([0], np.cumsum(y)))
+    holding_above = np.concatenate(([0], np.cumsum((~y)[::-1])))[::-1]
+    errors = exceeding_below + holding_above
+    k = int(np.argmin(errors[1:-1])) + 1 if x.size > 1 else 1
+    return float(0.5 * (x[k - 1] + x[min(k, x.size - 1)]))
 
 
-def _fill_monotonic(values: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    filled = np.where(np.isfinite(values), values, fallback)
-    return np.maximum.accumulate(filled)
+def _misclassified(values: np.ndarray, exceeds: np.ndarray, threshold: float | None) -> int:
+    if threshold is None:
+        return 0
+    return int(np.sum((values > threshold) != exceeds))
+
+
+SLOPE_GRID_KMH_PER_KW = np.linspace(0.0, 1.5, 16)
 
 
 def fit_limits(
-    gears: np.ndarray, velocity_kmh: np.ndarray, wheel_power_kw: np.ndarray, n_gears: int, kind: str
+    gears: np.ndarray,
+    velocity_kmh: np.ndarray,
+    wheel_power_kw: np.ndarray,
+    n_gears: int,
+    kind: str,
+    feasible: np.ndarray | None = None,
 ) -> ShiftLimits:
-    """Limits from the shifts observed on a WLTP test.
+    """Limits that reproduce the gears observed on a WLTP test second by second.
 
-    CMV: the median velocity of the up-shifts leaving each gear and of the down-shifts leaving it.
-    GSPV: per-gear intercepts and one common power slope by least squares on the same events.
-    Gears without observed shifts get limits proportional to their ratio position.
+    Every second the box starts in the previous second's gear g: it shifts up when the (power-corrected)
+    velocity exceeds the up-shift limit of g and the next gear is feasible, and down when it falls below
+    the down-shift limit. Each limit is the threshold that misclassifies the fewest of those seconds
+    (a decision stump on held vs left). CMV uses the velocity itself; GSPV the velocity minus s · P⁺,
+    with the slope s [km/h per kW] chosen on a grid by the total number of misclassified seconds.
+    Gears never left upwards get a limit proportional to their position.
     """
-    from_gear, to_gear, v_shift, idx = _shift_events(gears, velocity_kmh)
-    power = np.maximum(np.asarray(wheel_power_kw, dtype=float)[idx], 0.0) if idx.size else np.zeros(0)
-    upward = to_gear > from_gear
-    slope = 0.0
-    if kind == "GSPV" and idx.size >= 2 * n_gears:
-        # v = v0[g] + slope·P: one column per (gear, direction) plus a common slope column.
-        keys = np.where(upward, from_gear, n_gears + from_gear)
-        columns = np.unique(keys)
-        design = np.column_stack([(keys == k).astype(float) for k in columns] + [power])
-        solution, *_ = np.linalg.lstsq(design, v_shift, rcond=None)
-        slope = float(max(solution[-1], 0.0))
-    v_adjusted = v_shift - slope * power
-    up = np.full(n_gears, np.nan)
-    down = np.full(n_gears, np.nan)
-    for g in range(1, n_gears + 1):
-        leaving_up = upward & (from_gear == g)
-        leaving_down = ~upward & (from_gear == g)
-        if leaving_up.any():
-            up[g - 1] = np.median(v_adjusted[leaving_up])
-        if leaving_down.any():
-            down[g - 1] = np.median(v_adjusted[leaving_down])
+    g = np.asarray(gears, dtype=int)
+    velocity = np.asarray(velocity_kmh, dtype=float)
+    power = np.maximum(np.asarray(wheel_power_kw, dtype=float), 0.0)
+    if feasible is None:
+        feasible = np.ones((g.size, n_gears + 1), dtype=bool)
+    previous, current = g[:-1], g[1:]
+    decided = (previous > 0) & (current > 0) & (velocity[1:] > 0.0)
+    v_now, p_now, rows = velocity[1:], power[1:], np.arange(1, g.size)
+    slopes = SLOPE_GRID_KMH_PER_KW if kind == "GSPV" else np.zeros(1)
+    best: tuple[int, float, list, list] | None = None
+    for slope in slopes:
+        adjusted = v_now - slope * p_now
+        up: list[float | None] = []
+        down: list[float | None] = []
+        errors = 0
+        for gear in range(1, n_gears + 1):
+            in_gear = decided & (previous == gear)
+            up_case = in_gear & (gear < n_gears) & feasible[rows, min(gear + 1, n_gears)]
+            threshold = _best_threshold(adjusted[up_case], current[up_case] > gear)
+            errors += _misclassified(adjusted[up_case], current[up_case] > gear, threshold)
+            up.append(threshold)
+            down_case = in_gear & (gear > 1) & (current <= gear) & feasible[rows, gear]
+            # Held means at or above the limit: the stump's "exceeds" class is the held one.
+            threshold = _best_threshold(adjusted[down_case], current[down_case] == gear)
+            errors += _misclassified(adjusted[down_case], current[down_case] == gear, threshold)
+            down.append(threshold)
+        if best is None or errors < best[0]:
+            best = (errors, float(slope), up, down)
+    assert best is not None
+    _, slope, up_found, down_found = best
     default_up = np.linspace(15.0, 15.0 * n_gears, n_gears)
-    up = _fill_monotonic(up, default_up)
-    up[-1] = np.inf
-    down = np.where(np.isfinite(down), down, np.concatenate(([0.0], up[:-1] * 0.75)))
-    down[0] = 0.0
+    up_limits = np.array([u if u is not None else np.nan for u in up_found])
+    up_limits = np.maximum.accumulate(np.where(np.isfinite(up_limits), up_limits, default_up))
+    up_limits[-1] = np.inf
+    down_limits = np.array([d if d is not None else np.nan for d in down_found])
+    down_limits = np.where(np.isfinite(down_limits), down_limits, np.concatenate(([0.0], up_limits[:-1] * 0.75)))
+    down_limits[0] = 0.0
     # A down-shift limit must sit below the up-shift limit of the gear beneath, or the box oscillates.
-    down[1:] = np.minimum(down[1:], up[:-1] - 1.0)
-    return ShiftLimits(kind, tuple(float(u) for u in up), tuple(float(d) for d in down), slope)
+    down_limits[1:] = np.minimum(down_limits[1:], up_limits[:-1] - 0.5)
+    return ShiftLimits(kind, tuple(float(u) for u in up_limits), tuple(float(d) for d in down_limits), slope)
