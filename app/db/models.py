@@ -68,9 +68,9 @@ class Submission(Base):
     filename: Mapped[str | None] = mapped_column(String(255))
     content_type: Mapped[str | None] = mapped_column(String(255))
     raw_input: Mapped[bytes] = mapped_column(LargeBinary)
-    raw_sha256: Mapped[str] = mapped_column(String(64))
+    input_sha256: Mapped[str] = mapped_column(String(64), index=True)  # of raw_input, as received
     canonical_json: Mapped[bytes] = mapped_column(LargeBinary)
-    input_sha256: Mapped[str] = mapped_column(String(64), index=True)
+    canonical_sha256: Mapped[str] = mapped_column(String(64))
     warnings: Mapped[list] = mapped_column(JSON, default=list)
 
 

@@ -42,6 +42,7 @@ def submit(
 
     validated = load_input(data, filename=filename, content_type=content_type, mode=mode)
     warnings = [warning.as_dict() for warning in validated.warnings]
+    canonical = validated.canonical_json()
     with session_factory.begin() as session:
         submission = Submission(
             mode=mode,
@@ -51,9 +52,9 @@ def submit(
             filename=filename,
             content_type=content_type,
             raw_input=data,
-            raw_sha256=sha256_hex(data),
-            canonical_json=validated.canonical_json(),
-            input_sha256=validated.sha256(),
+            input_sha256=sha256_hex(data),
+            canonical_json=canonical,
+            canonical_sha256=sha256_hex(canonical),
             warnings=warnings,
         )
         session.add(submission)

@@ -39,9 +39,9 @@ def upgrade() -> None:
         sa.Column("filename", sa.String(length=255), nullable=True),
         sa.Column("content_type", sa.String(length=255), nullable=True),
         sa.Column("raw_input", sa.LargeBinary(), nullable=False),
-        sa.Column("raw_sha256", sa.String(length=64), nullable=False),
-        sa.Column("canonical_json", sa.LargeBinary(), nullable=False),
         sa.Column("input_sha256", sa.String(length=64), nullable=False),
+        sa.Column("canonical_json", sa.LargeBinary(), nullable=False),
+        sa.Column("canonical_sha256", sa.String(length=64), nullable=False),
         sa.Column("warnings", sa.JSON(), nullable=False),
         sa.PrimaryKeyConstraint("id"),
     )

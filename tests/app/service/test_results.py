@@ -43,7 +43,7 @@ def claimed_job(session_factory, mode="ta", family_id=FAMILY, raw=b"{}") -> queu
             manufacturer=manufacturer_of(family_id),
             source_format="json",
             raw_input=raw,
-            raw_sha256=hashlib.sha256(raw).hexdigest(),
+            canonical_sha256=hashlib.sha256(raw).hexdigest(),
             canonical_json=raw,
             input_sha256=hashlib.sha256(raw).hexdigest(),
             warnings=[],

@@ -1,0 +1,54 @@
+"""1 000 accepted submissions → 1 000 results, none lost, none duplicated (SQLite and PostgreSQL), with
+the real input layer and real correlations run by a pool of worker processes.
+
+``CO2TA_TEST_MANY_SUBMISSIONS`` lowers the count for a quick local run; CI uses the default."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import Counter
+from importlib.resources import files
+
+import pytest
+from sqlalchemy import func, select
+
+from app.db.models import Job, Result
+from app.inputs import load_input
+from app.jobs.worker import WorkerPool
+from app.services.submissions import submit
+
+pytestmark = pytest.mark.slow
+SUBMISSIONS = int(os.environ.get("CO2TA_TEST_MANY_SUBMISSIONS", "1000"))
+
+
+@pytest.fixture(scope="module")
+def case_json() -> bytes:
+    demo = files("app.data").joinpath("co2mpas_conventional_ta.xlsx").read_bytes()
+    return load_input(demo, filename="co2mpas_conventional_ta.xlsx", mode="declaration").canonical_json()
+
+
+def test_every_accepted_submission_gets_exactly_one_result(session_factory, settings, case_json):
+    settings = settings.model_copy(update={"lease_seconds": 30.0, "heartbeat_seconds": 5.0})
+    with WorkerPool(settings, concurrency=2):
+        job_ids = [
+            submit(
+                session_factory, settings, case_json, mode="declaration", content_type="application/json"
+            ).job_id
+            for _ in range(SUBMISSIONS)
+        ]
+        deadline = time.monotonic() + 60 + SUBMISSIONS * 1.0
+        while time.monotonic() < deadline:
+            with session_factory() as session:
+                unfinished = session.scalar(
+                    select(func.count()).select_from(Job).where(Job.status.in_(("queued", "running")))
+                )
+            if unfinished == 0:
+                break
+            time.sleep(1)
+    with session_factory() as session:
+        statuses = Counter(session.scalars(select(Job.status)).all())
+        result_ids = session.scalars(select(Result.id)).all()
+    assert statuses == {"succeeded": SUBMISSIONS}
+    assert len(result_ids) == len(set(result_ids)) == SUBMISSIONS
+    assert set(result_ids) == set(job_ids)
