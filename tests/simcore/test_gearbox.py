@@ -122,6 +122,14 @@ def test_gearbox_temperature_is_capped_and_settles_where_designed():
     assert np.all(np.diff(hot) >= 0.0)
 
 
+def test_gearbox_temperature_of_a_hot_start_stays_finite_and_capped():
+    # Cell at or just below the maximum (hot-start tests): no division by zero, no overflow.
+    for cell_c in (89.8, 90.0, 95.0):
+        series = gearbox_temperature_c(np.full(1800, 0.5), min(cell_c, 90.0), cell_c)
+        assert np.all(np.isfinite(series)) and series.max() <= 90.0
+        assert series[-1] >= min(cell_c, 90.0)
+
+
 def test_clutch_does_not_slip_and_transmits_power_unchanged():
     clutch = SlipModel(kind="clutch", c0_rpm=50.0, launch_speed_rpm=1100.0)
     velocity, acceleration, power = np.array([5.0, 30.0]), np.array([1.0, 0.5]), np.array([10.0, 20.0])
