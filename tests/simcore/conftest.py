@@ -8,7 +8,6 @@ whose physics they know. The CO2 parameters are the official tool's initial gues
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -154,7 +153,3 @@ def nedc_conditions(nedc_manual_cycle) -> CycleConditions:
 def wltc_conditions() -> CycleConditions:
     """WLTC class 3b from 23 °C, gears from the model's shifting limits."""
     return conditions_for(cycles.wltc("3b"), WLTP_ROAD_LOAD, 23.0)
-
-
-def with_road_load(conditions: CycleConditions, **changes) -> CycleConditions:
-    return replace(conditions, road_load=replace(conditions.road_load, **changes))
