@@ -59,7 +59,7 @@ def build_case(document: dict[str, Any], locator: Locator,
     except ValidationError as error:
         errors = []
         for item in error.errors(include_url=False):
-            path = ".".join(str(part) for part in item["loc"])
+            path = ".".join(str(part) if part != "" else '""' for part in item["loc"]) or "(document)"
             if path in skip_paths:
                 continue
             errors.append(InputError(locator(path), _short(item.get("input")), item["type"],

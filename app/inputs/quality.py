@@ -43,6 +43,7 @@ CURRENT_CORRELATION_LIMIT = 0.3
 KELVIN_MEDIAN_C = 200.0
 COOLANT_MAX_C = 130.0
 STUCK_ENGINE_SPEED_S = 30
+STUCK_VELOCITY_CHANGE_KMH = 5.0
 DISTANCE_WARNING = 0.05
 COMBINED_WARNING = 0.02
 FUEL_WARNING = 0.05
@@ -168,13 +169,11 @@ def _check_units(cycle: str, key: str, test: WltpTest, wltc: cycles.Cycle, findi
                        f"{cycle}: the engine speed never exceeds {speed.max():g}: it is not in rpm.")
 
 
-def _longest_run(mask: np.ndarray) -> int:
-    """Length of the longest run of ``True``."""
-    if not mask.any():
-        return 0
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) index pairs of the runs of ``True`` in ``mask``."""
     padded = np.concatenate(([False], mask, [False])).astype(np.int8)
     edges = np.flatnonzero(np.diff(padded))
-    return int((edges[1::2] - edges[::2]).max())
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
 def _check_flat(cycle: str, key: str, test: WltpTest, findings: Findings) -> None:
@@ -193,13 +192,15 @@ def _check_flat(cycle: str, key: str, test: WltpTest, findings: Findings) -> Non
     velocity = series.velocity_kmh if series.velocity_kmh is not None else series.obd_velocity_kmh
     if velocity is None:
         return
-    driving = (velocity[1:] > MOVING_KMH) & (np.abs(np.diff(velocity)) > 0.5)
-    frozen = np.diff(series.engine_speed_rpm) == 0
-    run = _longest_run(driving & frozen)
-    if run >= STUCK_ENGINE_SPEED_S:
+    # A frozen engine speed while driving: one value for STUCK_ENGINE_SPEED_S or more while the
+    # velocity changes by more than STUCK_VELOCITY_CHANGE_KMH (a steady cruise may legitimately repeat).
+    frozen = (velocity[1:] > MOVING_KMH) & (np.diff(series.engine_speed_rpm) == 0)
+    stuck = [stop - start for start, stop in _runs(frozen)
+             if stop - start >= STUCK_ENGINE_SPEED_S and np.ptp(velocity[start:stop + 1]) > STUCK_VELOCITY_CHANGE_KMH]
+    if stuck:
         findings.warn(f"{key}.series.engine_speed_rpm", "stuck_signal",
-                      f"{cycle}: the engine speed stays at one value for {run} s while the vehicle accelerates "
-                      "or brakes; is the signal frozen?", float(run))
+                      f"{cycle}: the engine speed stays at one value for {max(stuck)} s while the velocity "
+                      "changes; is the signal frozen?", float(max(stuck)))
 
 
 def _robust_mean(values: np.ndarray) -> float:
