@@ -4,10 +4,10 @@ With n the mean piston speed [m/s], bmep the brake mean effective pressure [bar]
 mean effective pressure [bar] (the fuel energy per cycle and displacement) and acr the share of
 active cylinders, the engine map is
 
-    bmep = (a + b·n + c·n²)·fmep + (a2 + b2·n)·fmep² + (l + l2·n²)·θ^(−t)            (eq. 22–24)
+    bmep = (a + b·n + c·n²)·fmep + (a2 + b2·n)·fmep² + (l + l1·n + l2·n²)·θ^(−t)        (eq. 22–24)
 
-solved for fmep. ``a`` is the indicated efficiency, ``a2`` its fall at high load, ``l`` and ``l2`` the
-friction mean effective pressure (negative) and θ = (T + 273)/(T_trg + 273) ≤ 1 the coolant temperature
+solved for fmep. ``a`` is the indicated efficiency, ``a2`` its fall at high load, ``l``, ``l1`` and ``l2`` the
+friction mean effective pressure (negative) as a polynomial of the piston speed and θ = (T + 273)/(T_trg + 273) ≤ 1 the coolant temperature
 ratio, whose exponent ``t`` raises friction while the engine is cold (eq. 25). Fuel flow [g/s] is
 fmep · n_rpm · V / (1200 · LHV) (eq. 26), CO2 [g/s] = fuel · carbon factor. No fuel is injected when the
 engine is motored (fmep ≤ 0) above the fuel cut-off speed, or when the engine is off.
@@ -47,18 +47,34 @@ class CO2Parameters:
     t: float
     trg_c: float
     b2: float = 0.0
+    l1: float = 0.0
 
     def scaled(self, multipliers: dict[str, float]) -> CO2Parameters:
         return replace(self, **{k: getattr(self, k) * m for k, m in multipliers.items()})
 
 
-def initial_co2_parameters(ignition_type: str, is_turbo: bool, trg_c: float = 90.0) -> CO2Parameters:
-    """Initial guesses per engine type (the official tool's defaults, notes §2.3)."""
+def initial_co2_parameters(
+    ignition_type: str, is_turbo: bool, stroke_mm: float, trg_c: float = 90.0
+) -> CO2Parameters:
+    """Initial guesses per engine type: a Willans line plus a speed-dependent friction polynomial.
+
+    Efficiency a, its high-load fall a2 and the friction level l are the official tool's defaults
+    (notes §2.3). The indicated efficiency is taken as independent of piston speed (b = c = 0, the
+    classic Willans line) and the speed effects are carried by friction, which follows the classic
+    correlation fmep [bar] = 0.97 + 0.15·N + 0.05·N² (N in 1000 rpm; Heywood 1988, §13.6) rewritten
+    for the piston speed n = stroke·rpm/30000: N = 30·n/stroke, so l1 = −4.5/stroke [bar/(m/s)] and
+    l2 = −45/stroke² [bar/(m/s)²]. The official defaults (b > 0, l2 ≈ −0.003 for petrol) let fuel barely
+    rise with speed at low load, which under-predicts the NEDC: its R83 gear schedule runs the engine
+    faster at lower load than the WLTP. The final calibration step may still move b (see
+    ``simcore.calibrate.co2``).
+    """
+    l1 = -4.5 / stroke_mm
+    l2 = -45.0 / stroke_mm**2
     if ignition_type == "compression":
-        return CO2Parameters(0.391197, 0.028604, -0.00196, -0.0012, -1.55291, -0.0076, 2.5, trg_c)
+        return CO2Parameters(0.391197, 0.0, 0.0, -0.0012, -1.55291, l2, 2.5, trg_c, l1=l1)
     if is_turbo:
-        return CO2Parameters(0.468678, 0.011859, -0.00069, -0.00266, -2.14063, -0.0025, 2.5, trg_c)
-    return CO2Parameters(0.4851, 0.01193, -0.00065, -0.00385, -2.39882, -0.00286, 2.5, trg_c)
+        return CO2Parameters(0.468678, 0.0, 0.0, -0.00266, -2.14063, l2, 2.5, trg_c, l1=l1)
+    return CO2Parameters(0.4851, 0.0, 0.0, -0.00385, -2.39882, l2, 2.5, trg_c, l1=l1)
 
 
 def temperature_factor(coolant_temperature_c: np.ndarray, params: CO2Parameters) -> np.ndarray:
@@ -79,7 +95,7 @@ def fuel_mean_effective_pressure_bar(
     acr = active_cylinder_ratio
     quad = (params.a2 + params.b2 * n) / acr**2
     lin = (params.a + (params.b + params.c * n) * n) / acr
-    const = (params.l + params.l2 * n * n) * friction_factor - np.asarray(bmep_bar, dtype=float) / acr
+    const = (params.l + (params.l1 + params.l2 * n) * n) * friction_factor - np.asarray(bmep_bar, dtype=float) / acr
     root = np.sqrt(np.abs(lin * lin - 4.0 * quad * const))
     denominator = lin + root
     # A zero denominator only occurs with the engine stopped (n = 0 and a = 0 cannot both hold otherwise).

@@ -91,7 +91,7 @@ def _simulated_bags_g(series: OperatingSeries, params: CO2Parameters, ctx: Engin
 def _hot_fit(series, identified_fuel, params: CO2Parameters, ctx: EngineMapContext, hot: np.ndarray) -> CO2Parameters:
     """Linear least squares at θ = 1 of bmep on the identified fmep (eq. 22–24 solved for bmep).
 
-    Only the level terms a (efficiency) and l (friction) are fitted; the shape terms b, c, a2, l2 keep
+    Only the level terms a (efficiency) and l (friction) are fitted; the shape terms b, c, a2, l1, l2 keep
     their engine-type values: four bag values cannot tell them apart, and free shape terms extrapolate
     badly to the NEDC's low loads.
     """
@@ -99,7 +99,11 @@ def _hot_fit(series, identified_fuel, params: CO2Parameters, ctx: EngineMapConte
     fmep = identified_fuel[hot] * 1200.0 * ctx.lower_heating_value_kj_kg / (speed * ctx.capacity_cc)
     bmep = brake_mean_effective_pressure_bar(series.engine_power_kw[hot], speed, ctx.capacity_cc)
     n = mean_piston_speed_ms(speed, ctx.stroke_mm)
-    shape = (params.b * n + params.c * n * n) * fmep + (params.a2 + params.b2 * n) * fmep * fmep + params.l2 * n * n
+    shape = (
+        (params.b * n + params.c * n * n) * fmep
+        + (params.a2 + params.b2 * n) * fmep * fmep
+        + (params.l1 + params.l2 * n) * n
+    )
     design = np.column_stack([fmep, np.ones_like(n)])
     (a, l_friction), *_ = np.linalg.lstsq(design, bmep - shape, rcond=None)
     return replace(params, a=float(np.clip(a, *BOUNDS["a"])), l=float(np.clip(l_friction, *BOUNDS["l"])))

@@ -155,7 +155,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         0.0,
     )
     ctx = _engine_map_context(spec, idle.hot_idle_rpm, full_load)
-    initial = initial_co2_parameters(spec.engine.ignition_type, spec.engine.is_turbo, thermostat)
+    initial = initial_co2_parameters(spec.engine.ignition_type, spec.engine.is_turbo, spec.engine.stroke_mm, thermostat)
     idle_point = None
     if spec.engine.idle_fuel_g_s:
         idle_power = float(
@@ -223,7 +223,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         quality.append(FitQuality("idle_fuel", "hot idle fuel vs declared [%]", co2_fit.idle_fuel_error_pct, 15.0,
                                   abs(co2_fit.idle_fuel_error_pct) <= 15.0))
     parameters = {
-        **{f"co2_{k}": float(getattr(co2_fit.parameters, k)) for k in ("a", "b", "c", "a2", "l", "l2", "t", "trg_c")},
+        **{f"co2_{k}": float(getattr(co2_fit.parameters, k)) for k in ("a", "b", "c", "a2", "l", "l1", "l2", "t", "trg_c")},
         "co2_rescaling_iterations": float(co2_fit.iterations),
         "co2_rescaling_mean": co2_fit.rescaling_mean,
         "co2_rescaling_std": co2_fit.rescaling_std,
