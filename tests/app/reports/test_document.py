@@ -1,0 +1,75 @@
+"""The result document of a real correlation of the shipped demo, and ``co2ta run``."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from app.cli import main
+from app.correlation import run_correlation
+from app.inputs import demo_path, load_input_path
+from tests.app.inputs.conftest import DEV_CASES
+
+
+@pytest.fixture(scope="module")
+def demo_document() -> dict:
+    return run_correlation(load_input_path(demo_path(ta=True), mode="ta"))
+
+
+def test_document_carries_the_cycles_and_deviations(demo_document):
+    document = demo_document
+    assert document["mode"] == "ta" and document["engineering"] is False
+    assert document["family_id"] == "IP-10-AAA-2017-0000"
+    assert document["model_version"]
+    for name in ("nedc_h", "nedc_l"):
+        cycle = document[name]
+        assert set(cycle["phases_g_km"]) == {"udc", "eudc"} and cycle["co2_g_km"] > 0
+        assert cycle["declared_g_km"] > 0
+        expected = (cycle["co2_g_km"] / cycle["declared_g_km"] - 1) * 100
+        assert document["deviation_pct"][name] == pytest.approx(expected)
+    wltp = document["wltp_h"]
+    assert set(wltp["phases_g_km"]) == {"low", "medium", "high", "extra_high"}
+    assert wltp["measured_g_km"] == pytest.approx(176.09, abs=0.05)  # the file's bags, distance-weighted
+    assert document["wltp_m"] is None
+
+
+def test_document_has_calibration_quality_and_plot_series(demo_document):
+    calibration = demo_document["calibration"]["wltp_h"]
+    assert calibration["parameters"] and calibration["quality"]
+    assert set(calibration["quality"][0]) == {"submodel", "metric", "value", "limit", "passed", "detail"}
+    series = demo_document["series"]
+    for name in ("engine_speed_measured_rpm", "engine_speed_simulated_rpm", "coolant_measured_c",
+                 "coolant_simulated_c", "co2_cumulative_simulated_g"):
+        assert len(series["wltp_h"][name]) == 1801
+    assert len(series["nedc_h"]["co2_cumulative_g"]) == 1181
+    cumulative = series["nedc_h"]["co2_cumulative_g"]
+    total_g = demo_document["nedc_h"]["co2_g_km"] * demo_document["nedc_h"]["distance_km"]
+    assert cumulative[-1] == pytest.approx(total_g, rel=0.01)
+
+
+def test_document_is_plain_json_with_input_warnings(demo_document):
+    text = json.dumps(demo_document, allow_nan=False)
+    assert json.loads(text)["family_id"] == "IP-10-AAA-2017-0000"
+    codes = {warning["code"] for warning in demo_document["warnings"]}
+    assert {"default_applied", "identified"} <= codes
+
+
+def test_engineering_results_are_marked():
+    document = run_correlation(load_input_path(DEV_CASES[0], mode="engineering"))
+    assert document["engineering"] is True and document["mode"] == "engineering"
+
+
+def test_run_command_prints_the_document_and_a_summary(tmp_path):
+    runner = CliRunner()
+    report = tmp_path / "report.xlsx"
+    outcome = runner.invoke(main, ["run", str(demo_path(ta=True)), "--mode", "ta", "--json", "--report", str(report)])
+    assert outcome.exit_code == 0, outcome.output
+    assert json.loads(outcome.output)["nedc_h"]["co2_g_km"] > 0
+    assert report.read_bytes().startswith(b"PK")
+    outcome = runner.invoke(main, ["run", str(DEV_CASES[2])])
+    assert outcome.exit_code == 0, outcome.output
+    assert "NEDC-H: predicted" in outcome.output and "declared" in outcome.output
+    outcome = runner.invoke(main, ["run", str(demo_path()), "--mode", "ta"])
+    assert outcome.exit_code == 2
