@@ -269,5 +269,21 @@ def run(file: Path, mode: str, as_json: bool, report: Path | None) -> None:
         click.echo("\n".join(summary_lines(document)))
 
 
+@main.command()
+@click.option("--input", "input_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="case to benchmark [the shipped CO2MPAS demo input]")
+@click.option("--repeats", type=click.IntRange(min=1), default=20, show_default=True,
+              help="simulate runs per cycle; the correlation runs a quarter as often (at least once)")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def bench(input_path: Path | None, repeats: int, as_json: bool) -> None:
+    """Time simulate() on the WLTC and NEDC, a whole correlation, and reading the demo workbook."""
+    import json
+
+    from app.bench import format_table, run_bench
+
+    figures = run_bench(input_path, simulate_runs=repeats, correlate_runs=max(1, repeats // 4))
+    click.echo(json.dumps(figures) if as_json else format_table(figures))
+
+
 if __name__ == "__main__":
     main()

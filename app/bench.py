@@ -1,0 +1,111 @@
+"""Model benchmark for ``co2ta bench``: simulation and correlation times, memory, input reading.
+
+The case is the shipped CO2MPAS demo input (or any input file), read through the input layer. Its
+WLTP-H test calibrates the vehicle model; ``simulate`` then runs in-process on exactly the cycles the
+correlation predicts: the theoretical WLTC of the vehicle's class and the type-approval NEDC. Each
+figure is the median of repeated runs after one warm-up run.
+
+``peak_memory_mb`` is the peak resident set size of this process after the correlation runs (it
+includes the interpreter and the imported libraries: what a worker process needs).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+TARGETS = {"simulate_wltc_ms": 5.0, "simulate_nedc_ms": 3.0, "correlate_case_s": 0.5}
+MIN_SIMULATE_RUNS = 20
+MIN_CORRELATE_RUNS = 5
+
+
+def median_seconds(action: Callable[[], object], runs: int) -> float:
+    """Median wall time [s] of ``runs`` calls of ``action``, after one untimed warm-up call."""
+    action()
+    timings = []
+    for _ in range(max(runs, 1)):
+        started = time.perf_counter()
+        action()
+        timings.append(time.perf_counter() - started)
+    return statistics.median(timings)
+
+
+def machine() -> dict[str, object]:
+    return {
+        "cpu_count": os.cpu_count(),
+        "usable_cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "platform": platform.platform(),
+        "processor": platform.machine(),
+        "python": platform.python_version(),
+    }
+
+
+def _peak_rss_mb() -> float:
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    # Linux reports kibibytes, macOS bytes.
+    return peak / 2**20 if sys.platform == "darwin" else peak / 2**10
+
+
+def run_bench(input_path: Path | None = None, simulate_runs: int = MIN_SIMULATE_RUNS,
+              correlate_runs: int = MIN_CORRELATE_RUNS) -> dict[str, object]:
+    """All figures as one JSON-ready dict (times in the unit their key names)."""
+    from app.inputs import demo_path, load_input_path
+    from simcore.calibrate.vehicle import calibrate_vehicle
+    from simcore.correlate import correlate, nedc_conditions, theoretical_wltc_conditions
+    from simcore.simulate import simulate
+
+    path = input_path or demo_path()
+    case = load_input_path(path).to_simcore()
+    model, _ = calibrate_vehicle(case.vehicle, case.wltp_h, "wltp_h")
+    wltc, _ = theoretical_wltc_conditions(model, case.wltp_h, "wltp_h")
+    nedc, nedc_cycle = nedc_conditions(model, case.nedc_h, "nedc_h", case.nedc_h_declared_g_km)
+
+    figures: dict[str, object] = {
+        "input": path.name,
+        "gearbox_type": case.vehicle.drivetrain.gearbox_type,
+        "simulate_wltc_ms": 1000.0 * median_seconds(lambda: simulate(model, wltc), simulate_runs),
+        "simulate_nedc_ms": 1000.0 * median_seconds(
+            lambda: simulate(model, nedc, nedc_cycle.clutch_disengaged), simulate_runs
+        ),
+        "correlate_case_s": median_seconds(lambda: correlate(case), correlate_runs),
+        "peak_memory_mb": _peak_rss_mb(),
+    }
+    try:
+        from app.inputs.bench import read_demo_ms
+    except ImportError:
+        pass
+    else:
+        figures["read_xlsx_ms"] = read_demo_ms(max(correlate_runs, 1))
+    figures["runs"] = {"simulate": max(simulate_runs, 1), "correlate": max(correlate_runs, 1)}
+    figures["targets"] = dict(TARGETS)
+    figures["machine"] = machine()
+    return figures
+
+
+def format_table(figures: dict[str, object]) -> str:
+    """The figures as a readable table, with the targets where there is one."""
+    runs = figures["runs"]
+    rows = [
+        ("simulate WLTC", f"{figures['simulate_wltc_ms']:.2f} ms", f"median of {runs['simulate']}", "simulate_wltc_ms"),
+        ("simulate NEDC", f"{figures['simulate_nedc_ms']:.2f} ms", f"median of {runs['simulate']}", "simulate_nedc_ms"),
+        ("correlate case", f"{figures['correlate_case_s']:.3f} s", f"median of {runs['correlate']}", "correlate_case_s"),
+        ("peak memory", f"{figures['peak_memory_mb']:.0f} MB", "process peak RSS", None),
+    ]
+    if "read_xlsx_ms" in figures:
+        rows.append(("read demo xlsx", f"{figures['read_xlsx_ms']:.0f} ms", "median", None))
+    lines = [f"{'input':<16}{figures['input']} ({figures['gearbox_type']} gearbox)"]
+    for label, value, note, key in rows:
+        target = ""
+        if key is not None:
+            met = figures[key] <= TARGETS[key]
+            target = f"target ≤ {TARGETS[key]:g} {'ok' if met else 'MISSED'}"
+        lines.append(f"{label:<16}{value:>10}  {note:<18}{target}")
+    info = figures["machine"]
+    lines.append(f"{'machine':<16}{info['cpu_count']} CPUs, {info['platform']}, Python {info['python']}")
+    return "\n".join(lines)
