@@ -2,7 +2,7 @@
 
 * CMV (corrected matrix velocity): per gear an up-shift and a down-shift velocity [km/h].
 * GSPV (gear shifting power-velocity): the same limits moving with the wheel power,
-  v_limit(P) = v0 + s·P, so that the box holds a gear longer under load.
+  v_limit(P) = v0 + s·P per gear and direction, so that the box holds a gear longer under load.
 
 Prediction walks the trace once (the shift decision depends on the current gear: hysteresis) and
 applies the paper's corrections: a gear is only allowed where the engine turns at least at its minimum
@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from sklearn.linear_model import LogisticRegression
 
 # Near the NEDC's constant speeds the limits are moved so that a steady cruise does not hunt between gears.
 _NEDC_CRUISE_SPEEDS_UP_KMH = (15.0, 32.0, 50.0, 70.0)
@@ -24,13 +25,22 @@ _NEDC_CRUISE_SPEEDS_DOWN_KMH = (35.0, 50.0)
 class ShiftLimits:
     """Limits per gear: ``up_kmh[g-1]`` to leave gear g upwards, ``down_kmh[g-1]`` to leave it downwards.
 
-    ``up_kmh`` has no meaning for the top gear and ``down_kmh`` none for first (set to inf / 0).
+    ``up_kmh`` has no meaning for the top gear and ``down_kmh`` none for first (set to inf / 0). The
+    slopes [km/h per kW of positive wheel power] move each limit with the load (GSPV); empty = 0 (CMV).
     """
 
     kind: str  # "CMV" | "GSPV"
     up_kmh: tuple[float, ...]
     down_kmh: tuple[float, ...]
-    slope_kmh_per_kw: float = 0.0
+    up_slope_kmh_per_kw: tuple[float, ...] = ()
+    down_slope_kmh_per_kw: tuple[float, ...] = ()
+
+    def slopes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-gear (up, down) slopes, zeros where none are set."""
+        n = len(self.up_kmh)
+        up = np.asarray(self.up_slope_kmh_per_kw or (0.0,) * n, dtype=float)
+        down = np.asarray(self.down_slope_kmh_per_kw or (0.0,) * n, dtype=float)
+        return up, down
 
     @property
     def n_gears(self) -> int:
@@ -70,13 +80,13 @@ def predict_gears(
 ) -> np.ndarray:
     """Gear per second [int, 1..G] for a speed trace."""
     # Index by the 1-based gear number: position 0 is never read.
-    up = np.insert(np.asarray(limits.up_kmh, dtype=float), 0, np.inf)
-    down = np.insert(np.asarray(limits.down_kmh, dtype=float), 0, -np.inf)
-    shift_offset = limits.slope_kmh_per_kw * np.maximum(np.asarray(wheel_power_kw, dtype=float), 0.0)
+    # Index by the 1-based gear number: position 0 is never read.
+    up = np.insert(np.asarray(limits.up_kmh, dtype=float), 0, np.inf).tolist()
+    down = np.insert(np.asarray(limits.down_kmh, dtype=float), 0, -np.inf).tolist()
+    up_slope, down_slope = (np.insert(x, 0, 0.0).tolist() for x in limits.slopes())
     top = limits.n_gears
     velocity = np.asarray(velocity_kmh, dtype=float).tolist()
-    offset = shift_offset.tolist()
-    up_list, down_list = up.tolist(), down.tolist()
+    power = np.maximum(np.asarray(wheel_power_kw, dtype=float), 0.0).tolist()
     feasible_rows = feasible.tolist()
     gears = [1] * len(velocity)
     gear = 1
@@ -85,10 +95,10 @@ def predict_gears(
             gear = 1
         else:
             row = feasible_rows[i]
-            o = offset[i]
-            while gear < top and v > up_list[gear] + o and row[gear + 1]:
+            p = power[i]
+            while gear < top and v > up[gear] + up_slope[gear] * p and row[gear + 1]:
                 gear += 1
-            while gear > 1 and (v < down_list[gear] + o or not row[gear]):
+            while gear > 1 and (v < down[gear] + down_slope[gear] * p or not row[gear]):
                 gear -= 1
         gears[i] = gear
     return np.asarray(gears, dtype=int)
@@ -118,7 +128,20 @@ def _misclassified(values: np.ndarray, exceeds: np.ndarray, threshold: float | N
     return int(np.sum((values > threshold) != exceeds))
 
 
-SLOPE_GRID_KMH_PER_KW = np.linspace(0.0, 1.5, 16)
+def _linear_boundary(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> tuple[float, float] | None:
+    """(v0, s) of the logistic decision boundary v = v0 + s·P between held and left seconds.
+
+    None when a class has fewer than 3 samples or the boundary does not rise with velocity.
+    """
+    if exceeds.sum() < 3 or (~exceeds).sum() < 3:
+        return None
+    scale_v, scale_p = max(float(np.std(velocity)), 1.0), max(float(np.std(power)), 1.0)
+    features = np.column_stack([velocity / scale_v, power / scale_p])
+    classifier = LogisticRegression(C=10.0).fit(features, exceeds)
+    w_v, w_p = classifier.coef_[0] / (scale_v, scale_p)
+    if w_v <= 1e-6:
+        return None
+    return float(-classifier.intercept_[0] / w_v), float(max(-w_p / w_v, 0.0))
 
 
 def fit_limits(
@@ -131,12 +154,12 @@ def fit_limits(
 ) -> ShiftLimits:
     """Limits that reproduce the gears observed on a WLTP test second by second.
 
-    Every second the box starts in the previous second's gear g: it shifts up when the (power-corrected)
-    velocity exceeds the up-shift limit of g and the next gear is feasible, and down when it falls below
-    the down-shift limit. Each limit is the threshold that misclassifies the fewest of those seconds
-    (a decision stump on held vs left). CMV uses the velocity itself; GSPV the velocity minus s · P⁺,
-    with the slope s [km/h per kW] chosen on a grid by the total number of misclassified seconds.
-    Gears never left upwards get a limit proportional to their position.
+    Every second the box starts in the previous second's gear g: it shifts up when the velocity exceeds
+    the up-shift limit of g and the next gear is feasible, and down when it falls below the down-shift
+    limit. CMV: each limit is the velocity threshold that misclassifies the fewest of those seconds (a
+    decision stump on held vs left). GSPV: each limit is the logistic-regression boundary in (velocity,
+    wheel power), i.e. a per-gear intercept and power slope. Gears never left upwards get a limit
+    proportional to their position.
     """
     g = np.asarray(gears, dtype=int)
     velocity = np.asarray(velocity_kmh, dtype=float)
@@ -146,35 +169,33 @@ def fit_limits(
     previous, current = g[:-1], g[1:]
     decided = (previous > 0) & (current > 0) & (velocity[1:] > 0.0)
     v_now, p_now, rows = velocity[1:], power[1:], np.arange(1, g.size)
-    slopes = SLOPE_GRID_KMH_PER_KW if kind == "GSPV" else np.zeros(1)
-    best: tuple[int, float, list, list] | None = None
-    for slope in slopes:
-        adjusted = v_now - slope * p_now
-        up: list[float | None] = []
-        down: list[float | None] = []
-        errors = 0
-        for gear in range(1, n_gears + 1):
-            in_gear = decided & (previous == gear)
-            up_case = in_gear & (gear < n_gears) & feasible[rows, min(gear + 1, n_gears)]
-            threshold = _best_threshold(adjusted[up_case], current[up_case] > gear)
-            errors += _misclassified(adjusted[up_case], current[up_case] > gear, threshold)
-            up.append(threshold)
-            down_case = in_gear & (gear > 1) & (current <= gear) & feasible[rows, gear]
-            # Held means at or above the limit: the stump's "exceeds" class is the held one.
-            threshold = _best_threshold(adjusted[down_case], current[down_case] == gear)
-            errors += _misclassified(adjusted[down_case], current[down_case] == gear, threshold)
-            down.append(threshold)
-        if best is None or errors < best[0]:
-            best = (errors, float(slope), up, down)
-    assert best is not None
-    _, slope, up_found, down_found = best
+    up = np.full(n_gears, np.nan)
+    down = np.full(n_gears, np.nan)
+    up_slope = np.zeros(n_gears)
+    down_slope = np.zeros(n_gears)
+    for gear in range(1, n_gears + 1):
+        in_gear = decided & (previous == gear)
+        cases = (
+            (in_gear & (gear < n_gears) & feasible[rows, min(gear + 1, n_gears)], current > gear, up, up_slope),
+            # Held means at or above the down-shift limit: the "exceeds" class is the held one.
+            (in_gear & (gear > 1) & (current <= gear) & feasible[rows, gear], current == gear, down, down_slope),
+        )
+        for mask, exceeds, limits, slopes in cases:
+            boundary = _linear_boundary(v_now[mask], p_now[mask], exceeds[mask]) if kind == "GSPV" else None
+            if boundary is not None:
+                limits[gear - 1], slopes[gear - 1] = boundary
+            else:
+                threshold = _best_threshold(v_now[mask], exceeds[mask])
+                limits[gear - 1] = threshold if threshold is not None else np.nan
     default_up = np.linspace(15.0, 15.0 * n_gears, n_gears)
-    up_limits = np.array([u if u is not None else np.nan for u in up_found])
-    up_limits = np.maximum.accumulate(np.where(np.isfinite(up_limits), up_limits, default_up))
-    up_limits[-1] = np.inf
-    down_limits = np.array([d if d is not None else np.nan for d in down_found])
-    down_limits = np.where(np.isfinite(down_limits), down_limits, np.concatenate(([0.0], up_limits[:-1] * 0.75)))
-    down_limits[0] = 0.0
+    up = np.maximum.accumulate(np.where(np.isfinite(up), up, default_up))
+    up[-1] = np.inf
+    down = np.where(np.isfinite(down), down, np.concatenate(([0.0], up[:-1] * 0.75)))
+    down[0] = 0.0
     # A down-shift limit must sit below the up-shift limit of the gear beneath, or the box oscillates.
-    down_limits[1:] = np.minimum(down_limits[1:], up_limits[:-1] - 0.5)
-    return ShiftLimits(kind, tuple(float(u) for u in up_limits), tuple(float(d) for d in down_limits), slope)
+    down[1:] = np.minimum(down[1:], up[:-1] - 0.5)
+    slopes = {} if kind != "GSPV" else {
+        "up_slope_kmh_per_kw": tuple(float(x) for x in up_slope),
+        "down_slope_kmh_per_kw": tuple(float(x) for x in down_slope),
+    }
+    return ShiftLimits(kind, tuple(float(u) for u in up), tuple(float(d) for d in down), **slopes)
