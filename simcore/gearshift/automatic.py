@@ -122,14 +122,8 @@ def _best_threshold(values: np.ndarray, exceeds: np.ndarray) -> float | None:
     return float(0.5 * (x[k - 1] + x[min(k, x.size - 1)]))
 
 
-def _misclassified(values: np.ndarray, exceeds: np.ndarray, threshold: float | None) -> int:
-    if threshold is None:
-        return 0
-    return int(np.sum((values > threshold) != exceeds))
-
-
-def _linear_boundary(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> tuple[float, float] | None:
-    """(v0, s) of the logistic decision boundary v = v0 + s·P between held and left seconds.
+def _logistic_slope(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> float | None:
+    """Power slope s [km/h per kW] of the logistic boundary v = v0 + s·P between held and left seconds.
 
     None when a class has fewer than 3 samples or the boundary does not rise with velocity.
     """
@@ -141,7 +135,28 @@ def _linear_boundary(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarra
     w_v, w_p = classifier.coef_[0] / (scale_v, scale_p)
     if w_v <= 1e-6:
         return None
-    return float(-classifier.intercept_[0] / w_v), float(max(-w_p / w_v, 0.0))
+    return float(max(-w_p / w_v, 0.0))
+
+
+def _gspv_boundary(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> tuple[float, float] | None:
+    """(v0, s) of the boundary v = v0 + s·P with the fewest misclassified seconds.
+
+    The logistic slope orients the search; slopes around it (and 0) are tried, each with its best
+    intercept (a stump on v − s·P): the logistic fit alone is imprecise where the data are separable.
+    """
+    slope = _logistic_slope(velocity, power, exceeds)
+    if slope is None:
+        return None
+    best: tuple[int, float, float] | None = None
+    for candidate in np.unique(np.concatenate(([0.0], slope * np.linspace(0.5, 1.5, 21)))):
+        adjusted = velocity - candidate * power
+        threshold = _best_threshold(adjusted, exceeds)
+        if threshold is None:
+            continue
+        errors = int(np.sum((adjusted > threshold) != exceeds))
+        if best is None or errors < best[0]:
+            best = (errors, threshold, float(candidate))
+    return None if best is None else (best[1], best[2])
 
 
 def fit_limits(
@@ -158,7 +173,7 @@ def fit_limits(
     the up-shift limit of g and the next gear is feasible, and down when it falls below the down-shift
     limit. CMV: each limit is the velocity threshold that misclassifies the fewest of those seconds (a
     decision stump on held vs left). GSPV: each limit is the logistic-regression boundary in (velocity,
-    wheel power), i.e. a per-gear intercept and power slope. Gears never left upwards get a limit
+    wheel power), i.e. a per-gear intercept and power slope, refined to the fewest misclassified seconds. Gears never left upwards get a limit
     proportional to their position.
     """
     g = np.asarray(gears, dtype=int)
@@ -181,7 +196,7 @@ def fit_limits(
             (in_gear & (gear > 1) & (current <= gear) & feasible[rows, gear], current == gear, down, down_slope),
         )
         for mask, exceeds, limits, slopes in cases:
-            boundary = _linear_boundary(v_now[mask], p_now[mask], exceeds[mask]) if kind == "GSPV" else None
+            boundary = _gspv_boundary(v_now[mask], p_now[mask], exceeds[mask]) if kind == "GSPV" else None
             if boundary is not None:
                 limits[gear - 1], slopes[gear - 1] = boundary
             else:
