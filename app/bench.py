@@ -43,6 +43,8 @@ def machine() -> dict[str, object]:
         "platform": platform.platform(),
         "processor": platform.machine(),
         "python": platform.python_version(),
+        # Other processes on the machine slow every figure down: the load at the end of the run says how much.
+        "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
     }
 
 
@@ -107,5 +109,6 @@ def format_table(figures: dict[str, object]) -> str:
             target = f"target ≤ {TARGETS[key]:g} {'ok' if met else 'MISSED'}"
         lines.append(f"{label:<16}{value:>10}  {note:<18}{target}")
     info = figures["machine"]
-    lines.append(f"{'machine':<16}{info['cpu_count']} CPUs, {info['platform']}, Python {info['python']}")
+    lines.append(f"{'machine':<16}{info['cpu_count']} CPUs, {info['platform']}, Python {info['python']}, "
+                 f"load {info['load_average_1min']}")
     return "\n".join(lines)
