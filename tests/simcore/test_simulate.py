@@ -5,7 +5,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from simcore.correlate import correlate
 from simcore.simulate import simulate
+from simcore.types import CorrelationCase, WltpMeasurement
 from simcore.vehicle import acceleration_ms2
 
 
@@ -194,3 +196,34 @@ def test_automatic_gears_come_from_the_shifting_model(results):
 def test_a_model_without_shifting_needs_gears(diesel_model, wltc_conditions):
     with pytest.raises(ValueError, match="shifting"):
         simulate(replace(diesel_model, shifting=None), wltc_conditions)
+
+
+def test_correlation_round_trip_recovers_the_models_own_nedc(diesel_model, wltc_conditions, nedc_conditions, nedc_manual_cycle):
+    """Calibrate on a WLTP test simulated by the hand-built model: the correlation must predict its NEDC."""
+    wltp = simulate(diesel_model, wltc_conditions)
+    series = wltp.series
+    moving = series["velocity_kmh"] > 0.0
+    measurement = WltpMeasurement(
+        road_load=wltc_conditions.road_load,
+        times_s=series["times_s"],
+        velocity_kmh=series["velocity_kmh"],
+        engine_speed_rpm=series["engine_speed_rpm"],
+        coolant_temperature_c=series["coolant_temperature_c"],
+        bag_co2_g_km=wltp.phases_g_km,
+        initial_temperature_c=wltc_conditions.initial_temperature_c,
+        gears=np.where(moving, series["gear"], 0),
+        alternator_current_a=series["alternator_current_a"],
+        battery_current_a=series["battery_current_a"],
+    )
+    truth = simulate(diesel_model, nedc_conditions, nedc_manual_cycle.clutch_disengaged)
+    result = correlate(CorrelationCase(vehicle=diesel_model.spec, wltp_h=measurement, nedc_h=nedc_conditions.road_load))
+    assert result.failures == ()
+    assert result.wltp_h.co2_g_km == pytest.approx(wltp.co2_g_km, rel=0.005)
+    assert result.nedc_h.co2_g_km == pytest.approx(truth.co2_g_km, rel=0.01)
+    for phase in ("udc", "eudc"):
+        assert result.nedc_h.phases_g_km[phase] == pytest.approx(truth.phases_g_km[phase], rel=0.015)
+    parameters = result.calibrations["wltp_h"].parameters
+    assert parameters["idle_speed_rpm"] == pytest.approx(diesel_model.idle.hot_idle_rpm, abs=10.0)
+    assert parameters["electric_load_a"] == pytest.approx(diesel_model.electrics.load_current_a, abs=0.5)
+    assert parameters["start_stop_delay_s"] == diesel_model.start_stop.stop_delay_s
+    assert parameters["thermal_k_heat_k_per_kj"] == pytest.approx(diesel_model.thermal.k_heat_k_per_kj, rel=0.1)
