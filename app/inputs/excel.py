@@ -28,7 +28,9 @@ import re
 import warnings
 import zipfile
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
+from xml.sax.saxutils import unescape
 
 import numpy as np
 from openpyxl import load_workbook
@@ -467,10 +469,10 @@ class _Reader:
                        f"Sheet {sheet_name}: row 2 must hold the series ids, starting with 'times' in A2.")
             return {}
         rows = []
-        for row in sheet.iter_rows(min_row=3, max_col=width, values_only=True):
+        for row in data_rows(sheet, SERIES_FIRST_ROW, width):
             if row[0] is None or (isinstance(row[0], str) and not row[0].strip()):
                 break
-            rows.append(row if len(row) == width else tuple(row) + (None,) * (width - len(row)))
+            rows.append(row)
         columns = list(zip(*rows, strict=True)) if rows else [()] * width
         series: dict[str, np.ndarray] = {}
         for index, raw in enumerate(ids[:width]):
@@ -519,6 +521,77 @@ class _Reader:
         return None
 
 
+SERIES_FIRST_ROW = 3
+# Cells with content only (styled empty cells are self-closing and fail at the "/"), and cells
+# without their reference, which send the sheet to openpyxl.
+_CELL = re.compile(rb'<c r="([A-Z]{1,3})(\d+)"([^>/]*)>(.*?)</c>', re.S)
+_CELL_WITHOUT_REFERENCE = re.compile(rb'<c(?: (?!r=")[^>]*)?>')
+_CELL_TYPE = re.compile(rb'\bt="(\w+)"')
+_VALUE = re.compile(rb"<v>([^<]*)</v>")
+_INLINE_TEXT = re.compile(rb"<t[^>]*>([^<]*)</t>")
+
+
+def data_rows(sheet, first_row: int, width: int) -> list[tuple]:
+    """The cell values of rows ``first_row``… of a read-only worksheet, ``width`` columns each.
+
+    openpyxl's read-only rows cost ~100 ms per 1800-row template sheet (it builds every styled empty
+    cell); the series sheets are therefore scanned with a regular expression over the sheet XML, which
+    gives the same values (numbers as float, shared/inline/formula strings, booleans, error codes) in
+    a fifth of the time. Sheets whose cells lack the ``r`` reference (allowed, rarely written) fall
+    back to openpyxl.
+    """
+    source, strings = getattr(sheet, "_get_source", None), getattr(sheet, "_shared_strings", None)
+    fallback = [tuple(row) + (None,) * (width - len(row))
+                for row in sheet.iter_rows(min_row=first_row, max_col=width, values_only=True)] \
+        if source is None or strings is None else None
+    if fallback is not None:
+        return fallback
+    with source() as stream:
+        xml = stream.read()
+    start = xml.find(b"<sheetData")
+    body = xml[start:] if start >= 0 else b""
+    if _CELL_WITHOUT_REFERENCE.search(body):
+        return [tuple(row) + (None,) * (width - len(row))
+                for row in sheet.iter_rows(min_row=first_row, max_col=width, values_only=True)]
+    rows: dict[int, list] = {}
+    for cell in _CELL.finditer(body):
+        inner = cell[4]
+        column = _column_number(cell[1])
+        row = int(cell[2])
+        if column > width or row < first_row:
+            continue
+        value = _cell_value(cell[3], inner, strings)
+        if value is not None:
+            rows.setdefault(row, [None] * width)[column - 1] = value
+    if not rows:
+        return []
+    empty = (None,) * width
+    return [tuple(rows[row]) if row in rows else empty for row in range(first_row, max(rows) + 1)]
+
+
+@lru_cache(maxsize=1024)
+def _column_number(letters: bytes) -> int:
+    return column_index_from_string(letters.decode())
+
+
+def _cell_value(attributes: bytes, inner: bytes, strings) -> Any:
+    kind_match = _CELL_TYPE.search(attributes)
+    kind = kind_match[1] if kind_match else b"n"
+    if kind == b"inlineStr":
+        return unescape("".join(part.decode() for part in _INLINE_TEXT.findall(inner)))
+    value = _VALUE.search(inner)
+    if value is None:
+        return None
+    text = value[1]
+    if kind == b"n":
+        return float(text)
+    if kind == b"s":
+        return strings[int(text)]
+    if kind == b"b":
+        return text.strip() == b"1"
+    return unescape(text.decode())  # str (formula result), e (error code), d (ISO date)
+
+
 def read_workbook(data: bytes) -> WorkbookCase:
     """Read a CO2MPAS input workbook (bytes) into the JSON form of ``CaseInput``.
 
@@ -536,7 +609,9 @@ def read_workbook(data: bytes) -> WorkbookCase:
         return WorkbookCase({}, Locator(), [InputError("file", None, "xlsx_unreadable",
                                                        f"The workbook cannot be read: {type(error).__name__}: {error}")])
     try:
-        return _read(workbook)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            return _read(workbook)
     except InputReadAbort as abort:
         return WorkbookCase({}, Locator(), [abort.error])
     except (KeyError, ValueError, TypeError, IndexError, zipfile.BadZipFile, EOFError) as error:
