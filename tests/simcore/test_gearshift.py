@@ -1,6 +1,7 @@
 """Automatic shifting: limits and hysteresis on synthetic traces, the NEDC correction, fitting limits back."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -64,7 +65,8 @@ def test_infeasible_gears_are_never_used():
 
 
 def test_gspv_holds_gears_longer_under_load():
-    gspv = ShiftLimits("GSPV", UP_KMH, DOWN_KMH, slope_kmh_per_kw=0.2)
+    slopes = (0.2,) * 6
+    gspv = ShiftLimits("GSPV", UP_KMH, DOWN_KMH, up_slope_kmh_per_kw=slopes, down_slope_kmh_per_kw=slopes)
     velocity = np.arange(0.0, 121.0)
     light = predict_gears(gspv, velocity, np.zeros(velocity.size), all_feasible(velocity.size))
     loaded_power = np.full(velocity.size, 25.0)  # limits moved up by 5 km/h
@@ -72,6 +74,9 @@ def test_gspv_holds_gears_longer_under_load():
     check_limits_hold(loaded, velocity, gspv, 0.2 * loaded_power)
     assert np.argmax(loaded == 2) == np.argmax(light == 2) + 5
     assert np.all(loaded <= light)
+    # Negative wheel power (braking) does not move the limits.
+    braking = predict_gears(gspv, velocity, np.full(velocity.size, -25.0), all_feasible(velocity.size))
+    np.testing.assert_array_equal(braking, light)
 
 
 def test_feasibility_from_minimum_speed_and_full_load():
@@ -92,7 +97,10 @@ def test_nedc_correction_moves_limits_near_the_cruise_speeds_only():
     assert corrected.up_kmh == (12.5, 32.5, 45.0, 70.5, 90.0, math.inf)
     # Down-shifts within 3.5 km/h of 35 and 50 km/h: 32 and 48.
     assert corrected.down_kmh == (0.0, 10.0, 31.0, 47.0, 60.0, 80.0)
-    assert corrected.kind == limits.kind and corrected.slope_kmh_per_kw == limits.slope_kmh_per_kw
+    assert corrected.kind == limits.kind
+    sloped = replace(limits, kind="GSPV", up_slope_kmh_per_kw=(0.1,) * 6, down_slope_kmh_per_kw=(0.2,) * 6)
+    assert nedc_corrected(sloped).up_slope_kmh_per_kw == (0.1,) * 6
+    assert nedc_corrected(sloped).down_slope_kmh_per_kw == (0.2,) * 6
 
 
 @pytest.mark.parametrize("wltc_class", ["3b", "2"])
@@ -113,16 +121,23 @@ def test_fit_limits_recovers_the_limits_that_generated_the_gears(wltc_class):
     assert np.mean(refit_gears == gears) > 0.95
 
 
-def test_fit_limits_recovers_a_gspv_power_slope():
+def test_fit_limits_recovers_gspv_power_slopes():
     cycle = cycles.wltc("3b")
     velocity = np.asarray(cycle.velocity_kmh, dtype=float)
     acceleration = np.gradient(velocity / 3.6)
     # A road-load-like wheel power [kW] for a 1500 kg car.
     power = (1500.0 * acceleration + 150.0 + 0.04 * velocity**2) * velocity / 3600.0
-    truth = ShiftLimits("GSPV", (15.0, 30.0, 45.0, 60.0, 78.0, math.inf), (0.0, 8.0, 20.0, 33.0, 46.0, 62.0), 0.3)
-    gears = predict_gears(truth, velocity, power, all_feasible(velocity.size))
-    fitted = fit_limits(gears, velocity, power, 6, "GSPV")
-    assert fitted.kind == "GSPV"
-    assert fitted.slope_kmh_per_kw == pytest.approx(0.3, abs=0.05)
-    refit_gears = predict_gears(fitted, velocity, power, all_feasible(velocity.size))
-    assert np.mean(refit_gears == gears) > 0.97
+    slopes = (0.3,) * 6
+    truth = ShiftLimits("GSPV", (15.0, 30.0, 45.0, 60.0, 78.0, math.inf), (0.0, 8.0, 20.0, 33.0, 46.0, 62.0),
+                        up_slope_kmh_per_kw=slopes, down_slope_kmh_per_kw=slopes)
+    feasible = all_feasible(velocity.size)
+    gears = predict_gears(truth, velocity, power, feasible)
+    gspv = fit_limits(gears, velocity, power, 6, "GSPV")
+    cmv = fit_limits(gears, velocity, power, 6, "CMV")
+    assert gspv.kind == "GSPV"
+    # Up-shifts out of 2nd-4th happen under widely varying load on the WLTC: their slopes are identifiable.
+    for gear in (2, 3, 4):
+        assert gspv.up_slope_kmh_per_kw[gear - 1] == pytest.approx(0.3, abs=0.1)
+    gspv_match = np.mean(predict_gears(gspv, velocity, power, feasible) == gears)
+    cmv_match = np.mean(predict_gears(cmv, velocity, power, feasible) == gears)
+    assert gspv_match > 0.97 and gspv_match > cmv_match
