@@ -28,7 +28,7 @@ from collections.abc import Callable
 import numpy as np
 
 from app.inputs.errors import InputError, InputWarning
-from app.inputs.schema import FAMILY_ID_FORMAT, CaseInput, NedcTest, WltpTest
+from app.inputs.schema import FAMILY_ID_FORMAT, CaseInput, ExtraCycle, NedcTest, WltpTest
 from simcore import cycles
 
 Locate = Callable[..., str]
@@ -177,6 +177,37 @@ def check_series(case: CaseInput, findings: Findings) -> None:
     for cycle, test in case.nedc_tests().items():
         if test.trace is not None:
             _check_nedc_trace(case, cycle, cycle.lower().replace("-", "_"), test, findings)
+    if case.engineering is not None:
+        for index, extra in enumerate(case.engineering.extra_cycles):
+            _check_extra_cycle(f"engineering.extra_cycles.{index}", extra, findings)
+
+
+def _check_extra_cycle(base: str, extra: ExtraCycle, findings: Findings) -> None:
+    """An engineering cycle: any length, otherwise the same series rules; phases inside the trace."""
+    times = extra.times_s
+    if times.size < 2:
+        findings.error(f"{base}.times_s", times.size, "cycle_length", f"{extra.name}: at least 2 samples are needed.")
+        return
+    if not _check_times(f"{base}.times_s", times, times.size, extra.name, findings):
+        return
+    for name in ("velocity_kmh", "gears"):
+        values = getattr(extra, name)
+        if values is None:
+            continue
+        if values.size != times.size:
+            findings.error(f"{base}.{name}", values.size, "same_length",
+                           f"{extra.name}: {name} has {values.size} samples but times has {times.size}.")
+        elif _finite(f"{base}.{name}", values, findings) and (values < 0).any():
+            index = int(np.flatnonzero(values < 0)[0])
+            findings.error(f"{base}.{name}", values[index].item(), "non_negative",
+                           f"{extra.name}: {name} must be ≥ 0.", index)
+    bounds = extra.phase_bounds_s
+    if len(bounds) != len(extra.phase_names) + 1:
+        findings.error(f"{base}.phase_bounds_s", len(bounds), "phase_bounds",
+                       f"{extra.name}: {len(extra.phase_names)} phases need {len(extra.phase_names) + 1} bounds.")
+    elif np.any(np.diff(bounds) <= 0) or bounds[0] < times[0] or bounds[-1] > times[-1]:
+        findings.error(f"{base}.phase_bounds_s", bounds, "phase_bounds",
+                       f"{extra.name}: phase bounds must ascend within the trace ({times[0]:g}-{times[-1]:g} s).")
 
 
 def _check_times(path: str, times: np.ndarray, expected_samples: int, cycle_name: str, findings: Findings) -> bool:

@@ -253,3 +253,14 @@ def test_check_command_as_a_real_process(tmp_path):
                            text=True, timeout=120)
     assert valid.returncode == 0, valid.stderr
     assert json.loads(valid.stdout)["family_id"] == "IP-10-AAA-2017-0000"
+
+
+def test_broken_extra_cycle_is_refused_in_engineering_mode(demo_case_json):
+    extra = {"name": "short", "road_load": demo_case_json["nedc_h"]["road_load"], "times_s": [0, 1, 3],
+             "velocity_kmh": [0, 5], "phase_names": ["all"], "phase_bounds_s": [0, 10],
+             "initial_temperature_c": 20, "initial_state_of_charge_pct": 90}
+    errors = errors_of(mutated_json(demo_case_json, lambda d: d.update(engineering={"extra_cycles": [extra]})),
+                       "engineering")
+    assert_names(errors, "engineering.extra_cycles.0.times_s", "sampling_1hz")
+    assert_names(errors, "engineering.extra_cycles.0.velocity_kmh", "same_length")
+    assert_names(errors, "engineering.extra_cycles.0.phase_bounds_s", "phase_bounds")

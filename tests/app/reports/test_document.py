@@ -73,3 +73,30 @@ def test_run_command_prints_the_document_and_a_summary(tmp_path):
     assert "NEDC-H: predicted" in outcome.output and "declared" in outcome.output
     outcome = runner.invoke(main, ["run", str(demo_path()), "--mode", "ta"])
     assert outcome.exit_code == 2
+
+
+def _with_extra_cycle(document: dict) -> bytes:
+    from simcore import cycles
+
+    wltc = cycles.wltc("3b")
+    extra = {
+        "name": "WLTC 3b at 14 °C", "road_load": document["nedc_h"]["road_load"],
+        "times_s": wltc.times_s.tolist(), "velocity_kmh": wltc.velocity_kmh.tolist(),
+        "phase_names": list(wltc.phase_names), "phase_bounds_s": list(wltc.phase_bounds_s),
+        "initial_temperature_c": 14.0, "initial_state_of_charge_pct": 90.0,
+    }
+    return json.dumps({**document, "engineering": {"extra_cycles": [extra]}}).encode()
+
+
+def test_engineering_mode_simulates_another_cycle_and_ta_refuses_it():
+    from app.inputs import InputErrors, load_input
+
+    data = _with_extra_cycle(json.loads(load_input_path(DEV_CASES[0]).canonical_json()))
+    document = run_correlation(load_input(data, mode="engineering"))
+    assert document["engineering"] is True
+    assert document["extra_cycles"][0]["name"] == "WLTC 3b at 14 °C"
+    assert document["extra_cycles"][0]["co2_g_km"] > 0
+    with pytest.raises(InputErrors) as raised:
+        load_input(data, mode="ta")
+    assert [error.rule for error in raised.value.errors] == ["ta_whitelist"]
+    assert "extra_cycles" in raised.value.errors[0].loc
