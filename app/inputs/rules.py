@@ -188,8 +188,7 @@ def _check_extra_cycle(base: str, extra: ExtraCycle, findings: Findings) -> None
     if times.size < 2:
         findings.error(f"{base}.times_s", times.size, "cycle_length", f"{extra.name}: at least 2 samples are needed.")
         return
-    if not _check_times(f"{base}.times_s", times, times.size, extra.name, findings):
-        return
+    _check_times(f"{base}.times_s", times, times.size, extra.name, findings)
     for name in ("velocity_kmh", "gears"):
         values = getattr(extra, name)
         if values is None:
