@@ -37,14 +37,18 @@ def median_seconds(action: Callable[[], object], runs: int) -> float:
 
 
 def machine() -> dict[str, object]:
+    from threadpoolctl import threadpool_info
+
     return {
         "cpu_count": os.cpu_count(),
         "usable_cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
         "platform": platform.platform(),
         "processor": platform.machine(),
         "python": platform.python_version(),
+        # BLAS threads compete with the other worker processes: the calibration fits slow down with > 1.
+        "blas_threads": max((pool["num_threads"] for pool in threadpool_info()), default=None),
         # Other processes on the machine slow every figure down: the load at the end of the run says how much.
-        "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        "load_average_1min": os.getloadavg()[0],
     }
 
 
@@ -110,5 +114,5 @@ def format_table(figures: dict[str, object]) -> str:
         lines.append(f"{label:<16}{value:>10}  {note:<18}{target}")
     info = figures["machine"]
     lines.append(f"{'machine':<16}{info['cpu_count']} CPUs, {info['platform']}, Python {info['python']}, "
-                 f"load {info['load_average_1min']}")
+                 f"load {info['load_average_1min']:.2f}, BLAS threads {info['blas_threads']}")
     return "\n".join(lines)
