@@ -3,7 +3,7 @@
 The case is the shipped CO2MPAS demo input (or any input file), read through the input layer. Its
 WLTP-H test calibrates the vehicle model; ``simulate`` then runs in-process on exactly the cycles the
 correlation predicts: the theoretical WLTC of the vehicle's class and the type-approval NEDC. Each
-figure is the median of repeated runs after one warm-up run.
+figure is the median of repeated runs (simulate after one warm-up run).
 
 ``peak_memory_mb`` is the peak resident set size of this process after the correlation runs (it
 includes the interpreter and the imported libraries: what a worker process needs).
@@ -25,9 +25,10 @@ MIN_SIMULATE_RUNS = 20
 MIN_CORRELATE_RUNS = 5
 
 
-def median_seconds(action: Callable[[], object], runs: int) -> float:
-    """Median wall time [s] of ``runs`` calls of ``action``, after one untimed warm-up call."""
-    action()
+def median_seconds(action: Callable[[], object], runs: int, warm_up: bool = True) -> float:
+    """Median wall time [s] of ``runs`` calls of ``action``, after one untimed warm-up call if asked."""
+    if warm_up:
+        action()
     timings = []
     for _ in range(max(runs, 1)):
         started = time.perf_counter()
@@ -79,7 +80,8 @@ def run_bench(input_path: Path | None = None, simulate_runs: int = MIN_SIMULATE_
         "simulate_nedc_ms": 1000.0 * median_seconds(
             lambda: simulate(model, nedc, nedc_cycle.clutch_disengaged), simulate_runs
         ),
-        "correlate_case_s": median_seconds(lambda: correlate(case), correlate_runs),
+        # The calibration above has already run every code path of the correlation once.
+        "correlate_case_s": median_seconds(lambda: correlate(case), correlate_runs, warm_up=False),
         "peak_memory_mb": _peak_rss_mb(),
     }
     try:

@@ -30,3 +30,5 @@ def test_median_seconds_times_each_run_after_a_warm_up():
     calls = []
     assert median_seconds(lambda: calls.append(1), 3) >= 0.0
     assert len(calls) == 4
+    median_seconds(lambda: calls.append(1), 2, warm_up=False)
+    assert len(calls) == 6
