@@ -644,13 +644,19 @@ def _read(workbook) -> WorkbookCase:
             _keep_cells(reader, CYCLE_KEYS[cycle] + ".series", WLTP_SERIES.values())
     present = {cycle for cycle in WLTP_CYCLES if wltp_series.get(cycle) or explicit[cycle]}
     present |= {cycle for cycle in NEDC_CYCLES if explicit[cycle]}
-    if "WLTP-H" not in workbook.sheetnames:
+    if "WLTP-H" not in workbook.sheetnames and "WLTP-H" not in present:
         reader.error("sheet WLTP-H", None, "missing_sheet",
                      "The workbook has no 'WLTP-H' sheet: the WLTP-H time series are required.")
+        reader.unreadable.add("wltp_h")
     reader.assign_scalars(present)
     for cycle in WLTP_CYCLES:
         if cycle in present:
             reader.document.setdefault(CYCLE_KEYS[cycle], {})["series"] = wltp_series.get(cycle, {})
+        if cycle in present and cycle not in workbook.sheetnames:
+            reader.error(f"sheet {cycle}", None, "missing_sheet",
+                         f"The workbook gives {cycle} values on {inputs_sheet} but has no '{cycle}' sheet with "
+                         "its time series.")
+            reader.unreadable.add(f"{CYCLE_KEYS[cycle]}.series")
     for cycle in NEDC_CYCLES:
         if cycle in present and cycle in workbook.sheetnames:
             trace = reader.read_series(cycle, NEDC_SERIES)

@@ -60,8 +60,8 @@ def build_case(document: dict[str, Any], locator: Locator,
         errors = []
         for item in error.errors(include_url=False):
             path = ".".join(str(part) if part != "" else '""' for part in item["loc"]) or "(document)"
-            if path in skip_paths:
-                continue
+            if any(path == skipped or path.startswith(skipped + ".") for skipped in skip_paths):
+                continue  # the reader already said why this part is missing
             errors.append(InputError(locator(path), _short(item.get("input")), item["type"],
                                      f"{path}: {_message(item)}"))
         return None, errors

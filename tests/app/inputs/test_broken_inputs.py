@@ -10,6 +10,7 @@ import subprocess
 import sys
 import zipfile
 
+import openpyxl
 import pytest
 from click.testing import CliRunner
 
@@ -264,3 +265,18 @@ def test_broken_extra_cycle_is_refused_in_engineering_mode(demo_case_json):
     assert_names(errors, "engineering.extra_cycles.0.times_s", "sampling_1hz")
     assert_names(errors, "engineering.extra_cycles.0.velocity_kmh", "same_length")
     assert_names(errors, "engineering.extra_cycles.0.phase_bounds_s", "phase_bounds")
+
+
+def test_a_workbook_that_is_not_the_template_is_refused():
+    workbook = openpyxl.Workbook()
+    workbook.active.title = "Data"
+    workbook.active["A1"] = "speed"
+    buffer = io.BytesIO()
+    workbook.save(buffer)
+    errors = errors_of(buffer.getvalue())
+    assert len(errors) == 1 and errors[0].rule == "missing_sheet" and "Inputs.mt" in errors[0].message
+
+
+def test_removed_wltp_sheet_is_reported_once(slim_demo_xlsx):
+    errors = errors_of(mutated_xlsx(slim_demo_xlsx, lambda wb: wb.remove(wb["WLTP-L"])))
+    assert [(e.loc, e.rule) for e in errors] == [("sheet WLTP-L", "missing_sheet")]
