@@ -5,11 +5,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from app.bench import format_table, median_seconds
 
 CO2TA = Path(sys.executable).with_name("co2ta")
 
 
+@pytest.mark.slow
 def test_bench_json_prints_one_object_of_numbers():
     completed = subprocess.run(
         [str(CO2TA), "bench", "--json", "--repeats", "2"], capture_output=True, text=True, timeout=300, check=True
