@@ -215,13 +215,18 @@ def _load_or_exit(file: Path, mode: str, as_json: bool):
     try:
         return load_input_path(file, mode=mode)
     except InputErrors as error:
-        if as_json:
-            click.echo(json.dumps({"valid": False, "mode": mode, "errors": error.as_list()}, indent=2))
-        else:
-            click.echo(f"{file}: INVALID in {mode} mode, {len(error.errors)} error(s):", err=True)
-            for item in error.errors:
-                click.echo(f"  - {item.loc}: {item.message} [rule {item.rule}; value {item.value!r}]", err=True)
-        raise SystemExit(EXIT_INVALID_INPUT) from None
+        errors = error.as_list()
+    except Exception as error:  # a defect of the reader must still not end in a traceback
+        raise click.ClickException(
+            f"{file}: internal error while reading the input: {type(error).__name__}: {error}"
+        ) from error
+    if as_json:
+        click.echo(json.dumps({"valid": False, "mode": mode, "errors": errors}, indent=2))
+    else:
+        click.echo(f"{file}: INVALID in {mode} mode, {len(errors)} error(s):", err=True)
+        for item in errors:
+            click.echo(f"  - {item['loc']}: {item['message']} [rule {item['rule']}; value {item['value']!r}]", err=True)
+    raise SystemExit(EXIT_INVALID_INPUT)
 
 
 @main.command()

@@ -27,6 +27,7 @@ import io
 import re
 import warnings
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -614,7 +615,8 @@ def read_workbook(data: bytes) -> WorkbookCase:
             return _read(workbook)
     except InputReadAbort as abort:
         return WorkbookCase({}, Locator(), [abort.error])
-    except (KeyError, ValueError, TypeError, IndexError, zipfile.BadZipFile, EOFError) as error:
+    except (KeyError, ValueError, TypeError, IndexError, AttributeError, SyntaxError, zipfile.BadZipFile, EOFError,
+            OSError, zlib.error) as error:  # a damaged part found while reading it (SyntaxError: XML ParseError)
         return WorkbookCase({}, Locator(), [InputError("file", None, "xlsx_unreadable",
                                                        f"The workbook cannot be read: {type(error).__name__}: {error}")])
     finally:

@@ -6,6 +6,7 @@ import copy
 import io
 import json
 import warnings
+from functools import lru_cache
 from pathlib import Path
 
 import openpyxl
@@ -30,6 +31,11 @@ def dev_case_json() -> dict:
 
 @pytest.fixture(scope="session")
 def slim_demo_xlsx() -> bytes:
+    return slim_demo_bytes()
+
+
+@lru_cache(maxsize=1)
+def slim_demo_bytes() -> bytes:
     """The demo workbook without its empty sheets and styled empty rows, so that the tests can
     load, mutate and save it with openpyxl in about a second."""
     with warnings.catch_warnings():

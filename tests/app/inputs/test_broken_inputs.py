@@ -13,10 +13,12 @@ import zipfile
 import openpyxl
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.cli import main
 from app.inputs import MAX_UPLOAD_BYTES, InputErrors, demo_path, load_input
-from tests.app.inputs.conftest import inputs_mt_row, mutated_json, mutated_xlsx
+from tests.app.inputs.conftest import inputs_mt_row, mutated_json, mutated_xlsx, slim_demo_bytes
 
 
 def errors_of(data: bytes, mode: str = "declaration", filename: str | None = None) -> list:
@@ -280,3 +282,15 @@ def test_a_workbook_that_is_not_the_template_is_refused():
 def test_removed_wltp_sheet_is_reported_once(slim_demo_xlsx):
     errors = errors_of(mutated_xlsx(slim_demo_xlsx, lambda wb: wb.remove(wb["WLTP-L"])))
     assert [(e.loc, e.rule) for e in errors] == [("sheet WLTP-L", "missing_sheet")]
+
+
+@settings(max_examples=20, deadline=None)
+@given(positions=st.lists(st.integers(min_value=0, max_value=10**9), min_size=1, max_size=8), flip=st.integers(1, 255))
+def test_damaged_workbooks_give_input_errors(positions, flip):
+    damaged = bytearray(slim_demo_bytes())
+    for position in positions:
+        damaged[4 + position % (len(damaged) - 4)] ^= flip  # keep the zip magic: damage the content
+    try:
+        load_input(bytes(damaged))
+    except InputErrors as raised:
+        assert all(error.loc and error.message for error in raised.errors)
