@@ -266,13 +266,16 @@ def _clean(value: Any) -> Any:
     return value
 
 
+ScalarItem = tuple[TemplateId, str | None, Any, CellRef]
+"""One value of the scalar sheet: its id, its cycle (``None``: all cycles), the value and its cell."""
+
+
 class _Reader:
     """One pass over one workbook; collects the document, cell references, errors and warnings."""
 
     def __init__(self, workbook):
         self.workbook = workbook
         self.cells: dict[str, CellRef] = {}
-        self.template_names: dict[str, str] = {}
         self.errors: list[InputError] = []
         self.warnings: list[InputWarning] = []
         self.document: dict[str, Any] = {}
@@ -353,46 +356,40 @@ class _Reader:
                            f"{first_row + offset} is not a number.")
                 return None
             values.append(value)
-        self.cells.setdefault(f"@{sheet}", CellRef(sheet, match["column"], first_row, cell.template_id))
         return values
 
     # -- the scalar sheet --------------------------------------------------------------------------------
 
-    def read_inputs(self, sheet_name: str) -> dict[str, set[str]]:
-        """Read the scalar sheet; returns, per cycle, the ids given explicitly for that cycle."""
+    def read_inputs(self, sheet_name: str) -> tuple[dict[str, set[str]], list[ScalarItem]]:
+        """Read the scalar sheet: per cycle the ids given explicitly for it, and every value given,
+        those for one cycle first (a value for all cycles only fills the cycles that lack one)."""
         rows = list(self.workbook[sheet_name].iter_rows(max_col=12, values_only=True))
         id_column, value_columns, first_row = _inputs_layout(rows)
         explicit: dict[str, set[str]] = {name: set() for name in CYCLES}
-        per_cycle: list[tuple[TemplateId, str, Any, CellRef]] = []
-        broadcast: list[tuple[TemplateId, Any, CellRef]] = []
+        per_cycle: list[ScalarItem] = []
+        broadcast: list[ScalarItem] = []
         for row_number, row in enumerate(rows[first_row:], start=first_row + 1):
             raw = row[id_column] if id_column < len(row) else None
             if not isinstance(raw, str) or not raw.strip():
                 continue
             template_id = parse_template_id(raw)
-            for column, cycle in value_columns.items():
+            for column, column_cycle in value_columns.items():
                 if column >= len(row) or _clean(row[column]) is None:
                     continue
+                cycle = column_cycle or template_id.cycle
                 cell = CellRef(sheet_name, get_column_letter(column + 1), row_number,
-                               template_id.name + (f" [{cycle or template_id.cycle}]"
-                                                   if (cycle or template_id.cycle) else ""))
+                               template_id.name + (f" [{cycle}]" if cycle else ""))
                 value = self.scalar(row[column], cell)
                 if value is None:
                     continue
-                cycle = cycle or template_id.cycle
                 if cycle is None:
-                    broadcast.append((template_id, value, cell))
+                    broadcast.append((template_id, None, value, cell))
                 else:
                     per_cycle.append((template_id, cycle, value, cell))
                     explicit[cycle].add(template_id.name)
-        self._per_cycle_items = per_cycle
-        self._broadcast_items = broadcast
-        return explicit
+        return explicit, per_cycle + broadcast
 
-    def assign_scalars(self, present: set[str]) -> None:
-        # Values for one cycle first: a value for all cycles fills only the cycles that lack one.
-        items = [(template_id, cycle, value, cell) for template_id, cycle, value, cell in self._per_cycle_items]
-        items += [(template_id, None, value, cell) for template_id, value, cell in self._broadcast_items]
+    def assign_scalars(self, items: list[ScalarItem], present: set[str]) -> None:
         wheel_drives: list[tuple[Any, CellRef]] = []
         for template_id, cycle, value, cell in items:
             if template_id.name == "n_wheel_drive" and not template_id.target:
@@ -638,7 +635,7 @@ def _read(workbook) -> WorkbookCase:
         raise InputReadAbort(InputError("sheet Inputs.mt", None, "missing_sheet",
                                         f"The workbook has no 'Inputs.mt' (or 'Inputs') sheet; its sheets are "
                                         f"{', '.join(workbook.sheetnames)}. Use the CO2MPAS input template."))
-    explicit = reader.read_inputs(inputs_sheet)
+    explicit, scalar_items = reader.read_inputs(inputs_sheet)
     wltp_series: dict[str, dict[str, np.ndarray]] = {}
     for cycle in WLTP_CYCLES:
         if cycle in workbook.sheetnames:
@@ -650,7 +647,7 @@ def _read(workbook) -> WorkbookCase:
         reader.error("sheet WLTP-H", None, "missing_sheet",
                      "The workbook has no 'WLTP-H' sheet: the WLTP-H time series are required.")
         reader.unreadable.add("wltp_h")
-    reader.assign_scalars(present)
+    reader.assign_scalars(scalar_items, present)
     for cycle in WLTP_CYCLES:
         if cycle in present:
             reader.document.setdefault(CYCLE_KEYS[cycle], {})["series"] = wltp_series.get(cycle, {})
