@@ -9,6 +9,7 @@ import math
 import subprocess
 import sys
 import zipfile
+from datetime import datetime
 
 import openpyxl
 import pytest
@@ -94,6 +95,10 @@ XLSX_CORPUS = {
                                        "initial_temperature", "ta_whitelist"),
     "inconsistent flags": (manual_with_torque_converter, "declaration", "has_torque_converter",
                            "no_torque_converter_manual"),
+    "date in a number cell": (set_input("engine_capacity", "C", datetime(2024, 1, 2)),
+                              "declaration", "engine_capacity", "float_type"),
+    "engineering flag in TA": (add_inputs(FAMILY_ID, ("flag.engineering_mode", "C", 1)), "ta",
+                               "flag.engineering_mode", "ta_whitelist"),
     "kelvin coolant": (lambda wb: [setattr(wb["WLTP-H"][f"G{row}"], "value", wb["WLTP-H"][f"G{row}"].value + 273.15)
                                    for row in range(3, 1804)], "declaration", "engine_coolant_temperatures",
                        "unit_kelvin"),
