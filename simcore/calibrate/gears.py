@@ -36,9 +36,15 @@ def identify_radius_factor(
     """
     log_ratio = np.log(measured_ratio)[:, None]
     log_svr = np.log(svr_declared[1:])[None, :]
-    candidates = np.linspace(search[0], search[1], 301)
-    scores = [np.median(np.min(np.abs(log_ratio - log_svr - np.log(f)), axis=1)) for f in candidates]
-    return float(candidates[int(np.argmin(scores))])
+
+    def best_of(candidates: np.ndarray) -> float:
+        scores = [np.median(np.min(np.abs(log_ratio - log_svr - np.log(f)), axis=1)) for f in candidates]
+        return float(candidates[int(np.argmin(scores))])
+
+    # Coarse grid, then a fine one around its best: 0.1 % resolution with 62 evaluations instead of 301.
+    coarse = best_of(np.linspace(search[0], search[1], 31))
+    step = (search[1] - search[0]) / 30
+    return best_of(np.linspace(max(search[0], coarse - step), min(search[1], coarse + step), 31))
 
 
 def identify_speed_velocity_ratios(measured_ratio: np.ndarray, max_gears: int = 10) -> np.ndarray:

@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from sklearn.linear_model import LogisticRegression
 
 # Near the NEDC's constant speeds the limits are moved so that a steady cruise does not hunt between gears.
 _NEDC_CRUISE_SPEEDS_UP_KMH = (15.0, 32.0, 50.0, 70.0)
@@ -122,18 +121,21 @@ def _best_threshold(values: np.ndarray, exceeds: np.ndarray) -> float | None:
     return float(0.5 * (x[k - 1] + x[min(k, x.size - 1)]))
 
 
-def _logistic_slope(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> float | None:
-    """Power slope s [km/h per kW] of the logistic boundary v = v0 + s·P between held and left seconds.
+def _discriminant_slope(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> float | None:
+    """Power slope s [km/h per kW] of the linear discriminant between held and left seconds.
 
-    None when a class has fewer than 3 samples or the boundary does not rise with velocity.
+    Fisher's direction w = Σ⁻¹ (μ_left − μ_held) in (velocity, power) gives the boundary
+    v = v0 + s·P with s = −w_P / w_v. None when a class has fewer than 3 samples or the direction does
+    not rise with velocity.
     """
     if exceeds.sum() < 3 or (~exceeds).sum() < 3:
         return None
-    scale_v, scale_p = max(float(np.std(velocity)), 1.0), max(float(np.std(power)), 1.0)
-    features = np.column_stack([velocity / scale_v, power / scale_p])
-    classifier = LogisticRegression(C=10.0).fit(features, exceeds)
-    w_v, w_p = classifier.coef_[0] / (scale_v, scale_p)
-    if w_v <= 1e-6:
+    features = np.column_stack([velocity, power])
+    a, b = features[exceeds], features[~exceeds]
+    pooled = np.cov(a, rowvar=False) * (len(a) - 1) + np.cov(b, rowvar=False) * (len(b) - 1)
+    pooled = pooled / (len(a) + len(b) - 2) + 1e-6 * np.eye(2)
+    w_v, w_p = np.linalg.solve(pooled, a.mean(axis=0) - b.mean(axis=0))
+    if w_v <= 1e-9:
         return None
     return float(max(-w_p / w_v, 0.0))
 
@@ -141,10 +143,10 @@ def _logistic_slope(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray
 def _gspv_boundary(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> tuple[float, float] | None:
     """(v0, s) of the boundary v = v0 + s·P with the fewest misclassified seconds.
 
-    The logistic slope orients the search; slopes around it (and 0) are tried, each with its best
-    intercept (a stump on v − s·P): the logistic fit alone is imprecise where the data are separable.
+    The discriminant slope orients the search; slopes around it (and 0) are tried, each with its best
+    intercept (a stump on v − s·P): the discriminant alone is imprecise where the data are separable.
     """
-    slope = _logistic_slope(velocity, power, exceeds)
+    slope = _discriminant_slope(velocity, power, exceeds)
     if slope is None:
         return None
     best: tuple[int, float, float] | None = None
@@ -172,8 +174,8 @@ def fit_limits(
     Every second the box starts in the previous second's gear g: it shifts up when the velocity exceeds
     the up-shift limit of g and the next gear is feasible, and down when it falls below the down-shift
     limit. CMV: each limit is the velocity threshold that misclassifies the fewest of those seconds (a
-    decision stump on held vs left). GSPV: each limit is the logistic-regression boundary in (velocity,
-    wheel power), i.e. a per-gear intercept and power slope, refined to the fewest misclassified seconds. Gears never left upwards get a limit
+    decision stump on held vs left). GSPV: each limit is a linear boundary in (velocity, wheel power), a
+    per-gear intercept and power slope, with the fewest misclassified seconds. Gears never left upwards get a limit
     proportional to their position.
     """
     g = np.asarray(gears, dtype=int)
