@@ -10,7 +10,8 @@
   (``co2mpas_conventional_ta.xlsx``, a valid TA input for the official 4.x tool) lacks all of them,
   so they are **warnings** ("default applied" / "identified") in every mode rather than TA errors.
   Kept as TA errors from the v3 list: the family id, the NEDC-H declared value, the theoretical WLTP
-  gears of a manual gearbox, and Ki for a vehicle with a periodically regenerating system.
+  gears of a manual gearbox, Ki for a vehicle with a periodically regenerating system, and the OBD
+  velocity and current series (``TA_SERIES``).
 * Time series: 1 Hz, ascending, starting at 0 s, no gaps, finite, the length of the vehicle's WLTC,
   velocities ≥ 0 (OBD velocity ≥ −1 km/h, the CO2MPAS tolerance for sensor noise), bag phases
   contiguous.
@@ -37,6 +38,15 @@ WLTC_MAX_VELOCITY_FOR_3A_KMH = 120.0
 DRIVER_MASS_KG = 75.0
 NEDC_TRACE_TOLERANCE_KMH = 2.0
 NEDC_SAMPLES = int(cycles.NEDC_PHASE_BOUNDS_S[-1]) + 1
+
+
+# Series of the v3 TA mandatory list that the official demo carries: required in TA mode. The OBD
+# engine load is on that list too but missing from the demo's WLTP-H, so it stays a warning.
+TA_SERIES = {
+    "obd_velocity_kmh": "OBD velocity (obd_velocities)",
+    "alternator_current_a": "alternator current (alternator_currents)",
+    "battery_current_a": "service battery current (service_battery_currents)",
+}
 
 
 class Findings:
@@ -118,6 +128,18 @@ def check_mandatory(case: CaseInput, mode: str, findings: Findings) -> None:
             else:
                 findings.warn(f"{key}.series.gears", "identified", message + "; gears are identified from the "
                               "engine speed to velocity ratio.")
+        for name, label in TA_SERIES.items():
+            if getattr(test.series, name) is None:
+                message = f"{cycle}: no {label} series"
+                if ta:
+                    findings.error(f"{key}.series.{name}", None, "ta_required",
+                                   message + "; it is mandatory in type-approval mode (v3 TA list).")
+                else:
+                    findings.warn(f"{key}.series.{name}", "missing_series", message + "; the model does without it.")
+        if test.series.engine_load_pct is None:
+            findings.warn(f"{key}.series.engine_load_pct", "missing_series",
+                          f"{cycle}: no OBD calculated engine load (co2_normalization_references); the bag CO2 is "
+                          "apportioned over the plain phases.")
         if test.initial_temperature_c is None:
             findings.warn(f"{key}.initial_temperature_c", "default_applied",
                           f"{cycle}: no initial temperature (calibration.initial_temperature); 23 °C is used.")

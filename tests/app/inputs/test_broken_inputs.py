@@ -299,3 +299,14 @@ def test_damaged_workbooks_give_input_errors(positions, flip):
         load_input(bytes(damaged))
     except InputErrors as raised:
         assert all(error.loc and error.message for error in raised.errors)
+
+
+def test_ta_mode_requires_the_obd_and_current_series(demo_case_json):
+    def without_currents(document):
+        document["vehicle_family_id"] = "IP-10-AAA-2017-0000"
+        document["wltp_l"]["series"]["alternator_current_a"] = None
+    data = mutated_json(demo_case_json, without_currents)
+    errors = errors_of(data, "ta")
+    assert [(e.loc, e.rule) for e in errors] == [("wltp_l.series.alternator_current_a", "ta_required")]
+    warnings = load_input(data, mode="declaration").warnings
+    assert any(w.code == "missing_series" and "alternator_current_a" in w.loc for w in warnings)

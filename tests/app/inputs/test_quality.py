@@ -34,7 +34,7 @@ def found(items, field: str, code: str):
 def test_unmodified_dev_case_has_no_quality_findings(dev_case_json):
     errors, warnings = outcome(dev_case_json, lambda d: None)
     assert not errors
-    assert not [w for w in warnings if w.code not in ("default_applied", "identified", "unused_input")]
+    assert not [w for w in warnings if w.code not in ("default_applied", "identified", "unused_input", "missing_series")]
 
 
 @pytest.mark.parametrize("shift,is_error", [(5, True), (-4, True), (2, False)])
