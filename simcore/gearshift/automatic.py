@@ -140,17 +140,21 @@ def _discriminant_slope(velocity: np.ndarray, power: np.ndarray, exceeds: np.nda
     return float(max(-w_p / w_v, 0.0))
 
 
+SLOPE_GRID_KMH_PER_KW = np.linspace(0.0, 1.5, 31)
+
+
 def _gspv_boundary(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> tuple[float, float] | None:
     """(v0, s) of the boundary v = v0 + s·P with the fewest misclassified seconds.
 
-    The discriminant slope orients the search; slopes around it (and 0) are tried, each with its best
+    A fixed grid of slopes and a finer one around the discriminant's slope are tried, each with its best
     intercept (a stump on v − s·P): the discriminant alone is imprecise where the data are separable.
     """
     slope = _discriminant_slope(velocity, power, exceeds)
     if slope is None:
         return None
     best: tuple[int, float, float] | None = None
-    for candidate in np.unique(np.concatenate(([0.0], slope * np.linspace(0.5, 1.5, 21)))):
+    candidates = np.concatenate((SLOPE_GRID_KMH_PER_KW, slope * np.linspace(0.5, 1.5, 21)))
+    for candidate in np.unique(candidates):
         adjusted = velocity - candidate * power
         threshold = _best_threshold(adjusted, exceeds)
         if threshold is None:
