@@ -2,8 +2,10 @@
 service stores).
 
 Cycle figures are g/km; ``deviation_pct`` is ``(predicted / declared − 1) · 100``. ``series`` holds
-the full 1 Hz signals for plots (WLTP measured vs simulated engine speed and coolant temperature,
-cumulative CO2; the NEDC per phase), rounded to 0.001 of their unit to keep the document small.
+the full 1 Hz signals for plots (per WLTP test: measured vs simulated engine speed and coolant
+temperature, identified vs simulated cumulative CO2; per NEDC: velocity, gear, engine speed, coolant,
+CO2 rate and cumulative CO2), rounded to 0.001 of their unit to keep the document small (about
+350 kB); the WLTP self-check on the theoretical WLTC is summarised by its figures only.
 Engineering-mode results carry ``"engineering": true``.
 """
 
@@ -140,7 +142,6 @@ def result_document(result: CorrelationResult, validated: ValidatedInput) -> dic
             "declared_g_km": _number(test.targets.declared_co2_emission_value_g_km),
             "self_check_deviation_pct": _number((simulated.co2_g_km / measured - 1) * 100) if measured else None,
         }
-        document["series"][f"{name}_prediction"] = _cycle_series(simulated)
     for name, report in result.calibrations.items():
         document["series"][name] = _calibration_series(report)
     document["extra_cycles"] = [

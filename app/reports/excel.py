@@ -159,10 +159,6 @@ def write_report(document: dict) -> bytes:
     for name in ("nedc_h", "nedc_l"):
         if name in series:
             _series_sheet(workbook, f"{CYCLE_LABELS[name]} prediction", series[name], CYCLE_CHARTS)
-    for name in ("wltp_h", "wltp_l", "wltp_m"):
-        key = f"{name}_prediction"
-        if key in series:
-            _series_sheet(workbook, f"{CYCLE_LABELS[name]} self-check", series[key], CYCLE_CHARTS)
     buffer = io.BytesIO()
     workbook.save(buffer)
     return buffer.getvalue()
