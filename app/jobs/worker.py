@@ -33,6 +33,7 @@ from app.ta import outbox
 from app.ta.signing import load_or_create_key
 
 log = logging.getLogger("co2ta.worker")
+_THREAD_COUNT_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class JobTimeLimitExceeded(Exception):
@@ -181,7 +182,13 @@ class Worker:
 
 
 def worker_process_main(settings_json: str, name: str) -> None:
-    """Entry point of a spawned worker process."""
+    """Entry point of a spawned worker process.
+
+    The pool's processes are the parallelism (one per core), so each runs its numerical libraries on one
+    thread: with a multi-threaded BLAS in every process the cores are oversubscribed and a correlation
+    was measured 15 times slower (3 s instead of 0.2 s on 2 cores)."""
+    for variable in _THREAD_COUNT_VARIABLES:  # read when numpy/scipy load, which has not happened yet here
+        os.environ[variable] = "1"
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     Worker(Settings.model_validate_json(settings_json), name).run()
 
