@@ -32,7 +32,12 @@ from simcore.electrics import (
 )
 from simcore.engine import IdleModel, auxiliary_power_kw, engine_inertia_power_kw, engine_speed_rpm
 from simcore.final_drive import final_drive_power_in_kw
-from simcore.gearbox import GearboxLossParameters, gearbox_power_in_kw, gearbox_speed_in_rpm, gearbox_temperature_c
+from simcore.gearbox import (
+    GearboxLossParameters,
+    gearbox_power_in_kw,
+    gearbox_speed_in_rpm,
+    gearbox_temperature_c,
+)
 from simcore.gearshift.automatic import ShiftLimits, feasible_gears, nedc_corrected, predict_gears
 from simcore.start_stop import StartStopModel, engine_should_run
 from simcore.thermal import ThermalModel, coolant_step_c

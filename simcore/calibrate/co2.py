@@ -143,7 +143,8 @@ def calibrate_co2(
     factors = np.ones(len(bag_g))
     iterations = 0
     scale = np.ones_like(series.times_s)
-    for iterations in range(1, MAX_RESCALING_ITERATIONS + 1):
+    for iteration in range(1, MAX_RESCALING_ITERATIONS + 1):
+        iterations = iteration
         fuel = fuel_rate_g_s(series.engine_power_kw, series.engine_speed_rpm, series.coolant_temperature_c, params, ctx)
         modelled_g = phase_integrals(series.times_s, co2_rate_g_s(fuel, ctx), phase_bounds_s)
         new_factors = bag_g / np.maximum(modelled_g, 1e-9)

@@ -11,7 +11,12 @@ import numpy as np
 
 from simcore.calibrate.co2 import IdlePoint, OperatingSeries, calibrate_co2
 from simcore.calibrate.electrics import calibrate_electrics
-from simcore.calibrate.engine_speed import ENGINE_RUNNING_MIN_RPM, identify_idle, identify_slip, identify_thermostat_c
+from simcore.calibrate.engine_speed import (
+    ENGINE_RUNNING_MIN_RPM,
+    identify_idle,
+    identify_slip,
+    identify_thermostat_c,
+)
 from simcore.calibrate.gears import (
     coupled_samples,
     gear_ratios_from_svr,
@@ -35,10 +40,22 @@ from simcore.engine import (
     mean_piston_speed_ms,
 )
 from simcore.final_drive import final_drive_power_in_kw
-from simcore.gearbox import gearbox_power_in_kw, gearbox_speed_in_rpm, gearbox_temperature_c, speed_velocity_ratios_rpm_per_kmh
+from simcore.gearbox import (
+    gearbox_power_in_kw,
+    gearbox_speed_in_rpm,
+    gearbox_temperature_c,
+    speed_velocity_ratios_rpm_per_kmh,
+)
 from simcore.simulate import MIN_DRIVING_SPEED_IDLE_RATIO, VehicleModel, simulate
 from simcore.thermal import waste_heat_kw
-from simcore.types import WLTP_PHASES, CalibrationReport, CycleConditions, FitQuality, VehicleSpec, WltpMeasurement
+from simcore.types import (
+    WLTP_PHASES,
+    CalibrationReport,
+    CycleConditions,
+    FitQuality,
+    VehicleSpec,
+    WltpMeasurement,
+)
 from simcore.vehicle import acceleration_ms2, motive_power_kw
 from simcore.wheels import dynamic_rolling_radius_m
 

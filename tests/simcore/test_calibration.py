@@ -1,0 +1,172 @@
+"""Calibration recovers a known vehicle.
+
+A hand-built vehicle (the ``diesel_model`` fixture, with CO2 parameters of our own model structure
+but values away from the initial guesses) is driven forward on the WLTC; its simulated engine speed,
+coolant temperature, currents, gears and bag values are fed back as the "measured" WLTP test. The
+calibration must find the vehicle again: its NEDC CO2 within 0.5 % and its parameters within the
+tolerances below. Noise and missing optional series must degrade gracefully, with a warning.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from simcore import cycles
+from simcore.calibrate.vehicle import calibrate_vehicle
+from simcore.clutch_tc import SlipModel
+from simcore.co2 import initial_co2_parameters
+from simcore.correlate import correlate, nedc_conditions
+from simcore.simulate import VehicleModel, simulate
+from simcore.types import WLTP_PHASES, CorrelationCase, CycleConditions, RoadLoad, WltpMeasurement
+
+NEDC_TOLERANCE_PCT = 0.5
+
+
+@pytest.fixture(scope="module")
+def road_loads(wltc_conditions, nedc_conditions):
+    """(WLTP, NEDC) road loads of the conftest vehicle."""
+    return wltc_conditions.road_load, nedc_conditions.road_load
+
+
+@pytest.fixture(scope="module")
+def known_vehicle(diesel_model):
+    """Factory: the conftest diesel with CO2 parameters of our structure, away from the initial guesses."""
+
+    def build(gearbox_type: str = "manual") -> VehicleModel:
+        return _known_vehicle(diesel_model, gearbox_type)
+
+    return build
+
+
+def _known_vehicle(base: VehicleModel, gearbox_type: str) -> VehicleModel:
+    engine = base.spec.engine
+    initial = initial_co2_parameters(engine.ignition_type, engine.is_turbo, engine.stroke_mm, base.co2.trg_c)
+    model = replace(base, co2=replace(initial, a=0.42, l=-1.1, t=3.2))
+    if gearbox_type == "automatic":
+        drivetrain = replace(model.spec.drivetrain, gearbox_type="automatic", has_torque_converter=True)
+        model = replace(
+            model,
+            spec=replace(model.spec, drivetrain=drivetrain),
+            slip=SlipModel("torque_converter", c0_rpm=40.0, c_power_rpm_per_kw=6.0, c_accel_rpm_per_ms2=80.0),
+        )
+    return model
+
+
+def _wltc_conditions(road_load: RoadLoad) -> CycleConditions:
+    cycle = cycles.wltc("3b")
+    return CycleConditions(
+        name="wltp", road_load=road_load, times_s=cycle.times_s, velocity_kmh=cycle.velocity_kmh,
+        phase_names=cycle.phase_names, phase_bounds_s=cycle.phase_bounds_s,
+        initial_temperature_c=23.0, initial_state_of_charge_pct=90.0,
+    )
+
+
+def measured_wltp(
+    model: VehicleModel, road_load: RoadLoad, rng: np.random.Generator | None = None, with_currents: bool = True
+) -> WltpMeasurement:
+    """The model's WLTC 3b run, as a measurement (optionally with sensor-like noise)."""
+    cycle = cycles.wltc("3b")
+    result = simulate(model, _wltc_conditions(road_load))
+    series = result.series
+    speed = series["engine_speed_rpm"].copy()
+    coolant = series["coolant_temperature_c"].copy()
+    if rng is not None:
+        running = speed > 0.0
+        speed[running] += rng.normal(0.0, 10.0, running.sum())
+        coolant += rng.normal(0.0, 0.3, coolant.size)
+    return WltpMeasurement(
+        road_load=road_load,
+        times_s=np.asarray(cycle.times_s, dtype=float),
+        velocity_kmh=np.asarray(cycle.velocity_kmh, dtype=float),
+        engine_speed_rpm=speed,
+        coolant_temperature_c=coolant,
+        bag_co2_g_km=dict(result.phases_g_km),
+        initial_temperature_c=23.0,
+        gears=series["gear"],
+        alternator_current_a=series["alternator_current_a"] if with_currents else None,
+        battery_current_a=series["battery_current_a"] if with_currents else None,
+    )
+
+
+def nedc_g_km(model: VehicleModel, road_load: RoadLoad) -> float:
+    conditions, cycle = nedc_conditions(model, road_load, "nedc_h", None)
+    return simulate(model, conditions, cycle.clutch_disengaged).co2_g_km
+
+
+@pytest.mark.parametrize("gearbox_type", ["manual", "automatic"])
+def test_calibration_recovers_the_nedc_co2_of_a_known_vehicle(gearbox_type, known_vehicle, road_loads):
+    wltp, nedc = road_loads
+    known = known_vehicle(gearbox_type)
+    recovered, report = calibrate_vehicle(known.spec, measured_wltp(known, wltp), "wltp_h")
+    error_pct = (nedc_g_km(recovered, nedc) / nedc_g_km(known, nedc) - 1.0) * 100.0
+    assert abs(error_pct) <= NEDC_TOLERANCE_PCT
+    assert recovered.co2.a == pytest.approx(known.co2.a, rel=0.03)
+    assert recovered.co2.l == pytest.approx(known.co2.l, rel=0.10)
+    assert recovered.co2.t == pytest.approx(known.co2.t, abs=0.5)
+    assert recovered.idle.hot_idle_rpm == pytest.approx(known.idle.hot_idle_rpm, abs=5.0)
+    assert recovered.dynamic_radius_m == pytest.approx(known.dynamic_radius_m, rel=0.005)
+    assert recovered.thermal.thermostat_c == pytest.approx(known.thermal.thermostat_c, abs=1.0)
+    assert recovered.electrics.load_current_a == pytest.approx(known.electrics.load_current_a, abs=0.5)
+    assert recovered.start_stop.enabled and recovered.start_stop.stop_delay_s == known.start_stop.stop_delay_s
+    co2_quality = next(q for q in report.quality if q.submodel == "co2_params")
+    assert co2_quality.passed
+
+
+def test_noise_and_missing_currents_degrade_gracefully_with_a_warning(known_vehicle, road_loads):
+    wltp, nedc = road_loads
+    known = known_vehicle()
+    measurement = measured_wltp(known, wltp, rng=np.random.default_rng(7), with_currents=False)
+    recovered, report = calibrate_vehicle(known.spec, measurement, "wltp_h")
+    assert any("currents missing" in w for w in report.warnings)
+    error_pct = (nedc_g_km(recovered, nedc) / nedc_g_km(known, nedc) - 1.0) * 100.0
+    assert abs(error_pct) <= 3.0
+
+
+def test_correlate_predicts_nedc_h_and_l_with_their_own_models_and_reports_the_deviation(known_vehicle, road_loads):
+    wltp, nedc = road_loads
+    known_h = known_vehicle()
+    # Vehicle L: the same car, 150 kg lighter and with lower road loads.
+    wltp_l = measured_wltp(known_h, replace(wltp, test_mass_kg=wltp.test_mass_kg - 150.0, f0_n=0.8 * wltp.f0_n))
+    nedc_l = replace(nedc, test_mass_kg=nedc.test_mass_kg - 110.0, f0_n=0.8 * nedc.f0_n)
+    declared_h = 1.02 * nedc_g_km(known_h, nedc)
+    case = CorrelationCase(
+        vehicle=known_h.spec,
+        wltp_h=measured_wltp(known_h, wltp),
+        nedc_h=nedc,
+        wltp_l=wltp_l,
+        nedc_l=nedc_l,
+        nedc_h_declared_g_km=declared_h,
+    )
+    result = correlate(case)
+    assert result.nedc_h.co2_g_km > result.nedc_l.co2_g_km
+    assert result.deviation_pct["nedc_h"] == pytest.approx(
+        (result.nedc_h.co2_g_km / declared_h - 1.0) * 100.0
+    )
+    assert result.deviation_pct["nedc_h"] == pytest.approx(-100.0 * 0.02 / 1.02, abs=NEDC_TOLERANCE_PCT)
+    assert result.deviation_pct["nedc_l"] is None
+    assert set(result.nedc_h.phases_g_km) == {"udc", "eudc"}
+    assert set(result.wltp_h.phases_g_km) == set(WLTP_PHASES)
+    assert set(result.calibrations) == {"wltp_h", "wltp_l"}
+
+
+def test_ki_factors_apply_to_the_predicted_nedc(known_vehicle, road_loads):
+    wltp, nedc = road_loads
+    known = known_vehicle()
+    base = CorrelationCase(vehicle=known.spec, wltp_h=measured_wltp(known, wltp), nedc_h=nedc)
+    plain = correlate(base).nedc_h
+    corrected = correlate(replace(base, ki_multiplicative=1.05, ki_additive_g_km=0.0)).nedc_h
+    assert corrected.co2_g_km == pytest.approx(plain.co2_g_km * 1.05)
+    assert corrected.phases_g_km["udc"] == pytest.approx(plain.phases_g_km["udc"] * 1.05)
+
+
+def test_correlation_is_deterministic_bit_for_bit(known_vehicle, road_loads):
+    wltp, nedc = road_loads
+    known = known_vehicle("automatic")
+    case = CorrelationCase(vehicle=known.spec, wltp_h=measured_wltp(known, wltp), nedc_h=nedc)
+    first, second = correlate(case), correlate(case)
+    assert first.nedc_h.co2_g_km == second.nedc_h.co2_g_km
+    assert np.array_equal(first.nedc_h.series["co2_g_s"], second.nedc_h.series["co2_g_s"])
+    assert first.model_version == second.model_version
