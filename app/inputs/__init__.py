@@ -18,7 +18,7 @@ from app.inputs.errors import InputError, InputErrors, InputWarning, Locator
 from app.inputs.excel import read_workbook
 from app.inputs.jsonform import build_case, parse_json
 from app.inputs.quality import check_quality
-from app.inputs.rules import Findings, validate_case
+from app.inputs.rules import Findings, check_raw_time_bases, validate_case
 from app.inputs.schema import CaseInput
 from simcore.types import CorrelationCase
 
@@ -107,9 +107,10 @@ def load_input(data: bytes, *, filename: str | None = None, content_type: str | 
             raise InputErrors(errors)
     case, schema_errors = build_case(document, locator, skip_paths)
     errors.extend(schema_errors)
-    if case is None:
-        raise InputErrors(errors)
     findings = Findings(locator)
+    if case is None:
+        check_raw_time_bases(document, findings)
+        raise InputErrors(errors + findings.errors)
     case = validate_case(case, mode, findings)
     check_quality(case, findings)
     errors.extend(findings.errors)

@@ -75,7 +75,7 @@ def _message(item: dict) -> str:
     message = item["msg"]
     if message.startswith("Value error, "):
         message = message[len("Value error, "):]
-    return message[0].upper() + message[1:] + ("" if message.endswith(".") else ".")
+    return message + ("" if message.endswith(".") else ".")
 
 
 def _short(value: Any) -> Any:

@@ -231,8 +231,10 @@ def _check_extra_cycle(base: str, extra: ExtraCycle, findings: Findings) -> None
                        f"{extra.name}: phase bounds must ascend within the trace ({times[0]:g}-{times[-1]:g} s).")
 
 
-def _check_times(path: str, times: np.ndarray, expected_samples: int, cycle_name: str, findings: Findings) -> bool:
-    """1 Hz from 0 s, ascending, no gaps, the cycle's length. Returns whether the time base is sound."""
+def _check_times(path: str, times: np.ndarray, expected_samples: int | None, cycle_name: str,
+                 findings: Findings) -> bool:
+    """1 Hz from 0 s, ascending, no gaps, the cycle's length (unless ``None``). Returns whether the
+    time base is sound."""
     sound = True
     bad = np.flatnonzero(~np.isfinite(times))
     if bad.size:
@@ -256,7 +258,7 @@ def _check_times(path: str, times: np.ndarray, expected_samples: int, cycle_name
                        f"Series must be sampled at 1 Hz without gaps: {times[index - 1]:g} s is followed by "
                        f"{times[index]:g} s ({off_grid.size} irregular steps).", index)
         sound = False
-    if times.size != expected_samples:
+    if expected_samples is not None and times.size != expected_samples:
         findings.error(path, times.size, "cycle_length",
                        f"The series has {times.size} samples ({times[0]:g}-{times[-1]:g} s) but the {cycle_name} "
                        f"needs {expected_samples} (0-{expected_samples - 1} s at 1 Hz).")
@@ -356,6 +358,24 @@ def _check_phases_contiguous(path: str, phases: np.ndarray, findings: Findings) 
                            "contiguous block.", int(start))
             return
         seen.add(label)
+
+
+def check_raw_time_bases(document: dict, findings: Findings) -> None:
+    """The time-base rules on a document that failed the schema, so that a person also learns about
+    unsorted or gapped times in the same pass (the cycle length needs the vehicle data: not checked)."""
+    for key in ("wltp_h", "wltp_l", "wltp_m", "nedc_h", "nedc_l"):
+        section = document.get(key)
+        if not isinstance(section, dict):
+            continue
+        holder = "series" if key.startswith("wltp") else "trace"
+        series = section.get(holder)
+        times = series.get("times_s") if isinstance(series, dict) else None
+        try:
+            array = np.asarray(times, dtype=float) if times is not None else None
+        except (TypeError, ValueError):
+            continue  # the schema error already names it
+        if array is not None and array.ndim == 1 and array.size > 1:
+            _check_times(f"{key}.{holder}.times_s", array, None, key, findings)
 
 
 def check_hard_rules(case: CaseInput, findings: Findings) -> None:

@@ -231,8 +231,10 @@ def test_all_errors_are_reported_at_once(demo_case_json):
         document["wltp_h"]["road_load"]["test_mass_kg"] = -1
         document["drivetrain"]["tyre_code"] = "none"
         document["engine"]["stroke_mm"] = "long"
+        document["wltp_l"]["series"]["times_s"][10] = 3.0
     errors = errors_of(mutated_json(demo_case_json, several))
-    assert {"wltp_h.road_load.test_mass_kg", "drivetrain.tyre_code", "engine.stroke_mm"} <= {e.loc for e in errors}
+    assert {"wltp_h.road_load.test_mass_kg", "drivetrain.tyre_code", "engine.stroke_mm",
+            "wltp_l.series.times_s[10]"} <= {e.loc for e in errors}
 
 
 def test_check_command_lists_the_errors_and_exits_2(tmp_path, demo_case_json):
