@@ -55,4 +55,5 @@ def alternator_power_kw(delivered_current_a: np.ndarray, model: ElectricsModel) 
 def state_of_charge_step_pct(soc_pct: float, battery_current_a: float, capacity_ah: float, dt_s: float = 1.0) -> float:
     """SOC after one step [%]: SOC + I·dt / (Ah · 36), bounded to 0..100."""
     value = soc_pct + battery_current_a * dt_s / (capacity_ah * 36.0)
-    return min(max(value, 0.0), 100.0)
+    # Conditional expressions, not min/max: this runs once per simulated second.
+    return 100.0 if value > 100.0 else (0.0 if value < 0.0 else value)

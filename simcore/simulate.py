@@ -4,8 +4,7 @@ Everything that does not depend on the engine's thermal and electrical state is 
 vectorised, over the whole trace. The coupled per-second state — coolant temperature, start-stop and
 battery state of charge — is one tight loop over plain floats. The waste heat that drives the coolant
 depends on the fuel flow, which depends on the coolant temperature through friction: the loop evaluates
-each second's fuel at that second's temperature (see ``_engine_state_loop``). It runs twice: the second
-pass uses the cold-idle speeds, engine states and alternator currents of the first.
+each second's fuel at that second's temperature (see ``_engine_state_loop``), so one pass suffices.
 """
 
 from __future__ import annotations
@@ -140,6 +139,7 @@ def _engine_state_loop(
     conditions: CycleConditions,
     fuel_warm_g_s: np.ndarray,
     fuel_per_friction_g_s: np.ndarray,
+    fuel_per_idle_rpm_g_s: np.ndarray,
     brake_power_kw: np.ndarray,
     braking: np.ndarray,
     standstill_s: np.ndarray,
@@ -147,19 +147,22 @@ def _engine_state_loop(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The coupled per-second state: coolant [°C], engine on, alternator current [A], SOC [%].
 
-    Fuel is linear in the friction factor f = θ^(−t) at a fixed operating point (exactly so for
-    a2 = 0), so each second's waste heat is evaluated at that second's own coolant temperature from two
-    precomputed series: fuel(f) = fuel_warm + (f − 1) · fuel_per_friction.
+    Each second's waste heat is evaluated at that second's own coolant temperature. At a fixed operating
+    point fuel is linear in the friction factor f = θ^(−t) (exactly so for a2 = 0) and, at idle, close to
+    linear in the cold-idle raise Δn, so three precomputed series give it:
+    fuel = fuel_warm + (f − 1) · fuel_per_friction + Δn · fuel_per_idle_rpm.
     """
     n = len(conditions.times_s)
     times = np.asarray(conditions.times_s, dtype=float).tolist()
     fuel_warm = fuel_warm_g_s.tolist()
     fuel_slope = fuel_per_friction_g_s.tolist()
+    idle_slope = fuel_per_idle_rpm_g_s.tolist()
     brake = np.maximum(brake_power_kw, 0.0).tolist()
     decelerating = braking.tolist()
     still = standstill_s.tolist()
     leaving = moving_off.tolist()
     ss, thermal, electrics = model.start_stop, model.thermal, model.electrics
+    cold_limit, cold_raise = model.idle.cold_limit_c, model.idle.cold_raise_rpm_per_k
     heating_value_mj_kg = model.engine_map.lower_heating_value_kj_kg / 1000.0
     warm_k = model.co2.trg_c + 273.0
     exponent = -model.co2.t
@@ -186,9 +189,16 @@ def _engine_state_loop(
         socs[i] = soc
         heat = 0.0
         if on:
-            friction = min((temperature + 273.0) / warm_k, 1.0) ** exponent
-            fuel = fuel_warm[i] + (friction - 1.0) * fuel_slope[i]
-            heat = max(fuel * heating_value_mj_kg - brake[i], 0.0)
+            # Conditional expressions rather than min/max: this is the per-second hot path.
+            ratio = (temperature + 273.0) / warm_k
+            fuel = fuel_warm[i]
+            if ratio < 1.0:
+                fuel += (ratio**exponent - 1.0) * fuel_slope[i]
+            if temperature < cold_limit:
+                fuel += cold_raise * (cold_limit - temperature) * idle_slope[i]
+            heat = fuel * heating_value_mj_kg - brake[i]
+            if heat < 0.0:
+                heat = 0.0
         temperature = coolant_step_c(temperature, heat, cell, thermal)
     return (
         np.asarray(temperatures),
@@ -199,14 +209,11 @@ def _engine_state_loop(
 
 
 def _standstill_durations_s(velocity_kmh: np.ndarray) -> np.ndarray:
-    """Seconds the vehicle has already stood still at each sample (0 while moving)."""
+    """Seconds the vehicle has already stood still at each sample, counting the current one (0 while moving)."""
     still = np.asarray(velocity_kmh) <= 0.0
-    counts = np.zeros(still.size)
-    run = 0.0
-    for i, s in enumerate(still.tolist()):
-        run = run + 1.0 if s else 0.0
-        counts[i] = run
-    return counts
+    index = np.arange(still.size)
+    last_moving = np.maximum.accumulate(np.where(still, -1, index))
+    return np.where(still, index - last_moving, 0).astype(float)
 
 
 def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged: np.ndarray | None = None) -> CycleResult:
@@ -233,18 +240,24 @@ def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged
         )
         return speed, np.where(on, power, 0.0)
 
-    # Pass 1 assumes a warm idle, the engine always on and the alternator at its running current; pass 2
-    # repeats the state loop with the speeds, engine states and currents of pass 1.
-    temperature = np.full(times.size, model.co2.trg_c)
+    # The state loop's fuel series: warm idle, engine on, alternator at its running current (the loop
+    # then switches the engine and the alternator; their effect on the waste heat is second order).
+    warm = np.full(times.size, model.co2.trg_c)
     on = np.ones(times.size, dtype=bool)
-    delivered = np.full(times.size, model.electrics.running_current_a)
-    for _ in range(2):
-        speed, power = engine_power_and_speed(temperature, on, delivered)
-        fuel_warm = fuel_rate_at_friction_g_s(power, speed, 1.0, model.co2, model.engine_map)
-        fuel_per_friction = fuel_rate_at_friction_g_s(power, speed, 2.0, model.co2, model.engine_map) - fuel_warm
-        temperature, on, delivered, soc = _engine_state_loop(
-            model, conditions, fuel_warm, fuel_per_friction, power, braking, standstill, moving_off
-        )
+    running = np.full(times.size, model.electrics.running_current_a)
+    speed, power = engine_power_and_speed(warm, on, running)
+    fuel_warm = fuel_rate_at_friction_g_s(power, speed, 1.0, model.co2, model.engine_map)
+    fuel_per_friction = fuel_rate_at_friction_g_s(power, speed, 2.0, model.co2, model.engine_map) - fuel_warm
+    idle_step_rpm = 100.0
+    raised = np.where(drive.disengaged, speed + idle_step_rpm, speed)
+    raised_power = power + np.where(
+        drive.disengaged, auxiliary_power_kw(raised, capacity) - auxiliary_power_kw(speed, capacity), 0.0
+    )
+    fuel_raised = fuel_rate_at_friction_g_s(raised_power, raised, 1.0, model.co2, model.engine_map)
+    fuel_per_idle_rpm = (fuel_raised - fuel_warm) / idle_step_rpm
+    temperature, on, delivered, soc = _engine_state_loop(
+        model, conditions, fuel_warm, fuel_per_friction, fuel_per_idle_rpm, power, braking, standstill, moving_off
+    )
     speed, power = engine_power_and_speed(temperature, on, delivered)
     fuel = fuel_rate_g_s(power, speed, temperature, model.co2, model.engine_map)
     co2 = co2_rate_g_s(fuel, model.engine_map)

@@ -58,4 +58,4 @@ def coolant_step_c(temperature_c: float, waste_heat_kw: float, cell_temperature_
     value = temperature_c + model.k_heat_k_per_kj * waste_heat_kw - model.k_loss_per_s * (
         temperature_c - cell_temperature_c
     )
-    return min(value, model.thermostat_c)
+    return model.thermostat_c if value > model.thermostat_c else value
