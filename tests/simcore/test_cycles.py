@@ -24,10 +24,8 @@ WLTC_MAX_VELOCITY_KMH = {"1": 64.4, "2": 123.1, "3a": 131.3, "3b": 131.3}
 WLTC_3B_PHASE_SPEED_SUMS_KMH = (11140.3, 17121.2, 25782.2, 29714.9)
 WLTC_SPEED_SUMS_KMH = {"2": 81536.9, "3a": 83496.9, "3b": 83758.6}
 
-SHARED_CYCLE_CHECKS = [
-    Path(__file__).resolve().parents[3] / "shared" / "data" / "cycles" / "cycle_checks.json",
-    Path("/work/shared/data/cycles/cycle_checks.json"),
-]
+# shared/ lies beside the repository (in a session and in CI alike).
+SHARED_CYCLE_CHECKS = [Path(__file__).resolve().parents[3] / "shared" / "data" / "cycles" / "cycle_checks.json"]
 
 
 def distances(cycle: cycles.Cycle) -> np.ndarray:

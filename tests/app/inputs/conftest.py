@@ -14,7 +14,9 @@ import pytest
 
 from app.inputs import demo_path, load_input_path
 
-DEV_CASES = sorted(Path("/work/shared/data/dev-cases").glob("case-*/case.xlsx"))
+# shared/ lies beside the repository (in a session and in CI alike).
+SHARED_DIR = Path(__file__).resolve().parents[4] / "shared"
+DEV_CASES = sorted((SHARED_DIR / "data" / "dev-cases").glob("case-*/case.xlsx"))
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,56 @@
+"""``co2ta validate``: the accuracy table over case folders, run as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SHARED_DEV_CASES = Path(__file__).resolve().parents[3] / "shared" / "data" / "dev-cases"
+# A sanity bound, far wider than the accuracy targets (those are measured by `co2ta validate` and reported):
+# a prediction this far off means the correlation chain is broken, not merely inaccurate.
+SANITY_BOUND_PCT = 10.0
+
+
+@pytest.fixture(scope="module")
+def two_cases(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("cases")
+    for name in ("case-002", "case-005"):
+        shutil.copytree(SHARED_DEV_CASES / name, root / name)
+    return root
+
+
+def test_validate_prints_the_table_per_nedc_cycle_with_errors_against_truth(two_cases):
+    completed = subprocess.run(
+        [sys.executable, "-m", "app.cli", "validate", str(two_cases), "--json", "--workers", "2"],
+        capture_output=True, text=True, timeout=300, check=True,
+    )
+    document = json.loads(completed.stdout)
+    assert [c["case"] for c in document["cases"]] == ["case-002", "case-005"]
+    for cycle in ("nedc_h", "nedc_l"):
+        row = document["summary"][cycle]
+        assert row["count"] == 2
+        errors = []
+        for case in document["cases"]:
+            truth = json.loads((two_cases / case["case"] / "truth.json").read_text())[cycle]["combined"]
+            expected = (case["predicted_g_km"][cycle] / truth - 1.0) * 100.0
+            assert case["error_pct"][cycle] == pytest.approx(expected)
+            assert abs(expected) < SANITY_BOUND_PCT
+            errors.append(expected)
+        assert row["mean_pct"] == pytest.approx(np.mean(errors))
+        assert row["std_pct"] == pytest.approx(np.std(errors, ddof=1))
+        assert row["within_4_pct"] == pytest.approx(100.0 * np.mean(np.abs(errors) <= 4.0))
+
+
+def test_validate_on_a_folder_without_cases_is_a_clear_error(tmp_path):
+    completed = subprocess.run(
+        [sys.executable, "-m", "app.cli", "validate", str(tmp_path)], capture_output=True, text=True, timeout=60
+    )
+    assert completed.returncode != 0
+    assert "no case folder" in completed.stderr
+    assert "Traceback" not in completed.stderr
