@@ -6,7 +6,8 @@ correlation predicts: the theoretical WLTC of the vehicle's class and the type-a
 figure is the median of repeated runs (simulate after one warm-up run).
 
 ``peak_memory_mb`` is the peak resident set size of this process after the correlation runs (it
-includes the interpreter and the imported libraries: what a worker process needs).
+includes the interpreter, the imported libraries and the workbook reading: what a worker process
+needs); ``correlate_traced_peak_mb`` the peak of the memory one correlation allocates (tracemalloc).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import resource
 import statistics
 import sys
 import time
+import tracemalloc
 from collections.abc import Callable
 from pathlib import Path
 
@@ -59,6 +61,16 @@ def _peak_rss_mb() -> float:
     return peak / 2**20 if sys.platform == "darwin" else peak / 2**10
 
 
+def traced_peak_mb(action: Callable[[], object]) -> float:
+    """Peak memory [MB] allocated while ``action`` runs, above what was allocated before."""
+    tracemalloc.start()
+    try:
+        action()
+        return tracemalloc.get_traced_memory()[1] / 2**20
+    finally:
+        tracemalloc.stop()
+
+
 def run_bench(input_path: Path | None = None, simulate_runs: int = MIN_SIMULATE_RUNS,
               correlate_runs: int = MIN_CORRELATE_RUNS) -> dict[str, object]:
     """All figures as one JSON-ready dict (times in the unit their key names)."""
@@ -74,7 +86,7 @@ def run_bench(input_path: Path | None = None, simulate_runs: int = MIN_SIMULATE_
     nedc, nedc_cycle = nedc_conditions(model, case.nedc_h, "nedc_h", case.nedc_h_declared_g_km)
 
     figures: dict[str, object] = {
-        "input": path.name,
+        "input": str(input_path) if input_path else path.name,
         "gearbox_type": case.vehicle.drivetrain.gearbox_type,
         "simulate_wltc_ms": 1000.0 * median_seconds(lambda: simulate(model, wltc), simulate_runs),
         "simulate_nedc_ms": 1000.0 * median_seconds(
@@ -83,6 +95,7 @@ def run_bench(input_path: Path | None = None, simulate_runs: int = MIN_SIMULATE_
         # The calibration above has already run every code path of the correlation once.
         "correlate_case_s": median_seconds(lambda: correlate(case), correlate_runs, warm_up=False),
         "peak_memory_mb": _peak_rss_mb(),
+        "correlate_traced_peak_mb": traced_peak_mb(lambda: correlate(case)),
     }
     try:
         from app.inputs.bench import read_demo_ms
@@ -104,6 +117,7 @@ def format_table(figures: dict[str, object]) -> str:
         ("simulate NEDC", f"{figures['simulate_nedc_ms']:.2f} ms", f"median of {runs['simulate']}", "simulate_nedc_ms"),
         ("correlate case", f"{figures['correlate_case_s']:.3f} s", f"median of {runs['correlate']}", "correlate_case_s"),
         ("peak memory", f"{figures['peak_memory_mb']:.0f} MB", "process peak RSS", None),
+        ("correlate alloc", f"{figures['correlate_traced_peak_mb']:.1f} MB", "tracemalloc peak", None),
     ]
     if "read_xlsx_ms" in figures:
         rows.append(("read demo xlsx", f"{figures['read_xlsx_ms']:.0f} ms", "median", None))

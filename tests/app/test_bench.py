@@ -18,11 +18,13 @@ def test_bench_json_prints_one_object_of_numbers():
         [str(CO2TA), "bench", "--json", "--repeats", "2"], capture_output=True, text=True, timeout=300, check=True
     )
     figures = json.loads(completed.stdout)
-    for key in ("simulate_wltc_ms", "simulate_nedc_ms", "correlate_case_s", "peak_memory_mb", "read_xlsx_ms"):
+    for key in ("simulate_wltc_ms", "simulate_nedc_ms", "correlate_case_s", "peak_memory_mb", "read_xlsx_ms",
+                "correlate_traced_peak_mb"):
         value = figures[key]
         assert isinstance(value, float) and 0.0 < value < 1e6, key
     # A WLTC is longer than an NEDC (1800 vs 1180 s) and a correlation simulates several cycles.
     assert figures["correlate_case_s"] * 1000.0 > figures["simulate_wltc_ms"]
+    assert figures["correlate_traced_peak_mb"] < figures["peak_memory_mb"]
     assert figures["runs"] == {"simulate": 2, "correlate": 1}
     assert figures["machine"]["cpu_count"] >= 1 and figures["machine"]["python"].startswith("3.")
     table = format_table(figures)
