@@ -5,7 +5,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from simcore.clutch_tc import LOCKUP_VELOCITY_KMH, SlipModel
 from simcore.correlate import correlate
+from simcore.cycles import nedc
 from simcore.simulate import simulate
 from simcore.types import CorrelationCase, WltpMeasurement
 from simcore.vehicle import acceleration_ms2
@@ -227,3 +229,40 @@ def test_correlation_round_trip_recovers_the_models_own_nedc(diesel_model, wltc_
     assert parameters["electric_load_a"] == pytest.approx(diesel_model.electrics.load_current_a, abs=0.5)
     assert parameters["start_stop_delay_s"] == diesel_model.start_stop.stop_delay_s
     assert parameters["thermal_k_heat_k_per_kj"] == pytest.approx(diesel_model.thermal.k_heat_k_per_kj, rel=0.1)
+
+
+@pytest.fixture(scope="module")
+def converter_runs(diesel_model, nedc_conditions):
+    """The same car as an automatic on the NEDC automatic trace: with a torque converter and with a locked coupling."""
+    cycle = nedc("automatic")
+    conditions = replace(nedc_conditions, times_s=cycle.times_s, velocity_kmh=cycle.velocity_kmh, gears=None)
+    converter = SlipModel(kind="torque_converter", c0_rpm=150.0, c_power_rpm_per_kw=8.0, c_accel_rpm_per_ms2=100.0)
+    with_converter = simulate(replace(diesel_model, slip=converter), conditions)
+    locked = simulate(replace(diesel_model, slip=SlipModel(kind="none")), conditions)
+    return with_converter, locked
+
+
+def test_torque_converter_slips_below_lockup_only(diesel_model, converter_runs):
+    with_converter, locked = converter_runs
+    series = with_converter.series
+    np.testing.assert_array_equal(series["gear"], locked.series["gear"])
+    velocity = series["velocity_kmh"]
+    acceleration = acceleration_ms2(series["times_s"], velocity)
+    gearbox_rpm = velocity * diesel_model.speed_velocity_ratios[series["gear"]]
+    idle_rpm = diesel_model.idle.idle_speed_rpm(series["coolant_temperature_c"])
+    running = series["engine_on"] & (velocity > 0.0)
+    assert np.all(series["engine_speed_rpm"][running] >= np.maximum(gearbox_rpm[running], idle_rpm[running]) - 1e-9)
+    slipping = running & (velocity < LOCKUP_VELOCITY_KMH) & (gearbox_rpm > idle_rpm)
+    assert np.all(series["engine_speed_rpm"][slipping] >= gearbox_rpm[slipping] + 150.0 - 1e-9)
+    locked_up = running & (velocity >= LOCKUP_VELOCITY_KMH) & (acceleration <= 0.3) & (gearbox_rpm > idle_rpm)
+    assert locked_up.sum() > 100
+    np.testing.assert_allclose(series["engine_speed_rpm"][locked_up], gearbox_rpm[locked_up], rtol=1e-12)
+
+
+def test_torque_converter_losses_cost_co2(converter_runs):
+    with_converter, locked = converter_runs
+    assert with_converter.co2_g_km > locked.co2_g_km * 1.01
+    # Locked above 48 km/h, the EUDC differs far less than the urban part.
+    udc_increase = with_converter.phases_g_km["udc"] / locked.phases_g_km["udc"]
+    eudc_increase = with_converter.phases_g_km["eudc"] / locked.phases_g_km["eudc"]
+    assert udc_increase > eudc_increase
