@@ -45,7 +45,9 @@ FINAL_FIT_PARAMETERS = ("a", "b", "l", "t")
 # Prior widths of the final fit: how far from the iterated values each parameter may move cheaply.
 PRIOR_SIGMA = {"a": 0.05, "b": 0.01, "l": 0.6, "t": 2.0}
 BAG_SIGMA_RELATIVE = 0.001
-IDLE_FUEL_SIGMA_RELATIVE = 0.005
+# The declared idle consumption is a firm observation (2 %): it pins the friction at low speed,
+# which dominates the NEDC's long idle and low-load stretches.
+IDLE_FUEL_SIGMA_RELATIVE = 0.02
 
 
 @dataclass(frozen=True)

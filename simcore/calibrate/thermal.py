@@ -13,12 +13,12 @@ def calibrate_thermal(
     coolant_temperature_c: np.ndarray,
     initial_temperature_c: float,
     thermostat_c: float,
-) -> tuple[ThermalModel, float]:
+) -> ThermalModel:
     """Fit k_heat and k_loss so the open-loop warm-up matches the measured one.
 
     The fit uses the warm-up, up to the first time the coolant comes within 2 K of the thermostat: after
     that the thermostat, not the balance, sets the temperature. Robust (soft-L1) loss against sensor
-    spikes. Returns the model and the RMS error [K] over the whole test.
+    spikes.
     """
     measured = np.asarray(coolant_temperature_c, dtype=float)
     reached = np.flatnonzero(measured >= thermostat_c - 2.0)
@@ -33,7 +33,4 @@ def calibrate_thermal(
     fit = least_squares(
         residuals, x0=[2.0, 1.0], bounds=([1e-3, 0.0], [100.0, 50.0]), loss="soft_l1", f_scale=1.0
     )
-    model = ThermalModel(float(fit.x[0]) * 1e-3, float(fit.x[1]) * 1e-3, thermostat_c)
-    simulated = coolant_temperature_open_loop_c(waste_heat_kw, measured[0], cell, model)
-    rms = float(np.sqrt(np.mean((simulated - measured) ** 2)))
-    return model, rms
+    return ThermalModel(float(fit.x[0]) * 1e-3, float(fit.x[1]) * 1e-3, thermostat_c)

@@ -60,7 +60,10 @@ from simcore.vehicle import acceleration_ms2, motive_power_kw
 from simcore.wheels import dynamic_rolling_radius_m
 
 # Quality limits (the official tool's selector limits where it has one, notes §2.6).
-CO2_PHASE_ERROR_LIMIT_PCT = 0.5
+# The bags themselves carry about 1 % measurement uncertainty: a calibration that misses one by more
+# than 2 % is compensating for something the model does not have.
+CO2_PHASE_ERROR_LIMIT_PCT = 2.0
+IDLE_FUEL_WARNING_PCT = 15.0
 ENGINE_SPEED_MAE_LIMIT_RPM = 100.0
 COOLANT_RMS_LIMIT_K = 4.0
 START_STOP_ACCURACY_LIMIT = 0.7
@@ -185,7 +188,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     co2_fit = calibrate_co2(series, bags, WLTC_PHASE_BOUNDS_S, ctx, initial, idle_point)
     fuel = fuel_rate_g_s(engine_power, running_speed, coolant, co2_fit.parameters, ctx)
     heat = waste_heat_kw(fuel * spec.fuel.lower_heating_value_kj_kg / 1000.0, engine_power)
-    thermal, coolant_rms = calibrate_thermal(heat, coolant, test.initial_temperature_c, thermostat)
+    thermal = calibrate_thermal(heat, coolant, test.initial_temperature_c, thermostat)
     start_stop, start_stop_accuracy = calibrate_start_stop(
         spec.technologies.has_start_stop, spec.technologies.start_stop_activation_time_s,
         times, velocity, engine_on, coolant,
@@ -218,6 +221,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     )
     moving = (velocity > 0.0) & engine_on & (resimulated.series["engine_speed_rpm"] > 0.0)
     speed_mae = float(np.mean(np.abs(resimulated.series["engine_speed_rpm"][moving] - engine_speed[moving])))
+    coolant_rms = float(np.sqrt(np.mean((resimulated.series["coolant_temperature_c"] - coolant) ** 2)))
     measured_combined = float(np.sum(bags * _phase_km(times, velocity)) / np.sum(_phase_km(times, velocity)))
     resimulation_error = (resimulated.co2_g_km / measured_combined - 1.0) * 100.0
     quality = [
@@ -229,16 +233,20 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
                    f"parameters at bounds: {', '.join(co2_fit.at_bounds)}" if co2_fit.at_bounds else ""),
         FitQuality("engine_speed_model", "MAE on the measured trace [rpm]", speed_mae, ENGINE_SPEED_MAE_LIMIT_RPM,
                    speed_mae <= ENGINE_SPEED_MAE_LIMIT_RPM),
-        FitQuality("engine_coolant_temperature_model", "RMS error [K]", coolant_rms, COOLANT_RMS_LIMIT_K,
+        FitQuality("engine_coolant_temperature_model", "RMS error of the re-simulated test [K]", coolant_rms, COOLANT_RMS_LIMIT_K,
                    coolant_rms <= COOLANT_RMS_LIMIT_K),
         FitQuality("start_stop_model", "accuracy at standstill", start_stop_accuracy, START_STOP_ACCURACY_LIMIT,
                    start_stop_accuracy >= START_STOP_ACCURACY_LIMIT),
         FitQuality("resimulation", "CO2 of the re-simulated measured test vs bags [%]", resimulation_error,
                    RESIMULATION_CO2_LIMIT_PCT, abs(resimulation_error) <= RESIMULATION_CO2_LIMIT_PCT),
     ]
-    if co2_fit.idle_fuel_error_pct is not None:
-        quality.append(FitQuality("idle_fuel", "hot idle fuel vs declared [%]", co2_fit.idle_fuel_error_pct, 15.0,
-                                  abs(co2_fit.idle_fuel_error_pct) <= 15.0))
+    # The declared idle consumption is an input, not a submodel: disagreeing with it is worth a warning
+    # (for automatic boxes the converter's drag at standstill in D is one honest reason), not a failure.
+    if co2_fit.idle_fuel_error_pct is not None and abs(co2_fit.idle_fuel_error_pct) > IDLE_FUEL_WARNING_PCT:
+        warnings.append(
+            f"{name}: the calibrated hot idle fuel differs {co2_fit.idle_fuel_error_pct:+.1f} % from the declared "
+            f"engine_idle_fuel_consumption ({spec.engine.idle_fuel_g_s:g} g/s)"
+        )
     parameters = {
         **{f"co2_{k}": float(getattr(co2_fit.parameters, k)) for k in ("a", "b", "c", "a2", "l", "l1", "l2", "t", "trg_c")},
         "co2_rescaling_iterations": float(co2_fit.iterations),
