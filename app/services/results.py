@@ -142,6 +142,11 @@ def _append_record(
 
 def plain_json(document: dict) -> dict:
     """The document as plain JSON values (numpy scalars become numbers; NaN and infinities become null)."""
+    try:
+        json.dumps(document, allow_nan=False)
+        return document  # already plain: the usual case, and a walk over its series is costly
+    except (TypeError, ValueError):
+        pass
 
     def finite(value):
         if isinstance(value, float) and not math.isfinite(value):

@@ -140,3 +140,14 @@ def test_a_quality_failure_is_recorded_in_the_signed_record(session_factory, set
     with session_factory() as session:
         record = session.get(NotificationRecord, view["notification_id"]).record
     assert record["verdict"]["flags"] == ["model_quality_failed"]
+
+
+def test_documents_are_stored_as_plain_json():
+    import numpy as np
+
+    from app.services.results import plain_json
+
+    document = {"a": np.float64(1.5), "b": [float("nan"), np.int64(2)], "c": {"d": float("inf")}, "e": "x"}
+    assert plain_json(document) == {"a": 1.5, "b": [None, 2], "c": {"d": None}, "e": "x"}
+    already_plain = {"a": [1.0, 2.0]}
+    assert plain_json(already_plain) is already_plain
