@@ -17,10 +17,10 @@ def main() -> None:
     """co2ta: WLTP to NEDC CO2 correlation for type approval."""
 
 
-def _service_logging() -> None:
+def _service_logging(level: str) -> None:
     import logging
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
 
 @main.command()
@@ -47,8 +47,8 @@ def serve(host: str, port: int, concurrency: int | None) -> None:
     from app.jobs.worker import WorkerPool
     from app.main import create_app
 
-    _service_logging()
     settings = Settings()
+    _service_logging(settings.log_level)
     try:
         app = create_app(settings)
     except DatabaseNotMigrated as error:
@@ -74,8 +74,8 @@ def worker(concurrency: int | None) -> None:
     from app.db.session import DatabaseNotMigrated, ensure_migrated, make_engine
     from app.jobs.worker import WorkerPool
 
-    _service_logging()
     settings = Settings()
+    _service_logging(settings.log_level)
     engine = make_engine(settings.resolved_database_url)
     try:
         ensure_migrated(engine)
@@ -156,7 +156,7 @@ def demo(timeout: float) -> None:
         session_factory, settings, data, mode="ta", filename=demo_input, content_type=XLSX_MEDIA_TYPE
     )
     click.echo(f"submitted {demo_input} (family {accepted.family_id}) as job {accepted.job_id}; correlating…")
-    with WorkerPool(settings, concurrency=1):
+    with WorkerPool(settings.model_copy(update={"log_level": "WARNING"}), concurrency=1):
         job = wait_for_job(session_factory, accepted.job_id, timeout)
     if job["status"] != "succeeded":
         raise click.ClickException(f"job {job['job_id']} failed: {job['error']}")

@@ -40,6 +40,8 @@ class Settings(BaseSettings):
         10.0, ge=0, description="on SIGTERM a running job may finish within this, else it is released"
     )
 
+    log_level: str = Field("INFO", description="level of the service's and workers' logs")
+
     verdict_policy: VerdictPolicy = VerdictPolicy()
     authority: str = Field("co2ta type-approval service", description="named as authority in EC records")
 

@@ -189,8 +189,9 @@ def worker_process_main(settings_json: str, name: str) -> None:
     was measured 15 times slower (3 s instead of 0.2 s on 2 cores)."""
     for variable in _THREAD_COUNT_VARIABLES:  # read when numpy/scipy load, which has not happened yet here
         os.environ[variable] = "1"
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    Worker(Settings.model_validate_json(settings_json), name).run()
+    settings = Settings.model_validate_json(settings_json)
+    logging.basicConfig(level=settings.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    Worker(settings, name).run()
 
 
 class WorkerPool:
