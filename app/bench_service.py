@@ -1,12 +1,14 @@
 """Service benchmark: submission latency with concurrent clients, and jobs per minute.
 
-    python -m app.bench_service [--url URL] [--clients 50] [--submissions 200]
+    python -m app.bench_service [--url URL] [--clients 50] [--submissions 300]
 
-Without ``--url`` it starts its own service (``co2ta migrate`` + ``co2ta serve`` with one worker per
-core on a fresh SQLite database in a temporary folder, loopback only). Each submission is the shipped
-CO2MPAS TA demo input in its canonical JSON form (validation + persistence, no workbook parsing).
-Jobs per minute is measured from the first job's start to the last job's end, and compared with the
-ideal ``cores × 60 / per-case model time`` (the model time is measured here on one case).
+Without ``--url`` it starts its own service on a fresh SQLite database in a temporary folder (loopback
+only) in two phases: first the API alone (``co2ta serve --concurrency 0``) takes the submissions, so
+the latency is that of validation + persistence; then ``co2ta worker`` (one process per core) drains
+the queue, and jobs per minute is measured from the first job's start to the last job's end. It is
+compared with the ideal ``cores × 60 / per-case model time`` (model time measured here on one case).
+With ``--url`` both happen at once on the given service. Each submission is the shipped CO2MPAS TA
+demo input in its canonical JSON form (no workbook parsing).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import httpx
 import numpy as np
 
 DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
+CO2TA = [sys.executable, "-m", "app.cli"]
 
 
 def demo_case_json() -> tuple[bytes, float]:
@@ -43,22 +46,21 @@ def demo_case_json() -> tuple[bytes, float]:
 
 
 @contextmanager
-def own_service(concurrency: int):
+def own_service():
+    """An API without workers on a fresh database; yields its URL and a function that starts workers."""
     with tempfile.TemporaryDirectory(prefix="co2ta-bench-") as data_dir:
-        environment = {**os.environ, "CO2TA_DATA_DIR": data_dir}
+        environment = {**os.environ, "CO2TA_DATA_DIR": data_dir, "CO2TA_LOG_LEVEL": "WARNING"}
         environment.pop("CO2TA_DATABASE_URL", None)
-        command = [sys.executable, "-m", "app.cli"]
-        subprocess.run([*command, "migrate"], env=environment, check=True, capture_output=True)
+        subprocess.run([*CO2TA, "migrate"], env=environment, check=True, capture_output=True)
         with socket.socket() as probe:
             probe.bind(("127.0.0.1", 0))
             port = probe.getsockname()[1]
-        server = subprocess.Popen(
-            [*command, "serve", "--port", str(port), "--concurrency", str(concurrency)],
-            env=environment,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
+        processes = [_quiet([*CO2TA, "serve", "--port", str(port), "--concurrency", "0"], environment)]
         url = f"http://127.0.0.1:{port}"
+
+        def start_workers(concurrency: int) -> None:
+            processes.append(_quiet([*CO2TA, "worker", "--concurrency", str(concurrency)], environment))
+
         try:
             for _ in range(300):
                 try:
@@ -66,10 +68,16 @@ def own_service(concurrency: int):
                         break
                 except httpx.TransportError:
                     time.sleep(0.2)
-            yield url
+            yield url, start_workers
         finally:
-            server.terminate()
-            server.wait(60)
+            for process in processes:
+                process.terminate()
+            for process in processes:
+                process.wait(60)
+
+
+def _quiet(command: list[str], environment: dict) -> subprocess.Popen:
+    return subprocess.Popen(command, env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 async def submit_all(
@@ -115,7 +123,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--url", help="a running service; default: start one")
     parser.add_argument("--clients", type=int, default=50)
-    parser.add_argument("--submissions", type=int, default=200)
+    parser.add_argument("--submissions", type=int, default=300)
     parser.add_argument(
         "--concurrency", type=int, default=os.cpu_count() or 1, help="workers of the own service"
     )
@@ -126,17 +134,19 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"input: {DEMO_INPUT} as canonical JSON ({len(body)} bytes); one correlation here: {model_seconds:.2f} s"
     )
-    service = own_service(options.concurrency) if options.url is None else _existing(options.url)
-    with service as url:
-        latencies_s, job_ids, failures = asyncio.run(
-            submit_all(url, body, options.clients, options.submissions)
-        )
-        latencies_ms = np.array(latencies_s) * 1000
-        print(
-            f"submissions: {len(latencies_s)} with {options.clients} concurrent clients, {failures} refused; "
-            f"latency p50 {np.percentile(latencies_ms, 50):.1f} ms, p99 {np.percentile(latencies_ms, 99):.1f} ms "
-            f"(target p99 <= 50 ms)"
-        )
+    service = own_service() if options.url is None else _existing(options.url)
+    with service as (url, start_workers):
+        job_ids: list[str] = []
+        for clients in (1, options.clients):
+            count = options.submissions if clients > 1 else min(options.submissions, 50)
+            latencies_s, new_job_ids, failures = asyncio.run(submit_all(url, body, clients, count))
+            latencies_ms = np.array(latencies_s) * 1000
+            print(
+                f"submissions: {len(latencies_s)} with {clients} concurrent client(s), {failures} refused; latency "
+                f"p50 {np.percentile(latencies_ms, 50):.1f} ms, p99 {np.percentile(latencies_ms, 99):.1f} ms"
+            )
+            job_ids += new_job_ids
+        start_workers(options.concurrency)
         jobs = wait_for_jobs(url, job_ids, options.timeout)
     done = [job for job in jobs if job["status"] == "succeeded"]
     if not done:
@@ -154,7 +164,7 @@ def main(argv: list[str] | None = None) -> None:
 
 @contextmanager
 def _existing(url: str):
-    yield url
+    yield url, lambda _concurrency: None
 
 
 if __name__ == "__main__":
