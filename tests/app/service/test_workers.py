@@ -11,7 +11,7 @@ import time
 from importlib.resources import files
 
 import pytest
-from sqlalchemy import func, select
+from sqlalchemy import select
 
 from app.db.models import Job, Result
 from app.jobs.worker import worker_process_main
@@ -81,44 +81,95 @@ def test_two_workers_share_the_queue_and_never_run_one_job(session_factory, sett
         assert sorted(session.scalars(select(Result.id)).all()) == sorted(job_ids)
 
 
+def freeze_mid_job(session_factory, process, timeout_seconds=60.0) -> str:
+    """Stops (SIGSTOP) ``process`` while it holds a job it has not completed; returns that job's id.
+
+    A correlation takes a fraction of a second, so the worker is frozen first and the job checked
+    afterwards; if it completed in between, the worker resumes and the next job is tried."""
+    deadline = time.monotonic() + timeout_seconds
+    while time.monotonic() < deadline:
+        with session_factory() as session:
+            running = session.scalars(
+                select(Job).where(Job.status == "running", Job.lease_owner == process.name)
+            ).first()
+        if running is None:
+            time.sleep(0.01)
+            continue
+        os.kill(process.pid, signal.SIGSTOP)
+        still = job(session_factory, running.id)
+        if still.status == "running" and still.lease_token == running.lease_token:
+            return running.id
+        os.kill(process.pid, signal.SIGCONT)
+    raise AssertionError(f"{process.name} was never caught holding a job")
+
+
 def test_a_job_of_a_killed_worker_completes_on_another_worker_exactly_once(
     session_factory, settings, demo_workbook
 ):
-    job_id = submit_demo(session_factory, settings, demo_workbook, mode="ta")
+    job_ids = [submit_demo(session_factory, settings, demo_workbook, mode="ta") for _ in range(4)]
     first = start_worker(settings, "worker-first")
     try:
-        wait_until(lambda: job(session_factory, job_id).stage == "correlating", 60, "the job to run")
+        killed_job_id = freeze_mid_job(session_factory, first)
         os.kill(first.pid, signal.SIGKILL)
         first.join()
         second = start_worker(settings, "worker-second")
         try:
-            done = wait_until(
-                lambda: (j := job(session_factory, job_id)).status == "succeeded" and j,
+            wait_until(
+                lambda: all(job(session_factory, job_id).status == "succeeded" for job_id in job_ids),
                 120,
-                "the job to complete",
+                "all jobs",
             )
         finally:
             stop([second])
     finally:
         stop([first])
-    assert (done.attempts, done.lease_owner) == (2, "worker-second")
+    killed = job(session_factory, killed_job_id)
+    assert (killed.attempts, killed.lease_owner) == (2, "worker-second")
     with session_factory() as session:
-        assert session.scalar(select(func.count()).select_from(Result)) == 1
+        assert sorted(session.scalars(select(Result.id)).all()) == sorted(job_ids)
 
 
-def test_sigterm_releases_a_running_job_without_using_an_attempt(session_factory, settings, demo_workbook):
-    settings = settings.model_copy(update={"shutdown_grace_seconds": 0.0})
-    job_id = submit_demo(session_factory, settings, demo_workbook)
-    worker = start_worker(settings, "worker-stopping")
+def test_sigterm_lets_a_job_finish_within_the_grace_period(session_factory, settings, demo_workbook):
+    settings = settings.model_copy(update={"shutdown_grace_seconds": 30.0})
+    submit_demo(session_factory, settings, demo_workbook)
+    worker = start_worker(settings, "worker-finishing")
     try:
-        wait_until(lambda: job(session_factory, job_id).stage == "correlating", 60, "the job to run")
+        job_id = freeze_mid_job(session_factory, worker)
         worker.terminate()
+        os.kill(worker.pid, signal.SIGCONT)
         worker.join(30)
         assert worker.exitcode == 0
     finally:
         stop([worker])
-    released = job(session_factory, job_id)
-    assert (released.status, released.attempts, released.lease_token) == ("queued", 0, None)
+    finished = job(session_factory, job_id)
+    assert (finished.status, finished.attempts) == ("succeeded", 1)
+
+
+def test_sigterm_without_grace_releases_a_running_job_without_using_an_attempt(
+    session_factory, settings, demo_workbook
+):
+    """With no grace period a job interrupted while computing goes back to the queue untouched; one
+    caught while writing its result (a few milliseconds) is finished. Both are correct; the test
+    repeats until it has seen a release."""
+    settings = settings.model_copy(update={"shutdown_grace_seconds": 0.0})
+    for attempt in range(8):
+        job_id = submit_demo(session_factory, settings, demo_workbook)
+        worker = start_worker(settings, f"worker-stopping-{attempt}")
+        try:
+            assert freeze_mid_job(session_factory, worker) == job_id
+            worker.terminate()
+            os.kill(worker.pid, signal.SIGCONT)
+            worker.join(30)
+            assert worker.exitcode == 0
+        finally:
+            stop([worker])
+        outcome = job(session_factory, job_id)
+        assert outcome.lease_token is None
+        if outcome.status == "queued":
+            assert outcome.attempts == 0 and outcome.stage == "queued"
+            return
+        assert (outcome.status, outcome.attempts) == ("succeeded", 1)
+    raise AssertionError("eight SIGTERMs never caught a job while it was computing")
 
 
 def test_a_job_past_its_time_limit_fails_permanently(session_factory, settings, demo_workbook):
