@@ -9,7 +9,9 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib.resources import files
 from pathlib import Path
 
@@ -30,10 +32,47 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
+class NotificationReceiver(ThreadingHTTPServer):
+    """The EC's receiving end on loopback: keeps every POSTed record with its idempotency key."""
+
+    def __init__(self):
+        self.received: list[tuple[str, dict]] = []
+        super().__init__(("127.0.0.1", 0), _ReceiverHandler)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.server_address[1]}/ec/records"
+
+
+class _ReceiverHandler(BaseHTTPRequestHandler):
+    def do_POST(self):
+        record = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+        self.server.received.append((self.headers["Idempotency-Key"], record))
+        self.send_response(202)
+        self.send_header("Content-Length", "0")
+        self.end_headers()
+
+    def log_message(self, *_args):
+        pass
+
+
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
+def receiver():
+    server = NotificationReceiver()
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    yield server
+    server.shutdown()
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory, receiver):
     data_dir = tmp_path_factory.mktemp("service")
-    environment = {**os.environ, "CO2TA_DATA_DIR": str(data_dir), "CO2TA_LEASE_SECONDS": "10"}
+    environment = {
+        **os.environ,
+        "CO2TA_DATA_DIR": str(data_dir),
+        "CO2TA_LEASE_SECONDS": "10",
+        "CO2TA_NOTIFY_URL": receiver.url,
+    }
     environment.pop("CO2TA_DATABASE_URL", None)
     refused = subprocess.run(
         [*CO2TA, "serve", "--port", str(free_port())], env=environment, capture_output=True
@@ -82,7 +121,7 @@ def wait_for(client: httpx.Client, job_url: str) -> dict:
     return job
 
 
-def test_a_ta_submission_over_http_gives_result_report_and_a_verifiable_record(server, tmp_path):
+def test_a_ta_submission_over_http_gives_result_report_and_a_verifiable_record(server, receiver, tmp_path):
     workbook = files("app.data").joinpath("co2mpas_conventional_ta.xlsx").read_bytes()
     with httpx.Client(base_url=server, timeout=60) as client:
         accepted = submit_workbook(client, workbook)
@@ -128,6 +167,15 @@ def test_a_ta_submission_over_http_gives_result_report_and_a_verifiable_record(s
         assert second["sampling"]["draw_result_id"] == result["result_id"]
         second_record = client.get(second["notification_url"]).json()["record"]
         assert second_record["previous_record_sha256"] == notification["record_sha256"]
+
+        deadline = time.monotonic() + 30
+        while client.get(second["notification_url"]).json()["delivery"]["status"] != "delivered":
+            assert time.monotonic() < deadline, client.get(second["notification_url"]).json()["delivery"]
+            time.sleep(0.2)
+        delivered = dict(receiver.received)
+        assert len(delivered) == len(receiver.received)  # once per idempotency key
+        assert delivered[notification["notification_id"]]["signature"] == notification["record"]["signature"]
+        assert delivered[second_record["record_id"]] == second_record
 
 
 def test_invalid_input_is_a_422_with_every_error_and_nothing_is_queued(server):
