@@ -23,6 +23,7 @@ import traceback
 from contextlib import contextmanager
 
 import httpx
+from sqlalchemy.exc import DBAPIError
 
 from app.config import Settings
 from app.db.models import Submission
@@ -33,6 +34,7 @@ from app.ta import outbox
 from app.ta.signing import load_or_create_key
 
 log = logging.getLogger("co2ta.worker")
+DATABASE_RETRY_SECONDS = 2.0
 _THREAD_COUNT_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -64,16 +66,23 @@ class Worker:
         log.info("worker %s started (pid %d)", self.name, os.getpid())
         with httpx.Client() as client:
             while not self.stopping:
-                claimed = queue.claim(self.session_factory, self.name, self.settings.lease_seconds)
-                if claimed is not None:
-                    self.run_job(claimed)
-                elif not (
-                    self.settings.notify_url
-                    and outbox.deliver_next(self.session_factory, self.settings, client)
-                ):
-                    time.sleep(self.settings.poll_interval_seconds)
+                try:
+                    self._step(client)
+                except DBAPIError as error:  # the database is away (restart, network): wait, then carry on
+                    log.warning("worker %s: database unavailable (%s); retrying", self.name, error.orig)
+                    time.sleep(DATABASE_RETRY_SECONDS)
         self.engine.dispose()
         log.info("worker %s stopped", self.name)
+
+    def _step(self, client: httpx.Client) -> None:
+        """Runs one job, or delivers one due EC record, or waits a poll interval."""
+        claimed = queue.claim(self.session_factory, self.name, self.settings.lease_seconds)
+        if claimed is not None:
+            self.run_job(claimed)
+        elif not (
+            self.settings.notify_url and outbox.deliver_next(self.session_factory, self.settings, client)
+        ):
+            time.sleep(self.settings.poll_interval_seconds)
 
     def run_job(self, claimed: queue.ClaimedJob) -> None:
         log.info("job %s: attempt %d claimed by %s", claimed.job_id, claimed.attempt, self.name)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import uuid
 from typing import TypeVar
 
 from sqlalchemy.orm import Session
@@ -16,6 +17,11 @@ class NotFound(LookupError):
 
 
 def get_or_raise(session: Session, model: type[Row], object_id: str, kind: str) -> Row:
+    """Ids are UUIDs; anything else cannot name an object (and never reaches the database)."""
+    try:
+        uuid.UUID(object_id)
+    except ValueError:
+        raise NotFound(kind, object_id[:100]) from None
     row = session.get(model, object_id)
     if row is None:
         raise NotFound(kind, object_id)

@@ -32,6 +32,8 @@ def test_unknown_ids_are_404_with_the_id_named(client):
         response = client.get(path)
         assert response.status_code == 404, path
         assert "'nope'" in response.json()["detail"]
+    for odd_id in ("%00", "x" * 5000, "00000000-0000-0000-0000-000000000000"):
+        assert client.get(f"/api/v1/jobs/{odd_id}").status_code == 404
 
 
 def test_the_public_key_is_published(client, settings):
