@@ -151,3 +151,19 @@ def test_documents_are_stored_as_plain_json():
     assert plain_json(document) == {"a": 1.5, "b": [None, 2], "c": {"d": None}, "e": "x"}
     already_plain = {"a": [1.0, 2.0]}
     assert plain_json(already_plain) is already_plain
+
+
+def test_a_result_answer_and_a_record_both_verify_offline(session_factory, settings):
+    from app.services.verification import verify_document
+
+    key = load_or_create_key(settings.resolved_signing_key_path)
+    result_id = record_result(session_factory, settings, key, claimed_job(session_factory), correlation_document())
+    view = result_view(session_factory, result_id)
+    problems, checked = verify_document(view, key.public_key)
+    assert problems == [] and "draw of family" in checked
+    from app.services.results import notification_view
+
+    problems, checked = verify_document(notification_view(session_factory, view["notification_id"]), key.public_key)
+    assert problems == [] and checked.startswith("EC record")
+    view["sampling"]["sampled"] = not view["sampling"]["sampled"]
+    assert verify_document(view, key.public_key)[0]

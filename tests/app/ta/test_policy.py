@@ -55,3 +55,12 @@ def test_without_declared_values_there_is_nothing_to_confirm():
     verdict = decide(document(100.0, None, 100.0, None), VerdictPolicy())
     assert verdict["overall"] == "not_declared"
     assert verdict["cycles"]["nedc_h"]["deviation_pct"] is None
+
+
+def test_the_policy_is_configured_from_the_environment(monkeypatch):
+    from app.config import Settings
+
+    monkeypatch.setenv("CO2TA_VERDICT_POLICY__TOLERANCE_PCT", "3.5")
+    monkeypatch.setenv("CO2TA_VERDICT_POLICY__VERSION", "2027.1")
+    policy = Settings().verdict_policy
+    assert (policy.version, policy.tolerance_pct, policy.sampling_rate_pct) == ("2027.1", 3.5, 10)
