@@ -110,13 +110,16 @@ async def submit_all(
 
 
 def wait_for_jobs(url: str, job_ids: list[str], timeout_seconds: float) -> list[dict]:
+    """Waits until the queue is empty (one light request per poll, so that polling does not compete with
+    the workers for the cores), then reads each job once."""
     deadline = time.monotonic() + timeout_seconds
     with httpx.Client(base_url=url, timeout=60) as client:
-        while True:
-            jobs = [client.get(f"/api/v1/jobs/{job_id}").json() for job_id in job_ids]
-            if all(job["status"] in ("succeeded", "failed") for job in jobs) or time.monotonic() > deadline:
-                return jobs
-            time.sleep(2)
+        while time.monotonic() < deadline:
+            counts = client.get("/readyz").json()["jobs"]
+            if counts["queued"] == counts["running"] == 0:
+                break
+            time.sleep(1)
+        return [client.get(f"/api/v1/jobs/{job_id}").json() for job_id in job_ids]
 
 
 def main(argv: list[str] | None = None) -> None:
