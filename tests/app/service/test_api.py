@@ -79,5 +79,7 @@ def test_the_openapi_document_describes_both_submission_forms(client):
 
 def test_a_streamed_body_growing_past_the_limit_is_refused(client):
     chunks = iter([b"{" + b" " * 6000, b" " * 6000 + b"}"])
-    response = client.post("/api/v1/submissions", content=chunks, headers={"content-type": "application/json"})
+    response = client.post(
+        "/api/v1/submissions", content=chunks, headers={"content-type": "application/json"}
+    )
     assert response.status_code == 413

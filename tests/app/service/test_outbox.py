@@ -9,7 +9,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import httpx
 import pytest
-from test_results import claimed_job, correlation_document
+from service_helpers import claimed_job, correlation_document
 
 from app.db.models import OutboxDelivery
 from app.services.results import notification_view, record_result

@@ -3,55 +3,15 @@ EC records with an outbox entry each."""
 
 from __future__ import annotations
 
-import hashlib
-
 import pytest
+from service_helpers import claimed_job, correlation_document
 from sqlalchemy import func, select
 
-from app.db.models import FamilyDraw, NotificationRecord, OutboxDelivery, Result, Submission
+from app.db.models import FamilyDraw, NotificationRecord, OutboxDelivery, Result
 from app.jobs import queue
 from app.services.results import record_result, result_view
-from app.services.submissions import manufacturer_of
 from app.ta.records import record_sha256, verify_record
 from app.ta.signing import load_or_create_key
-
-FAMILY = "IP-10-WMI-2017-0001"
-
-
-def correlation_document(predicted_h=121.0, declared_h=120.0, failures=()):
-    """A result document in the shape ``app.correlation.run_correlation`` returns."""
-    return {
-        "family_id": FAMILY,
-        "model_version": "test-model",
-        "engineering": False,
-        "nedc_h": {
-            "co2_g_km": predicted_h,
-            "declared_g_km": declared_h,
-            "phases_g_km": {"udc": 150.0, "eudc": 100.0},
-        },
-        "nedc_l": {"co2_g_km": 99.0, "declared_g_km": 101.0, "phases_g_km": {"udc": 120.0, "eudc": 85.0}},
-        "deviation_pct": {"nedc_h": (predicted_h / declared_h - 1) * 100, "nedc_l": (99.0 / 101.0 - 1) * 100},
-        "failures": list(failures),
-    }
-
-
-def claimed_job(session_factory, mode="ta", family_id=FAMILY, raw=b"{}") -> queue.ClaimedJob:
-    with session_factory.begin() as session:
-        submission = Submission(
-            mode=mode,
-            family_id=family_id,
-            manufacturer=manufacturer_of(family_id),
-            source_format="json",
-            raw_input=raw,
-            canonical_sha256=hashlib.sha256(raw).hexdigest(),
-            canonical_json=raw,
-            input_sha256=hashlib.sha256(raw).hexdigest(),
-            warnings=[],
-        )
-        session.add(submission)
-        session.flush()
-        queue.enqueue(session, submission.id, 3)
-    return queue.claim(session_factory, "worker-test", 30)
 
 
 def count(session_factory, model) -> int:
@@ -157,13 +117,17 @@ def test_a_result_answer_and_a_record_both_verify_offline(session_factory, setti
     from app.services.verification import verify_document
 
     key = load_or_create_key(settings.resolved_signing_key_path)
-    result_id = record_result(session_factory, settings, key, claimed_job(session_factory), correlation_document())
+    result_id = record_result(
+        session_factory, settings, key, claimed_job(session_factory), correlation_document()
+    )
     view = result_view(session_factory, result_id)
     problems, checked = verify_document(view, key.public_key)
     assert problems == [] and "draw of family" in checked
     from app.services.results import notification_view
 
-    problems, checked = verify_document(notification_view(session_factory, view["notification_id"]), key.public_key)
+    problems, checked = verify_document(
+        notification_view(session_factory, view["notification_id"]), key.public_key
+    )
     assert problems == [] and checked.startswith("EC record")
     view["sampling"]["sampled"] = not view["sampling"]["sampled"]
     assert verify_document(view, key.public_key)[0]
