@@ -56,6 +56,7 @@ class Worker:
         self.session_factory = make_session_factory(self.engine)
         self.key = load_or_create_key(settings.resolved_signing_key_path)
         self.stopping = False
+        self._parent_pid = os.getppid()
         self._computing = False
         self._deadline = 0.0
 
@@ -76,6 +77,10 @@ class Worker:
 
     def _step(self, client: httpx.Client) -> None:
         """Runs one job, or delivers one due EC record, or waits a poll interval."""
+        if os.getppid() != self._parent_pid:  # the pool's process died (SIGKILL): do not live on as an orphan
+            log.warning("worker %s: pool process %d is gone; stopping", self.name, self._parent_pid)
+            self.stopping = True
+            return
         claimed = queue.claim(self.session_factory, self.name, self.settings.lease_seconds)
         if claimed is not None:
             self.run_job(claimed)

@@ -183,3 +183,40 @@ def test_a_job_past_its_time_limit_fails_permanently(session_factory, settings, 
     finally:
         stop([worker])
     assert failed.attempts == 1 and "time limit of 0.05 s exceeded" in failed.error
+
+
+def test_workers_stop_when_their_pool_process_is_killed(settings, tmp_path):
+    """A SIGKILLed `co2ta worker` (or `co2ta serve`) leaves no orphan workers behind."""
+    import subprocess
+    import sys
+
+    environment = {
+        **os.environ,
+        "CO2TA_DATABASE_URL": settings.resolved_database_url,
+        "CO2TA_DATA_DIR": str(tmp_path / "data"),
+    }
+    pool = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "worker", "--concurrency", "2"],
+        env=environment,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    started = []
+    for line in pool.stderr:
+        if "started (pid" in line:
+            started.append(int(line.rsplit("pid ", 1)[1].rstrip(")\n")))
+        if len(started) == 2:
+            break
+    pool.kill()
+    pool.wait()
+
+    def all_gone() -> bool:
+        for pid in started:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                continue
+            return False
+        return True
+
+    wait_until(all_gone, 15, "the orphaned workers to stop")
