@@ -38,6 +38,7 @@ from simcore.gearbox import (
     gearbox_temperature_c,
 )
 from simcore.gearshift.automatic import ShiftLimits, feasible_gears, nedc_corrected, predict_gears
+from simcore.gearshift.cvt import CVTModel
 from simcore.start_stop import StartStopModel, engine_should_run
 from simcore.thermal import ThermalModel, coolant_step_c
 from simcore.types import CycleConditions, CycleResult, VehicleSpec
@@ -66,6 +67,7 @@ class VehicleModel:
     full_load_speeds_rpm: np.ndarray
     full_load_powers_kw: np.ndarray
     gearbox_losses: GearboxLossParameters = GearboxLossParameters()
+    cvt: CVTModel | None = None  # a CVT has no gears: its variator model gives the engine speed
 
 
 @dataclass(frozen=True)
@@ -90,12 +92,15 @@ def predict_driveline(
     acceleration = acceleration_ms2(times, velocity)
     wheel_power = motive_power_kw(velocity, acceleration, conditions.road_load)
     gearbox_out = final_drive_power_in_kw(wheel_power)
-    svr = model.speed_velocity_ratios
-    if conditions.gears is not None:
-        gears = np.clip(np.asarray(conditions.gears, dtype=int), 0, len(model.gear_ratios))
+    if model.cvt is not None:
+        gears = (velocity > 0.0).astype(int)
+        gearbox_speed = model.cvt.engine_speed_rpm(velocity, acceleration, wheel_power)
     else:
-        gears = predict_automatic_gears(model, velocity, wheel_power, conditions.name)
-    gearbox_speed = gearbox_speed_in_rpm(velocity, gears, svr)
+        if conditions.gears is not None:
+            gears = np.clip(np.asarray(conditions.gears, dtype=int), 0, len(model.gear_ratios))
+        else:
+            gears = predict_automatic_gears(model, velocity, wheel_power, conditions.name)
+        gearbox_speed = gearbox_speed_in_rpm(velocity, gears, model.speed_velocity_ratios)
     disengaged = (gears == 0) | (velocity <= 0.0)
     if clutch_disengaged is not None:
         disengaged |= np.asarray(clutch_disengaged, dtype=bool)

@@ -46,6 +46,7 @@ from simcore.gearbox import (
     gearbox_temperature_c,
     speed_velocity_ratios_rpm_per_kmh,
 )
+from simcore.gearshift.cvt import fit_cvt
 from simcore.simulate import MIN_DRIVING_SPEED_IDLE_RATIO, VehicleModel, simulate
 from simcore.thermal import waste_heat_kw
 from simcore.types import (
@@ -68,6 +69,7 @@ ENGINE_SPEED_MAE_LIMIT_RPM = 100.0
 COOLANT_RMS_LIMIT_K = 4.0
 START_STOP_ACCURACY_LIMIT = 0.7
 GEAR_CONSISTENCY_LIMIT = 0.8
+CVT_MAE_LIMIT_RPM = 150.0
 RESIMULATION_CO2_LIMIT_PCT = 3.0
 
 
@@ -106,18 +108,10 @@ def _kinematics(spec: VehicleSpec, velocity, engine_speed, acceleration, idle_rp
     return radius, gear_ratios_from_svr(svr, drivetrain.final_drive_ratio, radius), svr, coupled
 
 
-def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tuple[VehicleModel, CalibrationReport]:
-    """All submodels calibrated on one WLTP test, and the report of their fit quality."""
-    warnings: list[str] = []
-    times = np.asarray(test.times_s, dtype=float)
-    velocity = np.asarray(test.velocity_kmh, dtype=float)
-    engine_speed = np.asarray(test.engine_speed_rpm, dtype=float)
-    coolant = np.asarray(test.coolant_temperature_c, dtype=float)
-    acceleration = acceleration_ms2(times, velocity)
-    engine_on = engine_speed > ENGINE_RUNNING_MIN_RPM
-    thermostat = identify_thermostat_c(coolant)
-    idle = identify_idle(velocity, engine_speed, coolant, thermostat, spec.engine.idle_speed_rpm)
-    radius, gear_ratios, svr, coupled = _kinematics(spec, velocity, engine_speed, acceleration, idle.hot_idle_rpm, warnings)
+def _gears(spec: VehicleSpec, test: WltpMeasurement, velocity, engine_speed, acceleration, idle_rpm, warnings):
+    """Radius, ratios and the gear of every second: the measured gears where they match the engine
+    speed, identified from the speed ratio otherwise. Returns also the share of coupled samples they match."""
+    radius, gear_ratios, svr, coupled = _kinematics(spec, velocity, engine_speed, acceleration, idle_rpm, warnings)
     automatic = spec.drivetrain.gearbox_type != "manual"
     standstill_gear = 1 if automatic else 0
     gears = None
@@ -130,7 +124,22 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
             warnings.append(f"measured gears match the engine speed in only {consistency:.0%} of samples: re-identified")
     if gears is None:
         gears = identify_gears(velocity, engine_speed, svr, standstill_gear)
-    consistency = gears_consistency(gears, velocity, engine_speed, svr, coupled)
+    return radius, gear_ratios, svr, gears, gears_consistency(gears, velocity, engine_speed, svr, coupled)
+
+
+def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tuple[VehicleModel, CalibrationReport]:
+    """All submodels calibrated on one WLTP test, and the report of their fit quality."""
+    warnings: list[str] = []
+    times = np.asarray(test.times_s, dtype=float)
+    velocity = np.asarray(test.velocity_kmh, dtype=float)
+    engine_speed = np.asarray(test.engine_speed_rpm, dtype=float)
+    coolant = np.asarray(test.coolant_temperature_c, dtype=float)
+    acceleration = acceleration_ms2(times, velocity)
+    engine_on = engine_speed > ENGINE_RUNNING_MIN_RPM
+    thermostat = identify_thermostat_c(coolant)
+    idle = identify_idle(velocity, engine_speed, coolant, thermostat, spec.engine.idle_speed_rpm)
+    wheel_power = motive_power_kw(velocity, acceleration, test.road_load)
+    gearbox_out = final_drive_power_in_kw(wheel_power)
     full_load = full_load_curve(
         spec.engine.ignition_type,
         spec.engine.max_power_kw,
@@ -138,9 +147,27 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         spec.engine.full_load_speeds_rpm,
         spec.engine.full_load_powers_kw,
     )
-    wheel_power = motive_power_kw(velocity, acceleration, test.road_load)
-    gearbox_out = final_drive_power_in_kw(wheel_power)
-    gearbox_speed = gearbox_speed_in_rpm(velocity, gears, svr)
+    cvt = None
+    shifting, shifting_scores = None, {}
+    if spec.drivetrain.gearbox_type == "cvt":
+        # No gears: the variator's input turns with the engine; its model is the calibrated regressor.
+        radius, gear_ratios, svr = dynamic_rolling_radius_m(spec.drivetrain.tyre_code), (), np.zeros(2)
+        gears = (velocity > 0.0).astype(int)
+        cvt, cvt_mae = fit_cvt(
+            velocity, acceleration, wheel_power, np.where(engine_on, engine_speed, 0.0), idle.hot_idle_rpm
+        )
+        gearbox_speed = np.where((velocity > 0.0) & engine_on, engine_speed, 0.0)
+        kinematics_quality = FitQuality(
+            "cvt_model", "engine speed MAE while driving [rpm]", cvt_mae, CVT_MAE_LIMIT_RPM, cvt_mae <= CVT_MAE_LIMIT_RPM
+        )
+        slip_kind = "none"
+    else:
+        radius, gear_ratios, svr, gears, consistency = _gears(spec, test, velocity, engine_speed, acceleration,
+                                                              idle.hot_idle_rpm, warnings)
+        gearbox_speed = gearbox_speed_in_rpm(velocity, gears, svr)
+        kinematics_quality = FitQuality("gears", "share of samples matching the engine speed", consistency,
+                                        GEAR_CONSISTENCY_LIMIT, consistency >= GEAR_CONSISTENCY_LIMIT)
+        slip_kind = "torque_converter" if spec.drivetrain.has_torque_converter else "clutch"
     disengaged = (gears == 0) | (velocity <= 0.0)
     probe_temperature = gearbox_temperature_c(
         np.maximum(gearbox_power_in_kw(gearbox_out, gearbox_speed, np.full(times.size, 90.0)) - gearbox_out, 0.0),
@@ -148,10 +175,8 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         test.initial_temperature_c,
     )
     gearbox_in = np.where(disengaged, 0.0, gearbox_power_in_kw(gearbox_out, gearbox_speed, probe_temperature))
-    slip_kind = "torque_converter" if spec.drivetrain.has_torque_converter else "clutch"
     slip = identify_slip(slip_kind, velocity, acceleration, engine_speed, gearbox_speed, gearbox_in, gears)
-    shifting, shifting_scores = None, {}
-    if automatic:
+    if spec.drivetrain.gearbox_type == "automatic":
         shifting, shifting_scores = calibrate_shifting(
             gears, velocity, wheel_power, gearbox_out, engine_speed, svr,
             MIN_DRIVING_SPEED_IDLE_RATIO * idle.hot_idle_rpm, full_load,
@@ -208,6 +233,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         engine_map=ctx,
         full_load_speeds_rpm=full_load[0],
         full_load_powers_kw=full_load[1],
+        cvt=cvt,
     )
     # Re-simulate the measured test with the complete model: the end-to-end check of the calibration.
     resimulated = simulate(
@@ -216,7 +242,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
             name=name, road_load=test.road_load, times_s=times, velocity_kmh=velocity,
             phase_names=WLTP_PHASES, phase_bounds_s=WLTC_PHASE_BOUNDS_S,
             initial_temperature_c=test.initial_temperature_c, initial_state_of_charge_pct=90.0,
-            gears=None if automatic else gears,
+            gears=gears if spec.drivetrain.gearbox_type == "manual" else None,
         ),
     )
     moving = (velocity > 0.0) & engine_on & (resimulated.series["engine_speed_rpm"] > 0.0)
@@ -225,8 +251,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     measured_combined = float(np.sum(bags * _phase_km(times, velocity)) / np.sum(_phase_km(times, velocity)))
     resimulation_error = (resimulated.co2_g_km / measured_combined - 1.0) * 100.0
     quality = [
-        FitQuality("gears", "share of samples matching the engine speed", consistency, GEAR_CONSISTENCY_LIMIT,
-                   consistency >= GEAR_CONSISTENCY_LIMIT),
+        kinematics_quality,
         FitQuality("co2_params", "max |phase error| [%]", max(abs(e) for e in co2_fit.phase_errors_pct),
                    CO2_PHASE_ERROR_LIMIT_PCT,
                    max(abs(e) for e in co2_fit.phase_errors_pct) <= CO2_PHASE_ERROR_LIMIT_PCT and not co2_fit.at_bounds,

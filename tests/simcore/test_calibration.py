@@ -19,6 +19,7 @@ from simcore.calibrate.vehicle import calibrate_vehicle
 from simcore.clutch_tc import SlipModel
 from simcore.co2 import initial_co2_parameters
 from simcore.correlate import correlate, nedc_conditions
+from simcore.gearshift.cvt import CVTModel
 from simcore.simulate import VehicleModel, simulate
 from simcore.types import WLTP_PHASES, CorrelationCase, CycleConditions, RoadLoad, WltpMeasurement
 
@@ -170,3 +171,30 @@ def test_correlation_is_deterministic_bit_for_bit(known_vehicle, road_loads):
     assert first.nedc_h.co2_g_km == second.nedc_h.co2_g_km
     assert np.array_equal(first.nedc_h.series["co2_g_s"], second.nedc_h.series["co2_g_s"])
     assert first.model_version == second.model_version
+
+
+class _VariatorLaw:
+    """A known CVT control law: engine speed [rpm] rising with velocity and load (features v, a, P⁺)."""
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        velocity, _, power = features.T
+        return np.clip(1150.0 + 9.0 * velocity + 45.0 * power, 1150.0, 4200.0)
+
+
+def test_calibration_recovers_a_cvt_vehicle(diesel_model, road_loads):
+    wltp, nedc = road_loads
+    drivetrain = replace(diesel_model.spec.drivetrain, gearbox_type="cvt", gear_ratios=())
+    known = replace(
+        _known_vehicle(diesel_model, "manual"),
+        spec=replace(diesel_model.spec, drivetrain=drivetrain),
+        gear_ratios=(),
+        shifting=None,
+        slip=SlipModel("none"),
+        cvt=CVTModel(_VariatorLaw(), min_speed_rpm=1150.0),
+    )
+    recovered, report = calibrate_vehicle(known.spec, replace(measured_wltp(known, wltp), gears=None), "wltp_h")
+    assert recovered.cvt is not None and recovered.shifting is None
+    cvt_quality = next(q for q in report.quality if q.submodel == "cvt_model")
+    assert cvt_quality.passed and cvt_quality.value < 60.0
+    error_pct = (nedc_g_km(recovered, nedc) / nedc_g_km(known, nedc) - 1.0) * 100.0
+    assert abs(error_pct) <= 1.0
