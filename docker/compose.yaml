@@ -33,10 +33,7 @@ services:
 
   api:
     <<: *co2ta
-    user: root
-    command: >-
-      sh -c "chown co2ta /keys && su co2ta -s /bin/sh -c
-      'co2ta migrate && exec co2ta serve --host 0.0.0.0 --port 8000 --concurrency 0'"
+    command: ["sh", "-c", "co2ta migrate && exec co2ta serve --host 0.0.0.0 --port 8000 --concurrency 0"]
     ports:
       - "8000:8000"
     healthcheck:
