@@ -70,6 +70,7 @@ COOLANT_RMS_LIMIT_K = 4.0
 START_STOP_ACCURACY_LIMIT = 0.7
 GEAR_CONSISTENCY_LIMIT = 0.8
 CVT_MAE_LIMIT_RPM = 150.0
+ALTERNATOR_MAE_LIMIT_A = 60.0
 RESIMULATION_CO2_LIMIT_PCT = 3.0
 
 
@@ -248,6 +249,12 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     moving = (velocity > 0.0) & engine_on & (resimulated.series["engine_speed_rpm"] > 0.0)
     speed_mae = float(np.mean(np.abs(resimulated.series["engine_speed_rpm"][moving] - engine_speed[moving])))
     coolant_rms = float(np.sqrt(np.mean((resimulated.series["coolant_temperature_c"] - coolant) ** 2)))
+    if test.alternator_current_a is not None:
+        alternator_mae = float(np.mean(np.abs(resimulated.series["alternator_current_a"] - test.alternator_current_a)))
+        quality_electrics = [FitQuality("alternator_model", "alternator current MAE of the re-simulated test [A]",
+                                        alternator_mae, ALTERNATOR_MAE_LIMIT_A, alternator_mae <= ALTERNATOR_MAE_LIMIT_A)]
+    else:
+        quality_electrics = []
     measured_combined = float(np.sum(bags * _phase_km(times, velocity)) / np.sum(_phase_km(times, velocity)))
     resimulation_error = (resimulated.co2_g_km / measured_combined - 1.0) * 100.0
     quality = [
@@ -260,6 +267,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
                    speed_mae <= ENGINE_SPEED_MAE_LIMIT_RPM),
         FitQuality("engine_coolant_temperature_model", "RMS error of the re-simulated test [K]", coolant_rms, COOLANT_RMS_LIMIT_K,
                    coolant_rms <= COOLANT_RMS_LIMIT_K),
+        *quality_electrics,
         FitQuality("start_stop_model", "accuracy at standstill", start_stop_accuracy, START_STOP_ACCURACY_LIMIT,
                    start_stop_accuracy >= START_STOP_ACCURACY_LIMIT),
         FitQuality("resimulation", "CO2 of the re-simulated measured test vs bags [%]", resimulation_error,
