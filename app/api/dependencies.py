@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated
 
+from anyio import CapacityLimiter
 from fastapi import Depends, Request
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
@@ -19,6 +20,9 @@ class ServiceContext:
     engine: Engine
     session_factory: sessionmaker[Session]
     key: ServiceKey
+    # Validation is CPU-bound: running more submissions at once than there are cores only shares the
+    # cores among them (everyone slow); a limit makes them queue in order instead (a shorter tail).
+    submission_slots: CapacityLimiter
 
 
 def service_context(request: Request) -> ServiceContext:

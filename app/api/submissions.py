@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Literal
 
+from anyio import to_thread
 from fastapi import APIRouter, HTTPException, Query, Request
-from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 from pydantic import TypeAdapter, ValidationError
 
@@ -85,14 +86,17 @@ async def create_submission(
         data = await request.body()
     if len(data) > context.settings.max_upload_bytes:
         raise HTTPException(413, f"input larger than the limit of {context.settings.max_upload_bytes} bytes")
-    accepted = await run_in_threadpool(
-        submit,
-        context.session_factory,
-        context.settings,
-        data,
-        mode=mode,
-        filename=filename,
-        content_type=content_type or None,
+    accepted = await to_thread.run_sync(
+        partial(
+            submit,
+            context.session_factory,
+            context.settings,
+            data,
+            mode=mode,
+            filename=filename,
+            content_type=content_type or None,
+        ),
+        limiter=context.submission_slots,
     )
     job_url = f"/api/v1/jobs/{accepted.job_id}"
     return JSONResponse(
