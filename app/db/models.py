@@ -72,6 +72,10 @@ class Submission(Base):
     canonical_json: Mapped[bytes] = mapped_column(LargeBinary)
     canonical_sha256: Mapped[str] = mapped_column(String(64))
     warnings: Mapped[list] = mapped_column(JSON, default=list)
+    # Tenancy (app.security): the manufacturer organisation the input is for, who submitted it, with which key.
+    manufacturer_org_id: Mapped[str | None] = mapped_column(ForeignKey("organisations.id"), index=True)
+    submitted_by_org_id: Mapped[str | None] = mapped_column(ForeignKey("organisations.id"))
+    submitted_by_key_id: Mapped[str | None] = mapped_column(String(32))
 
 
 class Job(Base):
@@ -159,3 +163,106 @@ class OutboxDelivery(Base):
     last_status_code: Mapped[int | None] = mapped_column(Integer)
     last_error: Mapped[str | None] = mapped_column(Text)
     delivered_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+
+
+class Organisation(Base):
+    """A manufacturer, a type-approval authority (or technical service), or the Commission."""
+
+    __tablename__ = "organisations"
+
+    id: Mapped[str] = mapped_column(String(36), primary_key=True, default=new_id)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    kind: Mapped[str] = mapped_column(String(16))  # manufacturer | authority | commission
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utc_now)
+
+
+class ManufacturerWmi(Base):
+    """A World Manufacturer Identifier (third part of a family id) and the manufacturer that owns it."""
+
+    __tablename__ = "manufacturer_wmis"
+
+    wmi: Mapped[str] = mapped_column(String(8), primary_key=True)
+    organisation_id: Mapped[str] = mapped_column(ForeignKey("organisations.id"), index=True)
+
+
+class Oversight(Base):
+    """An authority oversees (submits for and reads the data of) a manufacturer."""
+
+    __tablename__ = "oversight"
+
+    authority_id: Mapped[str] = mapped_column(ForeignKey("organisations.id"), primary_key=True)
+    manufacturer_id: Mapped[str] = mapped_column(ForeignKey("organisations.id"), primary_key=True)
+
+
+class ApiKey(Base):
+    """An API key: only the SHA-256 of the secret is stored; ``key_id`` is the public part of the key."""
+
+    __tablename__ = "api_keys"
+
+    key_id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    key_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    organisation_id: Mapped[str] = mapped_column(ForeignKey("organisations.id"), index=True)
+    role: Mapped[str] = mapped_column(String(16))
+    label: Mapped[str | None] = mapped_column(String(200))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utc_now)
+    expires_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    revoked_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+
+
+class AccessLogEntry(Base):
+    """Who read or exported what, and when."""
+
+    __tablename__ = "access_log"
+    __table_args__ = (Index("ix_access_log_at", "at"),)
+
+    id: Mapped[str] = mapped_column(String(36), primary_key=True, default=new_id)
+    at: Mapped[datetime] = mapped_column(UTCDateTime, default=utc_now)
+    key_id: Mapped[str] = mapped_column(String(32))
+    organisation_id: Mapped[str] = mapped_column(String(36))
+    role: Mapped[str] = mapped_column(String(16))
+    action: Mapped[str] = mapped_column(String(16))  # read | export | submit
+    object_kind: Mapped[str] = mapped_column(String(32))
+    object_id: Mapped[str | None] = mapped_column(String(36))
+    detail: Mapped[dict] = mapped_column(JSON, default=dict)
+
+
+class LedgerEntry(Base):
+    """One entry of the tamper-evident hash chain over results, draws and EC records (``app.ta.ledger``)."""
+
+    __tablename__ = "ledger_entries"
+
+    id: Mapped[str] = mapped_column(String(36), primary_key=True, default=new_id)
+    sequence: Mapped[int] = mapped_column(Integer, unique=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utc_now)
+    kind: Mapped[str] = mapped_column(String(16))  # result | draw | record
+    object_id: Mapped[str] = mapped_column(String(36), index=True)
+    content_sha256: Mapped[str] = mapped_column(String(64))
+    corrects_entry_id: Mapped[str | None] = mapped_column(String(36))
+    reason: Mapped[str | None] = mapped_column(Text)
+    previous_entry_sha256: Mapped[str | None] = mapped_column(String(64), unique=True)
+    entry_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    key_id: Mapped[str] = mapped_column(String(16))
+    signature: Mapped[str] = mapped_column(String(128))
+
+
+class AuditFact(Base):
+    """The figures of one result the audit queries filter and aggregate on, written with the result."""
+
+    __tablename__ = "audit_facts"
+
+    result_id: Mapped[str] = mapped_column(ForeignKey("results.id"), primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, index=True)
+    mode: Mapped[str] = mapped_column(String(16))
+    family_id: Mapped[str | None] = mapped_column(String(200))
+    manufacturer_org_id: Mapped[str | None] = mapped_column(String(36), index=True)
+    fuel_type: Mapped[str | None] = mapped_column(String(32))
+    gearbox_type: Mapped[str | None] = mapped_column(String(16))
+    model_version: Mapped[str | None] = mapped_column(String(64))
+    verdict: Mapped[str] = mapped_column(String(32))
+    sampled: Mapped[bool | None] = mapped_column(Boolean)
+    nedc_h_declared_g_km: Mapped[float | None] = mapped_column(Float)
+    nedc_h_predicted_g_km: Mapped[float | None] = mapped_column(Float)
+    nedc_h_deviation_pct: Mapped[float | None] = mapped_column(Float)
+    nedc_l_declared_g_km: Mapped[float | None] = mapped_column(Float)
+    nedc_l_predicted_g_km: Mapped[float | None] = mapped_column(Float)
+    nedc_l_deviation_pct: Mapped[float | None] = mapped_column(Float)
