@@ -35,21 +35,37 @@ NEDC_DYNO_AXES = 1
 WLTP_SELF_CHECK_TOLERANCE_PCT = 4.0
 
 
-def nedc_conditions(model: VehicleModel, road_load: RoadLoad, name: str, declared: float | None) -> tuple[CycleConditions, Cycle]:
-    """NEDC boundary conditions for one vehicle."""
-    gearbox = model.spec.drivetrain.gearbox_type
-    cycle = nedc(gearbox, len(model.gear_ratios) if gearbox == "manual" else None)
-    conditions = CycleConditions(
+def conditions_on_cycle(
+    cycle: Cycle,
+    name: str,
+    road_load: RoadLoad,
+    initial_temperature_c: float,
+    initial_soc_pct: float,
+    gears: np.ndarray | None,
+    declared_g_km: float | None,
+) -> CycleConditions:
+    """Boundary conditions that drive ``cycle``'s speed trace and integrate over its phases."""
+    return CycleConditions(
         name=name,
-        road_load=replace(road_load, n_dyno_axes=NEDC_DYNO_AXES),
+        road_load=road_load,
         times_s=cycle.times_s,
         velocity_kmh=cycle.velocity_kmh,
         phase_names=cycle.phase_names,
         phase_bounds_s=cycle.phase_bounds_s,
-        initial_temperature_c=NEDC_INITIAL_TEMPERATURE_C,
-        initial_state_of_charge_pct=NEDC_INITIAL_SOC_PCT,
-        gears=cycle.gears,
-        declared_co2_g_km=declared,
+        initial_temperature_c=initial_temperature_c,
+        initial_state_of_charge_pct=initial_soc_pct,
+        gears=gears,
+        declared_co2_g_km=declared_g_km,
+    )
+
+
+def nedc_conditions(model: VehicleModel, road_load: RoadLoad, name: str, declared: float | None) -> tuple[CycleConditions, Cycle]:
+    """NEDC boundary conditions for one vehicle."""
+    gearbox = model.spec.drivetrain.gearbox_type
+    cycle = nedc(gearbox, len(model.gear_ratios) if gearbox == "manual" else None)
+    road_load = replace(road_load, n_dyno_axes=NEDC_DYNO_AXES)
+    conditions = conditions_on_cycle(
+        cycle, name, road_load, NEDC_INITIAL_TEMPERATURE_C, NEDC_INITIAL_SOC_PCT, cycle.gears, declared
     )
     return conditions, cycle
 
@@ -72,17 +88,8 @@ def theoretical_wltc_conditions(model: VehicleModel, test: WltpMeasurement, name
         else:
             gears = _gears_from_velocity_bands(model, cycle.velocity_kmh)
         warnings.append(f"{name}: manual gears on the theoretical WLTC are taken from the measured test, not from the legal gear-shift calculation")
-    conditions = CycleConditions(
-        name=name,
-        road_load=test.road_load,
-        times_s=cycle.times_s,
-        velocity_kmh=cycle.velocity_kmh,
-        phase_names=cycle.phase_names,
-        phase_bounds_s=cycle.phase_bounds_s,
-        initial_temperature_c=test.initial_temperature_c,
-        initial_state_of_charge_pct=WLTP_INITIAL_SOC_PCT,
-        gears=gears,
-        declared_co2_g_km=test.declared_co2_g_km,
+    conditions = conditions_on_cycle(
+        cycle, name, test.road_load, test.initial_temperature_c, WLTP_INITIAL_SOC_PCT, gears, test.declared_co2_g_km
     )
     return conditions, warnings
 
