@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 
 from simcore import MODEL_VERSION
-from simcore.calibrate.vehicle import calibrate_vehicle
+from simcore.calibrate.vehicle import calibrate_vehicle, measured_combined_g_km
 from simcore.cycles import Cycle, nedc, wltc, wltc_class
 from simcore.simulate import VehicleModel, simulate
 from simcore.types import (
@@ -156,7 +156,7 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
         warnings += wltc_warnings
         self_check = simulate(model, conditions)
         self_checks[wltp_name] = self_check
-        measured = _measured_combined(test)
+        measured = measured_combined_g_km(test)
         check = deviation_pct(self_check.co2_g_km, measured)
         if check is not None and abs(check) > WLTP_SELF_CHECK_TOLERANCE_PCT:
             failures.append(
@@ -187,13 +187,3 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
         failures=tuple(failures),
         warnings=tuple(warnings),
     )
-
-
-def _measured_combined(test: WltpMeasurement) -> float | None:
-    """Distance-weighted combination of the measured bags on the measured trace."""
-    from simcore.cycles import WLTC_PHASE_BOUNDS_S, phase_distances_km
-    from simcore.types import WLTP_PHASES
-
-    distances = phase_distances_km(test.times_s, test.velocity_kmh, WLTC_PHASE_BOUNDS_S)
-    bags = np.array([test.bag_co2_g_km[p] for p in WLTP_PHASES])
-    return float(np.sum(bags * distances) / np.sum(distances))

@@ -30,7 +30,7 @@ from simcore.calibrate.start_stop import calibrate_start_stop
 from simcore.calibrate.thermal import calibrate_thermal
 from simcore.clutch_tc import coupling_power_in_kw
 from simcore.co2 import EngineMapContext, co2_rate_g_s, fuel_rate_g_s, initial_co2_parameters
-from simcore.cycles import WLTC_PHASE_BOUNDS_S
+from simcore.cycles import WLTC_PHASE_BOUNDS_S, phase_distances_km
 from simcore.electrics import alternator_power_kw
 from simcore.engine import (
     auxiliary_power_kw,
@@ -255,8 +255,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
                                         alternator_mae, ALTERNATOR_MAE_LIMIT_A, alternator_mae <= ALTERNATOR_MAE_LIMIT_A)]
     else:
         quality_electrics = []
-    measured_combined = float(np.sum(bags * _phase_km(times, velocity)) / np.sum(_phase_km(times, velocity)))
-    resimulation_error = (resimulated.co2_g_km / measured_combined - 1.0) * 100.0
+    resimulation_error = (resimulated.co2_g_km / measured_combined_g_km(test) - 1.0) * 100.0
     quality = [
         kinematics_quality,
         FitQuality("co2_params", "max |phase error| [%]", max(abs(e) for e in co2_fit.phase_errors_pct),
@@ -319,7 +318,8 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     return model, report
 
 
-def _phase_km(times, velocity):
-    from simcore.cycles import phase_distances_km
-
-    return phase_distances_km(times, velocity, WLTC_PHASE_BOUNDS_S)
+def measured_combined_g_km(test: WltpMeasurement) -> float:
+    """Distance-weighted combination of a test's bag values on its own (driven) trace [g/km]."""
+    distances = phase_distances_km(test.times_s, test.velocity_kmh, WLTC_PHASE_BOUNDS_S)
+    bags = np.array([test.bag_co2_g_km[p] for p in WLTP_PHASES])
+    return float(np.sum(bags * distances) / np.sum(distances))
