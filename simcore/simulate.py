@@ -39,7 +39,7 @@ from simcore.gearbox import (
 )
 from simcore.gearshift.automatic import ShiftLimits, feasible_gears, nedc_corrected, predict_gears
 from simcore.gearshift.cvt import CVTModel
-from simcore.start_stop import StartStopModel, engine_should_run
+from simcore.start_stop import StartStopModel, engine_step, moving_off, standstill_durations_s
 from simcore.thermal import ThermalModel, coolant_step_c
 from simcore.types import CycleConditions, CycleResult, VehicleSpec
 from simcore.vehicle import acceleration_ms2, motive_power_kw
@@ -148,7 +148,7 @@ def _engine_state_loop(
     brake_power_kw: np.ndarray,
     braking: np.ndarray,
     standstill_s: np.ndarray,
-    moving_off: np.ndarray,
+    leaving_standstill: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The coupled per-second state: coolant [°C], engine on, alternator current [A], SOC [%].
 
@@ -165,7 +165,7 @@ def _engine_state_loop(
     brake = np.maximum(brake_power_kw, 0.0).tolist()
     decelerating = braking.tolist()
     still = standstill_s.tolist()
-    leaving = moving_off.tolist()
+    leaving = leaving_standstill.tolist()
     ss, thermal, electrics = model.start_stop, model.thermal, model.electrics
     cold_limit, cold_raise = model.idle.cold_limit_c, model.idle.cold_raise_rpm_per_k
     heating_value_mj_kg = model.engine_map.lower_heating_value_kj_kg / 1000.0
@@ -183,9 +183,7 @@ def _engine_state_loop(
     load = electrics.load_current_a
     capacity = electrics.battery_capacity_ah
     for i in range(n):
-        was_on = on
-        on = engine_should_run(ss, times[i], still[i], leaving[i], temperature, on_time, on)
-        on_time = on_time + 1.0 if (on and was_on) else 0.0
+        on, on_time = engine_step(ss, times[i], still[i], leaving[i], temperature, on, on_time)
         delivered = alternator_delivered_current_a(electrics, on, decelerating[i], soc >= 100.0)
         soc = state_of_charge_step_pct(soc, delivered - load, capacity)
         temperatures[i] = temperature
@@ -213,23 +211,13 @@ def _engine_state_loop(
     )
 
 
-def _standstill_durations_s(velocity_kmh: np.ndarray) -> np.ndarray:
-    """Seconds the vehicle has already stood still at each sample, counting the current one (0 while moving)."""
-    still = np.asarray(velocity_kmh) <= 0.0
-    index = np.arange(still.size)
-    last_moving = np.maximum.accumulate(np.where(still, -1, index))
-    return np.where(still, index - last_moving, 0).astype(float)
-
-
 def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged: np.ndarray | None = None) -> CycleResult:
     """Simulate one cycle with all submodels and return CO2 per phase and combined, with the 1 Hz series."""
     times = np.asarray(conditions.times_s, dtype=float)
     velocity = np.asarray(conditions.velocity_kmh, dtype=float)
     drive = predict_driveline(model, conditions, clutch_disengaged)
-    standstill = _standstill_durations_s(velocity)
-    # The driver releases the brake a moment before the trace moves: the engine restarts then.
-    next_velocity = np.append(velocity[1:], velocity[-1])
-    moving_off = (velocity > 0.0) | (next_velocity > 0.0)
+    standstill = standstill_durations_s(velocity)
+    leaving = moving_off(velocity)
     braking = (drive.wheel_power_kw < 0.0) & (velocity > 0.0)
     capacity = model.engine_map.capacity_cc
 
@@ -261,7 +249,7 @@ def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged
     fuel_raised = fuel_rate_at_friction_g_s(raised_power, raised, 1.0, model.co2, model.engine_map)
     fuel_per_idle_rpm = (fuel_raised - fuel_warm) / idle_step_rpm
     temperature, on, delivered, soc = _engine_state_loop(
-        model, conditions, fuel_warm, fuel_per_friction, fuel_per_idle_rpm, power, braking, standstill, moving_off
+        model, conditions, fuel_warm, fuel_per_friction, fuel_per_idle_rpm, power, braking, standstill, leaving
     )
     speed, power = engine_power_and_speed(temperature, on, delivered)
     fuel = fuel_rate_g_s(power, speed, temperature, model.co2, model.engine_map)

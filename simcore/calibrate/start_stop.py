@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simcore.start_stop import StartStopModel
+from simcore.start_stop import StartStopModel, engine_states
 
 
 def _standstill_events(velocity_kmh: np.ndarray) -> list[tuple[int, int]]:
@@ -39,24 +39,4 @@ def calibrate_start_stop(
     min_coolant = 0.5 * (max(colder_on) + min(off_temperatures)) if colder_on else -273.0
     model = StartStopModel(True, activation_time_s, stop_delay, float(min_coolant))
     still = np.asarray(velocity_kmh) <= 0.0
-    return model, float(np.mean(on[still] == _reproduced_on(model, times_s, velocity_kmh, coolant_temperature_c)[still]))
-
-
-def _reproduced_on(model, times_s, velocity_kmh, coolant_temperature_c) -> np.ndarray:
-    """Engine state the model predicts on the measured trace (for the accuracy score)."""
-    from simcore.start_stop import engine_should_run
-
-    velocity = np.asarray(velocity_kmh, dtype=float)
-    nxt = np.append(velocity[1:], velocity[-1])
-    result = np.ones(velocity.size, dtype=bool)
-    still_s, on, on_time = 0.0, True, 0.0
-    for i in range(velocity.size):
-        still_s = still_s + 1.0 if velocity[i] <= 0.0 else 0.0
-        was_on = on
-        on = engine_should_run(
-            model, float(times_s[i]), still_s, bool(velocity[i] > 0.0 or nxt[i] > 0.0),
-            float(coolant_temperature_c[i]), on_time, on,
-        )
-        on_time = on_time + 1.0 if (on and was_on) else 0.0
-        result[i] = on
-    return result
+    return model, float(np.mean(on[still] == engine_states(model, times_s, velocity_kmh, coolant_temperature_c)[still]))
