@@ -18,9 +18,9 @@ def main() -> None:
 
 
 def _service_logging(level: str) -> None:
-    import logging
+    from app.observability import configure_logging
 
-    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configure_logging(level)
 
 
 @main.command()
@@ -57,7 +57,7 @@ def serve(host: str, port: int, concurrency: int | None) -> None:
     if pool:
         pool.start()
     try:
-        uvicorn.run(app, host=host, port=port)
+        uvicorn.run(app, host=host, port=port, log_config=None)  # logs go through _service_logging's handler
     finally:
         if pool:
             pool.stop()

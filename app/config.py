@@ -40,6 +40,10 @@ class Settings(BaseSettings):
         10.0, ge=0, description="on SIGTERM a running job may finish within this, else it is released"
     )
 
+    sqlite_busy_timeout_seconds: float = Field(
+        60.0, gt=0, description="a SQLite writer waits this long for the lock, then the request gets 503"
+    )
+
     log_level: str = Field("INFO", description="level of the service's and workers' logs")
 
     verdict_policy: VerdictPolicy = VerdictPolicy()

@@ -29,6 +29,7 @@ from app.config import Settings
 from app.db.models import Submission
 from app.db.session import make_engine, make_session_factory
 from app.jobs import queue
+from app.observability import configure_logging, job_context
 from app.services.results import record_result
 from app.ta import outbox
 from app.ta.signing import load_or_create_key
@@ -52,7 +53,7 @@ class Worker:
     def __init__(self, settings: Settings, name: str):
         self.settings = settings
         self.name = name
-        self.engine = make_engine(settings.resolved_database_url)
+        self.engine = make_engine(settings.resolved_database_url, settings.sqlite_busy_timeout_seconds)
         self.session_factory = make_session_factory(self.engine)
         self.key = load_or_create_key(settings.resolved_signing_key_path)
         self.stopping = False
@@ -90,8 +91,8 @@ class Worker:
             time.sleep(self.settings.poll_interval_seconds)
 
     def run_job(self, claimed: queue.ClaimedJob) -> None:
-        log.info("job %s: attempt %d claimed by %s", claimed.job_id, claimed.attempt, self.name)
-        with self._heartbeat(claimed):
+        with job_context(claimed.job_id), self._heartbeat(claimed):
+            log.info("job %s: attempt %d claimed by %s", claimed.job_id, claimed.attempt, self.name)
             try:
                 self._arm_time_limit()
                 document = self._compute(claimed)
@@ -204,7 +205,7 @@ def worker_process_main(settings_json: str, name: str) -> None:
     for variable in _THREAD_COUNT_VARIABLES:  # read when numpy/scipy load, which has not happened yet here
         os.environ[variable] = "1"
     settings = Settings.model_validate_json(settings_json)
-    logging.basicConfig(level=settings.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configure_logging(settings.log_level)
     Worker(settings, name).run()
 
 
