@@ -3,6 +3,8 @@
 * CMV (corrected matrix velocity): per gear an up-shift and a down-shift velocity [km/h].
 * GSPV (gear shifting power-velocity): the same limits moving with the wheel power,
   v_limit(P) = v0 + s·P per gear and direction, so that the box holds a gear longer under load.
+* Cold/hot variants of both: one set of limits for the first ``COLD_HOT_TRANSITION_S`` seconds (a cold
+  box and engine shift later), another for the rest of the test.
 
 Prediction walks the trace once (the shift decision depends on the current gear: hysteresis) and
 applies the paper's corrections: a gear is only allowed where the engine turns at least at its minimum
@@ -15,6 +17,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+# The official tool's split of cold/hot shifting models [s].
+COLD_HOT_TRANSITION_S = 300.0
 # Near the NEDC's constant speeds the limits are moved so that a steady cruise does not hunt between gears.
 _NEDC_CRUISE_SPEEDS_UP_KMH = (15.0, 32.0, 50.0, 70.0)
 _NEDC_CRUISE_SPEEDS_DOWN_KMH = (35.0, 50.0)
@@ -28,11 +32,13 @@ class ShiftLimits:
     slopes [km/h per kW of positive wheel power] move each limit with the load (GSPV); empty = 0 (CMV).
     """
 
-    kind: str  # "CMV" | "GSPV"
+    kind: str  # "CMV" | "GSPV" | "CMV_Cold_Hot" | "GSPV_Cold_Hot"
     up_kmh: tuple[float, ...]
     down_kmh: tuple[float, ...]
     up_slope_kmh_per_kw: tuple[float, ...] = ()
     down_slope_kmh_per_kw: tuple[float, ...] = ()
+    cold: ShiftLimits | None = None  # the limits before ``transition_s`` (cold/hot variants)
+    transition_s: float = 0.0
 
     def slopes(self) -> tuple[np.ndarray, np.ndarray]:
         """Per-gear (up, down) slopes, zeros where none are set."""
@@ -54,7 +60,8 @@ def nedc_corrected(limits: ShiftLimits) -> ShiftLimits:
     down = tuple(
         d - 1.0 if any(abs(d - s) <= 3.5 for s in _NEDC_CRUISE_SPEEDS_DOWN_KMH) else d for d in limits.down_kmh
     )
-    return replace(limits, up_kmh=up, down_kmh=down)
+    cold = nedc_corrected(limits.cold) if limits.cold is not None else None
+    return replace(limits, up_kmh=up, down_kmh=down, cold=cold)
 
 
 def feasible_gears(
@@ -77,8 +84,22 @@ def feasible_gears(
 def predict_gears(
     limits: ShiftLimits, velocity_kmh: np.ndarray, wheel_power_kw: np.ndarray, feasible: np.ndarray
 ) -> np.ndarray:
-    """Gear per second [int, 1..G] for a speed trace."""
-    # Index by the 1-based gear number: position 0 is never read.
+    """Gear per second [int, 1..G] for a speed trace at 1 Hz from t = 0.
+
+    With cold/hot limits the cold ones apply up to ``transition_s`` and the hot ones after, the gear
+    carrying over at the switch.
+    """
+    if limits.cold is None:
+        return _walk_gears(limits, velocity_kmh, wheel_power_kw, feasible, 1)
+    split = min(int(limits.transition_s), len(velocity_kmh))
+    cold = _walk_gears(limits.cold, velocity_kmh[:split], wheel_power_kw[:split], feasible[:split], 1)
+    start = int(cold[-1]) if cold.size else 1
+    hot = _walk_gears(limits, velocity_kmh[split:], wheel_power_kw[split:], feasible[split:], start)
+    return np.concatenate((cold, hot))
+
+
+def _walk_gears(limits: ShiftLimits, velocity_kmh, wheel_power_kw, feasible, initial_gear: int) -> np.ndarray:
+    """The shift decisions second by second (the state is the current gear: hysteresis)."""
     # Index by the 1-based gear number: position 0 is never read.
     up = np.insert(np.asarray(limits.up_kmh, dtype=float), 0, np.inf).tolist()
     down = np.insert(np.asarray(limits.down_kmh, dtype=float), 0, -np.inf).tolist()
@@ -86,9 +107,9 @@ def predict_gears(
     top = limits.n_gears
     velocity = np.asarray(velocity_kmh, dtype=float).tolist()
     power = np.maximum(np.asarray(wheel_power_kw, dtype=float), 0.0).tolist()
-    feasible_rows = feasible.tolist()
+    feasible_rows = np.asarray(feasible).tolist()
     gears = [1] * len(velocity)
-    gear = 1
+    gear = initial_gear
     for i, v in enumerate(velocity):
         if v <= 0.0:
             gear = 1
@@ -172,6 +193,7 @@ def fit_limits(
     n_gears: int,
     kind: str,
     feasible: np.ndarray | None = None,
+    fallback: ShiftLimits | None = None,
 ) -> ShiftLimits:
     """Limits that reproduce the gears observed on a WLTP test second by second.
 
@@ -180,7 +202,7 @@ def fit_limits(
     limit. CMV: each limit is the velocity threshold that misclassifies the fewest of those seconds (a
     decision stump on held vs left). GSPV: each limit is a linear boundary in (velocity, wheel power), a
     per-gear intercept and power slope, with the fewest misclassified seconds. Gears never left upwards get a limit
-    proportional to their position.
+    proportional to their position, or those of ``fallback`` when given.
     """
     g = np.asarray(gears, dtype=int)
     velocity = np.asarray(velocity_kmh, dtype=float)
@@ -202,12 +224,18 @@ def fit_limits(
             (in_gear & (gear > 1) & (current <= gear) & feasible[rows, gear], current == gear, down, down_slope),
         )
         for mask, exceeds, limits, slopes in cases:
-            boundary = _gspv_boundary(v_now[mask], p_now[mask], exceeds[mask]) if kind == "GSPV" else None
+            boundary = _gspv_boundary(v_now[mask], p_now[mask], exceeds[mask]) if kind.startswith("GSPV") else None
             if boundary is not None:
                 limits[gear - 1], slopes[gear - 1] = boundary
             else:
                 threshold = _best_threshold(v_now[mask], exceeds[mask])
                 limits[gear - 1] = threshold if threshold is not None else np.nan
+    if fallback is not None:
+        up = np.where(np.isfinite(up), up, fallback.up_kmh)
+        down = np.where(np.isfinite(down), down, fallback.down_kmh)
+        fallback_up_slope, fallback_down_slope = fallback.slopes()
+        up_slope = np.where(np.isfinite(up_slope) & (up_slope != 0.0), up_slope, fallback_up_slope)
+        down_slope = np.where(np.isfinite(down_slope) & (down_slope != 0.0), down_slope, fallback_down_slope)
     default_up = np.linspace(15.0, 15.0 * n_gears, n_gears)
     up = np.maximum.accumulate(np.where(np.isfinite(up), up, default_up))
     up[-1] = np.inf
@@ -215,7 +243,7 @@ def fit_limits(
     down[0] = 0.0
     # A down-shift limit must sit below the up-shift limit of the gear beneath, or the box oscillates.
     down[1:] = np.minimum(down[1:], up[:-1] - 0.5)
-    slopes = {} if kind != "GSPV" else {
+    slopes = {} if not kind.startswith("GSPV") else {
         "up_slope_kmh_per_kw": tuple(float(x) for x in up_slope),
         "down_slope_kmh_per_kw": tuple(float(x) for x in down_slope),
     }
