@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import re
 import signal
 import time
 from importlib.resources import files
@@ -15,6 +16,7 @@ from sqlalchemy import select
 
 from app.db.models import Job, Result
 from app.jobs.worker import worker_process_main
+from app.security import SERVICE
 from app.services.submissions import submit
 from app.services.waiting import XLSX_MEDIA_TYPE
 
@@ -29,7 +31,8 @@ def demo_workbook() -> bytes:
 
 def submit_demo(session_factory, settings, data: bytes, mode="declaration") -> str:
     return submit(
-        session_factory, settings, data, mode=mode, filename=DEMO_INPUT, content_type=XLSX_MEDIA_TYPE
+        session_factory, settings, data, mode=mode, principal=SERVICE, filename=DEMO_INPUT,
+        content_type=XLSX_MEDIA_TYPE,
     ).job_id
 
 
@@ -203,8 +206,8 @@ def test_workers_stop_when_their_pool_process_is_killed(settings, tmp_path):
     )
     started = []
     for line in pool.stderr:
-        if "started (pid" in line:
-            started.append(int(line.rsplit("pid ", 1)[1].rstrip(")\n")))
+        if match := re.search(r"started \(pid (\d+)\)", line):
+            started.append(int(match.group(1)))
         if len(started) == 2:
             break
     pool.kill()
