@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -53,6 +53,12 @@ class Settings(BaseSettings):
     notify_timeout_seconds: float = 10.0
     notify_backoff_seconds: float = Field(2.0, gt=0, description="first redelivery delay; doubles")
     notify_max_backoff_seconds: float = 600.0
+
+    portal_session_secret: SecretStr | None = Field(
+        None, description="signs the portal's session cookie; default: derived from the signing key"
+    )
+    portal_session_hours: float = Field(8.0, gt=0, description="a portal sign-in lasts this long")
+    portal_secure_cookie: bool = Field(False, description="send the portal cookie over HTTPS only")
 
     signing_key_path: Path | None = Field(
         None, description="Ed25519 private key (PEM); default data_dir/keys/signing-key.pem, created once"
