@@ -4,5 +4,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup-env.sh
 ./scripts/start-services.sh
+# The portal's browser tests drive the system Chromium (Debian package; Playwright never downloads one).
+if [ ! -x /usr/bin/chromium ]; then
+    if ! command -v apt-get >/dev/null; then
+        echo "the browser tests need /usr/bin/chromium; install Chromium (Debian: apt-get install chromium)" >&2
+        exit 1
+    fi
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium fonts-dejavu-core >/dev/null
+fi
 export CO2TA_TEST_POSTGRES_URL=${CO2TA_TEST_POSTGRES_URL:-postgresql+psycopg://postgres@127.0.0.1:5432/test}
 exec .venv/bin/python -m pytest -q "$@"
