@@ -49,9 +49,17 @@ def demo_case_json() -> tuple[bytes, float]:
 def own_service():
     """An API without workers on a fresh database; yields its URL and a function that starts workers."""
     with tempfile.TemporaryDirectory(prefix="co2ta-bench-") as data_dir:
-        environment = {**os.environ, "CO2TA_DATA_DIR": data_dir, "CO2TA_LOG_LEVEL": "WARNING"}
+        environment = {
+            **os.environ,
+            "CO2TA_DATA_DIR": data_dir,
+            "CO2TA_LOG_LEVEL": "WARNING",
+            # the benchmark's one key submits far more than a client should: no rate limit here
+            "CO2TA_SUBMISSION_RATE_PER_MINUTE": "1e9",
+            "CO2TA_SUBMISSION_BURST": "1000000",
+        }
         environment.pop("CO2TA_DATABASE_URL", None)
         subprocess.run([*CO2TA, "migrate"], env=environment, check=True, capture_output=True)
+        api_key = _bench_key(environment)
         with socket.socket() as probe:
             probe.bind(("127.0.0.1", 0))
             port = probe.getsockname()[1]
@@ -68,7 +76,7 @@ def own_service():
                         break
                 except httpx.TransportError:
                     time.sleep(0.2)
-            yield url, start_workers
+            yield url, start_workers, api_key
         finally:
             for process in processes:
                 process.terminate()
@@ -76,19 +84,32 @@ def own_service():
                 process.wait(60)
 
 
+def _bench_key(environment: dict) -> str:
+    """A manufacturer key of a benchmark organisation owning the demo's WMI, made with the CLI."""
+    subprocess.run(
+        [*CO2TA, "orgs", "create", "bench", "--kind", "manufacturer", "--wmi", "AAA"], env=environment, check=True, capture_output=True
+    )
+    created = subprocess.run(
+        [*CO2TA, "keys", "create", "--org", "bench", "--role", "manufacturer"],
+        env=environment, check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    return created.stdout.strip()
+
+
 def _quiet(command: list[str], environment: dict) -> subprocess.Popen:
     return subprocess.Popen(command, env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 async def submit_all(
-    url: str, body: bytes, clients: int, submissions: int
+    url: str, body: bytes, clients: int, submissions: int, api_key: str
 ) -> tuple[list[float], list[str], int]:
     latencies_s: list[float] = []
     job_ids: list[str] = []
     failures = 0
     remaining = iter(range(submissions))
     limits = httpx.Limits(max_connections=clients)
-    async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits) as client:
+    headers = {"Authorization": f"Bearer {api_key}"}
+    async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits, headers=headers) as client:
 
         async def one_client() -> None:
             nonlocal failures
@@ -109,11 +130,11 @@ async def submit_all(
     return latencies_s, job_ids, failures
 
 
-def wait_for_jobs(url: str, job_ids: list[str], timeout_seconds: float) -> list[dict]:
+def wait_for_jobs(url: str, job_ids: list[str], timeout_seconds: float, api_key: str) -> list[dict]:
     """Waits until the queue is empty (one light request per poll, so that polling does not compete with
     the workers for the cores), then reads each job once."""
     deadline = time.monotonic() + timeout_seconds
-    with httpx.Client(base_url=url, timeout=60) as client:
+    with httpx.Client(base_url=url, timeout=60, headers={"Authorization": f"Bearer {api_key}"}) as client:
         while time.monotonic() < deadline:
             counts = client.get("/readyz").json()["jobs"]
             if counts["queued"] == counts["running"] == 0:
@@ -125,6 +146,7 @@ def wait_for_jobs(url: str, job_ids: list[str], timeout_seconds: float) -> list[
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--url", help="a running service; default: start one")
+    parser.add_argument("--key", default=os.environ.get("CO2TA_API_KEY"), help="API key for --url [CO2TA_API_KEY]")
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--submissions", type=int, default=300)
     parser.add_argument(
@@ -137,12 +159,14 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"input: {DEMO_INPUT} as canonical JSON ({len(body)} bytes); one correlation here: {model_seconds:.2f} s"
     )
-    service = own_service() if options.url is None else _existing(options.url)
-    with service as (url, start_workers):
+    if options.url is not None and not options.key:
+        parser.error("--url needs an API key (--key or CO2TA_API_KEY)")
+    service = own_service() if options.url is None else _existing(options.url, options.key)
+    with service as (url, start_workers, api_key):
         job_ids: list[str] = []
         for clients in (1, options.clients):
             count = options.submissions if clients > 1 else min(options.submissions, 50)
-            latencies_s, new_job_ids, failures = asyncio.run(submit_all(url, body, clients, count))
+            latencies_s, new_job_ids, failures = asyncio.run(submit_all(url, body, clients, count, api_key))
             latencies_ms = np.array(latencies_s) * 1000
             print(
                 f"submissions: {len(latencies_s)} with {clients} concurrent client(s), {failures} refused; latency "
@@ -150,7 +174,7 @@ def main(argv: list[str] | None = None) -> None:
             )
             job_ids += new_job_ids
         start_workers(options.concurrency)
-        jobs = wait_for_jobs(url, job_ids, options.timeout)
+        jobs = wait_for_jobs(url, job_ids, options.timeout, api_key)
     done = [job for job in jobs if job["status"] == "succeeded"]
     if not done:
         print("no job succeeded")
@@ -166,8 +190,8 @@ def main(argv: list[str] | None = None) -> None:
 
 
 @contextmanager
-def _existing(url: str):
-    yield url, lambda _concurrency: None
+def _existing(url: str, api_key: str):
+    yield url, lambda _concurrency: None, api_key
 
 
 if __name__ == "__main__":

@@ -96,14 +96,15 @@ def worker(concurrency: int | None) -> None:
 @click.option("--mode", type=click.Choice(["ta", "declaration", "engineering"]), default="ta", show_default=True)
 @click.option("--timeout", default=600.0, show_default=True, help="seconds to wait for the result")
 @click.option("--json", "as_json", is_flag=True, help="print the whole result JSON")
-def submit(file: Path, url: str, mode: str, timeout: float, as_json: bool) -> None:
+@click.option("--key", "api_key", envvar="CO2TA_API_KEY", required=True, help="API key [env CO2TA_API_KEY]")
+def submit(file: Path, url: str, mode: str, timeout: float, as_json: bool, api_key: str) -> None:
     """Submit FILE (CO2MPAS xlsx or JSON case), wait for its result and print it."""
     import json
 
     from app.services.waiting import JobDidNotSucceed, result_summary, submit_file_and_wait
 
     try:
-        result = submit_file_and_wait(url, file, mode, timeout)
+        result = submit_file_and_wait(url, file, mode, timeout, api_key)
     except (JobDidNotSucceed, TimeoutError) as error:
         raise click.ClickException(str(error)) from error
     click.echo(json.dumps(result, indent=2) if as_json else result_summary(result))
@@ -143,6 +144,7 @@ def demo(timeout: float) -> None:
     from app.config import Settings
     from app.db.session import make_engine, make_session_factory, upgrade
     from app.jobs.worker import WorkerPool
+    from app.security import SERVICE
     from app.services.results import result_view
     from app.services.submissions import submit as submit_input
     from app.services.waiting import XLSX_MEDIA_TYPE, result_summary, wait_for_job
@@ -153,14 +155,15 @@ def demo(timeout: float) -> None:
     data = files("app.data").joinpath(demo_input).read_bytes()
     session_factory = make_session_factory(make_engine(settings.resolved_database_url))
     accepted = submit_input(
-        session_factory, settings, data, mode="ta", filename=demo_input, content_type=XLSX_MEDIA_TYPE
+        session_factory, settings, data, mode="ta", principal=SERVICE, filename=demo_input,
+        content_type=XLSX_MEDIA_TYPE,
     )
     click.echo(f"submitted {demo_input} (family {accepted.family_id}) as job {accepted.job_id}; correlating…")
     with WorkerPool(settings.model_copy(update={"log_level": "WARNING"}), concurrency=1):
-        job = wait_for_job(session_factory, accepted.job_id, timeout)
+        job = wait_for_job(session_factory, accepted.job_id, timeout, SERVICE)
     if job["status"] != "succeeded":
         raise click.ClickException(f"job {job['job_id']} failed: {job['error']}")
-    click.echo(result_summary(result_view(session_factory, accepted.job_id)))
+    click.echo(result_summary(result_view(session_factory, accepted.job_id, SERVICE)))
     click.echo(f"database: {settings.resolved_database_url}")
 
 
@@ -289,6 +292,12 @@ def bench(input_path: Path | None, repeats: int, as_json: bool) -> None:
     figures = run_bench(input_path, simulate_runs=repeats, correlate_runs=max(1, repeats // 4))
     click.echo(json.dumps(figures) if as_json else format_table(figures))
 
+
+from app.cli_access import audit, keys, orgs  # noqa: E402 - the access-control groups (organisations, keys, ledger)
+
+main.add_command(orgs)
+main.add_command(keys)
+main.add_command(audit)
 
 if __name__ == "__main__":
     main()

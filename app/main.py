@@ -5,15 +5,17 @@ from __future__ import annotations
 import os
 
 from anyio import CapacityLimiter
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI
 
-from app.api import health, jobs, keys, notifications, results, submissions
+from app.api import admin, audit, health, jobs, keys, notifications, results, submissions
+from app.api.auth import authenticated, install_access_control
 from app.api.dependencies import ServiceContext
 from app.api.errors import install_error_handlers
 from app.api.limits import BodySizeLimit
 from app.api.metrics import install_metrics
 from app.config import Settings
 from app.db.session import ensure_migrated, make_engine, make_session_factory
+from app.portal.routes import install_portal
 from app.ta.signing import load_or_create_key
 
 
@@ -38,8 +40,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         submission_slots=CapacityLimiter(os.cpu_count() or 1),
     )
     install_error_handlers(app)
+    install_access_control(app)
     app.add_middleware(BodySizeLimit, max_body_bytes=settings.max_body_bytes)
-    for module in (submissions, jobs, results, notifications, keys, health):
+    for module in (submissions, jobs, results, notifications, audit, admin):  # every route needs a key
+        app.include_router(module.router, dependencies=[Depends(authenticated)])
+    for module in (keys, health):  # public: the service's public key, health and readiness
         app.include_router(module.router)
     install_metrics(app, app.state.context.session_factory)
+    install_portal(app, settings, app.state.context.key)
     return app

@@ -5,7 +5,9 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import Response
 
+from app.api.auth import DataReader
 from app.api.dependencies import Context
+from app.services.audit import log_access
 from app.services.results import report_xlsx, result_view
 
 router = APIRouter(prefix="/api/v1", tags=["results"])
@@ -13,8 +15,10 @@ XLSX_MEDIA_TYPE = "application/vnd.openxmlformats-officedocument.spreadsheetml.s
 
 
 @router.get("/results/{result_id}")
-def get_result(result_id: str, context: Context) -> dict:
-    return result_view(context.session_factory, result_id)
+def get_result(result_id: str, context: Context, principal: DataReader) -> dict:
+    view = result_view(context.session_factory, result_id, principal)
+    log_access(context.session_factory, principal, "read", "result", result_id)
+    return view
 
 
 @router.get(
@@ -22,9 +26,11 @@ def get_result(result_id: str, context: Context) -> dict:
     response_class=Response,
     responses={200: {"content": {XLSX_MEDIA_TYPE: {}}}},
 )
-def get_report(result_id: str, context: Context) -> Response:
+def get_report(result_id: str, context: Context, principal: DataReader) -> Response:
+    report = report_xlsx(context.session_factory, result_id, principal)
+    log_access(context.session_factory, principal, "export", "report", result_id)
     return Response(
-        report_xlsx(context.session_factory, result_id),
+        report,
         media_type=XLSX_MEDIA_TYPE,
         headers={"Content-Disposition": f'attachment; filename="co2ta-report-{result_id}.xlsx"'},
     )

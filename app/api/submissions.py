@@ -10,6 +10,7 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import JSONResponse
 from pydantic import TypeAdapter, ValidationError
 
+from app.api.auth import Submitter, take_submission_token
 from app.api.dependencies import Context
 from app.api.errors import invalid_input_response
 from app.services.submissions import MODES, submit
@@ -44,12 +45,14 @@ _REQUEST_BODY = {
 async def create_submission(
     request: Request,
     context: Context,
+    principal: Submitter,
     mode: Literal["ta", "declaration", "engineering"] = Query(
         "declaration", description="how the case is judged"
     ),
 ) -> JSONResponse:
     """Validates the input synchronously. Invalid input gets 422 with every error and nothing is stored;
     valid input is stored and queued, and the answer names the job to poll."""
+    take_submission_token(request, principal)
     content_type = request.headers.get("content-type", "")
     filename = None
     if content_type.startswith("multipart/form-data"):
@@ -93,6 +96,7 @@ async def create_submission(
             context.settings,
             data,
             mode=mode,
+            principal=principal,
             filename=filename,
             content_type=content_type or None,
         ),

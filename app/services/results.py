@@ -20,7 +20,10 @@ from app.db.models import (
     utc_now,
 )
 from app.jobs.queue import ClaimedJob, complete
+from app.security import Principal
+from app.services.audit import record_facts
 from app.services.lookup import NotFound, get_or_raise
+from app.ta.ledger import append_result_entries
 from app.ta.policy import decide
 from app.ta.records import build_record, record_sha256
 from app.ta.sampling import SignedDraw, draw_record, make_draw
@@ -59,6 +62,8 @@ def record_result(
             draw, reused = _family_draw(session, key, settings, submission, result)
             result.draw_id, result.draw_reused = draw.id, reused
             _append_record(session, key, settings, submission, result, draw, reused)
+        record_facts(session, submission, result)
+        append_result_entries(session, key, result)
     return result.id
 
 
@@ -165,9 +170,9 @@ def plain_json(document: dict) -> dict:
     return finite(json.loads(json.dumps(document, default=numpy_to_python, allow_nan=True)))
 
 
-def result_view(session_factory: sessionmaker[Session], result_id: str) -> dict:
+def result_view(session_factory: sessionmaker[Session], result_id: str, principal: Principal) -> dict:
     with session_factory() as session:
-        result = get_or_raise(session, Result, result_id, "result")
+        result = get_or_raise(session, Result, result_id, "result", principal)
         submission = session.get(Submission, result.submission_id)
         draw = session.get(FamilyDraw, result.draw_id) if result.draw_id else None
         notification = session.scalars(
@@ -215,17 +220,17 @@ def _sampling_view(mode: str, draw: FamilyDraw | None, reused: bool | None) -> d
     }
 
 
-def report_xlsx(session_factory: sessionmaker[Session], result_id: str) -> bytes:
+def report_xlsx(session_factory: sessionmaker[Session], result_id: str, principal: Principal) -> bytes:
     with session_factory() as session:
-        document = get_or_raise(session, Result, result_id, "result").document
+        document = get_or_raise(session, Result, result_id, "result", principal).document
     from app.reports.excel import write_report
 
     return write_report(document)
 
 
-def job_view(session_factory: sessionmaker[Session], job_id: str) -> dict:
+def job_view(session_factory: sessionmaker[Session], job_id: str, principal: Principal) -> dict:
     with session_factory() as session:
-        job = get_or_raise(session, Job, job_id, "job")
+        job = get_or_raise(session, Job, job_id, "job", principal)
         has_result = job.status == "succeeded"
         return {
             "job_id": job.id,
@@ -246,9 +251,11 @@ def job_view(session_factory: sessionmaker[Session], job_id: str) -> dict:
         }
 
 
-def notification_view(session_factory: sessionmaker[Session], notification_id: str) -> dict:
+def notification_view(
+    session_factory: sessionmaker[Session], notification_id: str, principal: Principal
+) -> dict:
     with session_factory() as session:
-        notification = get_or_raise(session, NotificationRecord, notification_id, "notification")
+        notification = get_or_raise(session, NotificationRecord, notification_id, "notification", principal)
         delivery = session.scalars(
             select(OutboxDelivery).where(OutboxDelivery.notification_id == notification.id)
         ).first()

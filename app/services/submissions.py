@@ -10,6 +10,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.config import Settings
 from app.db.models import Submission
 from app.jobs.queue import enqueue
+from app.security import Principal
+from app.services.access import submission_owner
 from app.ta.signing import sha256_hex
 
 Mode = Literal["ta", "declaration", "engineering"]
@@ -33,21 +35,29 @@ def submit(
     data: bytes,
     *,
     mode: Mode,
+    principal: Principal,
     filename: str | None = None,
     content_type: str | None = None,
 ) -> AcceptedSubmission:
     """Validates ``data`` (raising ``app.inputs.errors.InputErrors`` with every problem) and, when valid,
-    stores it exactly as received with its canonical form and queues its job in the same transaction."""
+    stores it exactly as received with its canonical form and queues its job in the same transaction.
+
+    The input belongs to the manufacturer that owns its WMI; ``app.security.Forbidden`` when
+    ``principal`` may not submit for that manufacturer (see ``app.services.access.submission_owner``)."""
     from app.inputs import load_input
 
     validated = load_input(data, filename=filename, content_type=content_type, mode=mode)
     warnings = [warning.as_dict() for warning in validated.warnings]
     canonical = validated.canonical_json()
     with session_factory.begin() as session:
+        wmi = manufacturer_of(validated.family_id)
         submission = Submission(
+            manufacturer_org_id=submission_owner(session, principal, wmi),
+            submitted_by_org_id=principal.organisation_id,
+            submitted_by_key_id=principal.key_id,
             mode=mode,
             family_id=validated.family_id,
-            manufacturer=manufacturer_of(validated.family_id),
+            manufacturer=wmi,
             source_format=validated.source_format,
             filename=filename,
             content_type=content_type,

@@ -8,6 +8,7 @@ from pathlib import Path
 import httpx
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.security import Principal
 from app.services.results import job_view
 
 FINAL_STATES = ("succeeded", "failed")
@@ -19,10 +20,12 @@ class JobDidNotSucceed(RuntimeError):
     pass
 
 
-def wait_for_job(session_factory: sessionmaker[Session], job_id: str, timeout_seconds: float) -> dict:
+def wait_for_job(
+    session_factory: sessionmaker[Session], job_id: str, timeout_seconds: float, principal: Principal
+) -> dict:
     deadline = time.monotonic() + timeout_seconds
     while True:
-        job = job_view(session_factory, job_id)
+        job = job_view(session_factory, job_id, principal)
         if job["status"] in FINAL_STATES:
             return job
         if time.monotonic() > deadline:
@@ -30,11 +33,11 @@ def wait_for_job(session_factory: sessionmaker[Session], job_id: str, timeout_se
         time.sleep(0.2)
 
 
-def submit_file_and_wait(base_url: str, path: Path, mode: str, timeout_seconds: float) -> dict:
-    """Submits ``path`` to a running service, waits for its job and returns the result JSON.
+def submit_file_and_wait(base_url: str, path: Path, mode: str, timeout_seconds: float, api_key: str) -> dict:
+    """Submits ``path`` to a running service with ``api_key``, waits for its job and returns the result JSON.
 
     Raises ``JobDidNotSucceed`` with the service's explanation when the input is refused or the job fails."""
-    with httpx.Client(base_url=base_url, timeout=30.0) as client:
+    with httpx.Client(base_url=base_url, timeout=30.0, headers={"Authorization": f"Bearer {api_key}"}) as client:
         data = path.read_bytes()
         if path.suffix.lower() in XLSX_SUFFIXES:
             response = client.post(

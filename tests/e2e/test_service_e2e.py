@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib.resources import files
 from pathlib import Path
@@ -79,6 +80,13 @@ def server(tmp_path_factory, receiver):
     )
     assert refused.returncode != 0 and b"co2ta migrate" in refused.stderr
     subprocess.run([*CO2TA, "migrate"], env=environment, check=True, capture_output=True)
+    for organisation in (["TAA", "--kind", "authority"], ["Demo Motors", "--kind", "manufacturer", "--wmi", "AAA"]):
+        subprocess.run([*CO2TA, "orgs", "create", *organisation], env=environment, check=True, capture_output=True)
+    created = subprocess.run(
+        [*CO2TA, "keys", "create", "--org", "Demo Motors", "--role", "manufacturer"],
+        env=environment, check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    api_key = created.stdout.strip()
     port = free_port()
     log_path = data_dir / "serve.log"
     with log_path.open("wb") as log:
@@ -99,10 +107,20 @@ def server(tmp_path_factory, receiver):
                 pass
             assert process.poll() is None and time.monotonic() < deadline, log_path.read_text()
             time.sleep(0.2)
-        yield base_url
+        yield Service(base_url, api_key, environment)
     finally:
         process.terminate()
         process.wait(60)
+
+
+@dataclass(frozen=True)
+class Service:
+    url: str
+    api_key: str
+    environment: dict
+
+    def client(self) -> httpx.Client:
+        return httpx.Client(base_url=self.url, timeout=60, headers={"Authorization": f"Bearer {self.api_key}"})
 
 
 def submit_workbook(client: httpx.Client, data: bytes, mode: str = "ta") -> httpx.Response:
@@ -123,7 +141,7 @@ def wait_for(client: httpx.Client, job_url: str) -> dict:
 
 def test_a_ta_submission_over_http_gives_result_report_and_a_verifiable_record(server, receiver, tmp_path):
     workbook = files("app.data").joinpath("co2mpas_conventional_ta.xlsx").read_bytes()
-    with httpx.Client(base_url=server, timeout=60) as client:
+    with server.client() as client:
         accepted = submit_workbook(client, workbook)
         assert accepted.status_code == 202, accepted.text
         job = wait_for(client, accepted.json()["job_url"])
@@ -145,18 +163,18 @@ def test_a_ta_submission_over_http_gives_result_report_and_a_verifiable_record(s
         record = notification["record"]
         assert record["family_id"] == result["family_id"] and record["input_sha256"] == result["input_sha256"]
         assert record["cycles"]["nedc_h"]["deviation_pct"] == verdict["cycles"]["nedc_h"]["deviation_pct"]
-        key = published_key(server, record["key_id"])
+        key = published_key(server.url, record["key_id"])
         assert verify_document(notification, key)[0] == []
         record_file = tmp_path / "record.json"
         record_file.write_text(json.dumps(record))
         verified = subprocess.run(
-            [*CO2TA, "verify", str(record_file), "--url", server], capture_output=True, text=True
+            [*CO2TA, "verify", str(record_file), "--url", server.url], capture_output=True, text=True
         )
         assert verified.returncode == 0 and "valid" in verified.stdout, verified.stderr
         record["draw"]["draw"] = (record["draw"]["draw"] + 1) % 100
         record_file.write_text(json.dumps(record))
         tampered = subprocess.run(
-            [*CO2TA, "verify", str(record_file), "--url", server], capture_output=True, text=True
+            [*CO2TA, "verify", str(record_file), "--url", server.url], capture_output=True, text=True
         )
         assert tampered.returncode != 0
 
@@ -176,10 +194,12 @@ def test_a_ta_submission_over_http_gives_result_report_and_a_verifiable_record(s
         assert len(delivered) == len(receiver.received)  # once per idempotency key
         assert delivered[notification["notification_id"]]["signature"] == notification["record"]["signature"]
         assert delivered[second_record["record_id"]] == second_record
+    ledger = subprocess.run([*CO2TA, "audit", "verify"], env=server.environment, capture_output=True, text=True)
+    assert ledger.returncode == 0 and "ledger verified" in ledger.stdout, ledger.stderr
 
 
 def test_invalid_input_is_a_422_with_every_error_and_nothing_is_queued(server):
-    with httpx.Client(base_url=server, timeout=60) as client:
+    with server.client() as client:
         before = client.get("/readyz").json()["jobs"]
         refused = client.post(
             "/api/v1/submissions?mode=ta",
@@ -197,9 +217,10 @@ def test_invalid_input_is_a_422_with_every_error_and_nothing_is_queued(server):
 def test_the_cli_submits_and_prints_the_summary(server):
     workbook = Path(str(files("app.data").joinpath("co2mpas_conventional_ta.xlsx")))
     done = subprocess.run(
-        [*CO2TA, "submit", str(workbook), "--url", server, "--mode", "engineering"],
+        [*CO2TA, "submit", str(workbook), "--url", server.url, "--mode", "engineering"],
         capture_output=True,
         text=True,
+        env={**os.environ, "CO2TA_API_KEY": server.api_key},
     )
     assert done.returncode == 0, done.stderr
     assert "NEDC-H: predicted" in done.stdout and "engineering runs never draw" in done.stdout

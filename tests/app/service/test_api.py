@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from access_helpers import bearer, organisation_key
 from fastapi.testclient import TestClient
 
 from app.config import Settings
@@ -12,8 +13,10 @@ from app.ta.signing import load_public_key
 
 
 @pytest.fixture
-def client(settings):
-    with TestClient(create_app(settings.model_copy(update={"max_body_bytes": 10_000}))) as client:
+def client(settings, session_factory):
+    key = organisation_key(session_factory, "Manufacturer A", "manufacturer", "manufacturer", wmis=["AAA"])
+    app = create_app(settings.model_copy(update={"max_body_bytes": 10_000}))
+    with TestClient(app, headers=bearer(key)) as client:
         yield client
 
 

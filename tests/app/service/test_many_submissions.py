@@ -16,6 +16,7 @@ from sqlalchemy import func, select
 from app.db.models import Job, Result
 from app.inputs import load_input
 from app.jobs.worker import WorkerPool
+from app.security import SERVICE
 from app.services.submissions import submit
 
 pytestmark = pytest.mark.slow
@@ -33,7 +34,8 @@ def test_every_accepted_submission_gets_exactly_one_result(session_factory, sett
     with WorkerPool(settings, concurrency=2):
         job_ids = [
             submit(
-                session_factory, settings, case_json, mode="declaration", content_type="application/json"
+                session_factory, settings, case_json, mode="declaration", principal=SERVICE,
+                content_type="application/json",
             ).job_id
             for _ in range(SUBMISSIONS)
         ]

@@ -12,6 +12,7 @@ import pytest
 from service_helpers import claimed_job, correlation_document
 
 from app.db.models import OutboxDelivery
+from app.security import SERVICE
 from app.services.results import notification_view, record_result
 from app.ta import outbox
 from app.ta.signing import load_or_create_key
@@ -71,7 +72,7 @@ def test_a_record_is_retried_with_backoff_and_delivered_once(session_factory, se
             assert not outbox.deliver_next(session_factory, settings, client)
     keys = [key for key, _ in receiver.requests]
     assert len(keys) == 3 and len(set(keys)) == 1
-    view = notification_view(session_factory, delivery.notification_id)
+    view = notification_view(session_factory, delivery.notification_id, SERVICE)
     assert keys[0] == view["delivery"]["idempotency_key"] == view["notification_id"]
     assert receiver.requests[-1][1] == view["record"]
     assert view["delivery"]["status"] == "delivered" and view["delivery"]["attempts"] == 3

@@ -9,6 +9,7 @@ from sqlalchemy import func, select
 
 from app.db.models import FamilyDraw, NotificationRecord, OutboxDelivery, Result
 from app.jobs import queue
+from app.security import SERVICE
 from app.services.results import record_result, result_view
 from app.ta.records import record_sha256, verify_record
 from app.ta.signing import load_or_create_key
@@ -23,7 +24,7 @@ def test_a_ta_result_gets_verdict_draw_record_and_delivery_in_one_go(session_fac
     key = load_or_create_key(settings.resolved_signing_key_path)
     claimed = claimed_job(session_factory)
     result_id = record_result(session_factory, settings, key, claimed, correlation_document())
-    view = result_view(session_factory, result_id)
+    view = result_view(session_factory, result_id, SERVICE)
     assert view["verdict"]["overall"] == "confirmed"
     assert view["deviation_pct"]["nedc_h"] == pytest.approx((121 / 120 - 1) * 100)
     assert view["sampling"]["drawn"] and view["sampling"]["reused"] is False
@@ -58,7 +59,7 @@ def test_later_results_of_a_family_reuse_its_draw_and_extend_the_chain(session_f
     )
     tweaked = claimed_job(session_factory, raw=b'{"tweaked": true}')
     second = record_result(session_factory, settings, key, tweaked, correlation_document(predicted_h=130.0))
-    first_view, second_view = result_view(session_factory, first), result_view(session_factory, second)
+    first_view, second_view = result_view(session_factory, first, SERVICE), result_view(session_factory, second, SERVICE)
     assert second_view["sampling"]["reused"] is True
     assert second_view["sampling"]["draw"] == first_view["sampling"]["draw"]
     assert second_view["sampling"]["draw_result_id"] == first
@@ -80,7 +81,7 @@ def test_engineering_and_declaration_results_never_draw(session_factory, setting
         result_id = record_result(
             session_factory, settings, key, claimed_job(session_factory, mode=mode), correlation_document()
         )
-        view = result_view(session_factory, result_id)
+        view = result_view(session_factory, result_id, SERVICE)
         assert view["sampling"]["drawn"] is False and view["notification_id"] is None
     assert count(session_factory, FamilyDraw) == 0
 
@@ -95,7 +96,7 @@ def test_a_quality_failure_is_recorded_in_the_signed_record(session_factory, set
         claimed,
         correlation_document(failures=["WLTP-H CO2 self-check off by 6 %"]),
     )
-    view = result_view(session_factory, result_id)
+    view = result_view(session_factory, result_id, SERVICE)
     assert view["verdict"]["overall"] == "model_quality_failed"
     with session_factory() as session:
         record = session.get(NotificationRecord, view["notification_id"]).record
@@ -120,13 +121,13 @@ def test_a_result_answer_and_a_record_both_verify_offline(session_factory, setti
     result_id = record_result(
         session_factory, settings, key, claimed_job(session_factory), correlation_document()
     )
-    view = result_view(session_factory, result_id)
+    view = result_view(session_factory, result_id, SERVICE)
     problems, checked = verify_document(view, key.public_key)
     assert problems == [] and "draw of family" in checked
     from app.services.results import notification_view
 
     problems, checked = verify_document(
-        notification_view(session_factory, view["notification_id"]), key.public_key
+        notification_view(session_factory, view["notification_id"], SERVICE), key.public_key
     )
     assert problems == [] and checked.startswith("EC record")
     view["sampling"]["sampled"] = not view["sampling"]["sampled"]

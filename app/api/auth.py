@@ -1,0 +1,97 @@
+"""The caller of a route: its API key (``Authorization: Bearer KEY`` or ``X-API-Key: KEY``), role checks,
+the submission rate limit, and the 401/403/429 answers. The key is never logged or echoed."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends, FastAPI, Request
+from fastapi.responses import JSONResponse
+from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
+
+from app.api.dependencies import Context
+from app.security import (
+    ADMIN,
+    AUDITOR,
+    AUTHORITY,
+    MANUFACTURER,
+    Forbidden,
+    Principal,
+    SubmissionRateLimit,
+    Unauthorized,
+    authenticate,
+    require_role,
+)
+
+_bearer = HTTPBearer(auto_error=False, description="an API key as a bearer token")
+_api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="an API key")
+
+
+def authenticated(
+    request: Request,
+    context: Context,
+    bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+    api_key: Annotated[str | None, Depends(_api_key_header)],
+) -> Principal:
+    """The principal of the request's key (401 without a valid one); cached for the request."""
+    presented = api_key or (bearer.credentials if bearer else None)
+    with context.session_factory() as session:
+        principal = authenticate(session, presented)
+    request.state.principal = principal
+    return principal
+
+
+def allow(*roles: str, action: str):
+    """A dependency giving the caller when its role is one of ``roles``, else 403."""
+
+    def check(principal: Annotated[Principal, Depends(authenticated)]) -> Principal:
+        require_role(principal, roles, action)
+        return principal
+
+    return Depends(check)
+
+
+Submitter = Annotated[Principal, allow(MANUFACTURER, AUTHORITY, action="submit inputs")]
+DataReader = Annotated[Principal, allow(MANUFACTURER, AUTHORITY, AUDITOR, action="read jobs, results and EC records")]
+Auditor = Annotated[Principal, allow(AUDITOR, action="use the audit API")]
+Admin = Annotated[Principal, allow(ADMIN, action="manage organisations and keys")]
+
+
+def install_access_control(app: FastAPI) -> None:
+    """The 401/403/429 answers and the submission rate limit (after ``app.state.context`` is set)."""
+    settings = app.state.context.settings
+    app.state.submission_rate_limit = SubmissionRateLimit(
+        settings.submission_rate_per_minute, settings.submission_burst
+    )
+
+    @app.exception_handler(Unauthorized)
+    async def _unauthorized(_request: Request, error: Unauthorized) -> JSONResponse:
+        return JSONResponse({"detail": str(error)}, status_code=401, headers={"WWW-Authenticate": "Bearer"})
+
+    @app.exception_handler(Forbidden)
+    async def _forbidden(_request: Request, error: Forbidden) -> JSONResponse:
+        return JSONResponse({"detail": str(error)}, status_code=403)
+
+    @app.exception_handler(RateLimited)
+    async def _limited(_request: Request, error: RateLimited) -> JSONResponse:
+        seconds = max(1, round(error.retry_after_seconds + 0.5))
+        return JSONResponse(
+            {
+                "detail": f"too many submissions with this key: at most {settings.submission_burst} at once and "
+                f"{settings.submission_rate_per_minute:g} per minute (CO2TA_SUBMISSION_RATE_PER_MINUTE); "
+                f"retry in {seconds} s"
+            },
+            status_code=429,
+            headers={"Retry-After": str(seconds)},
+        )
+
+
+class RateLimited(Exception):
+    def __init__(self, retry_after_seconds: float):
+        self.retry_after_seconds = retry_after_seconds
+
+
+def take_submission_token(request: Request, principal: Principal) -> None:
+    wait_seconds = request.app.state.submission_rate_limit.take(principal.key_id)
+    if wait_seconds > 0:
+        raise RateLimited(wait_seconds)

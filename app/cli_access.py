@@ -1,0 +1,176 @@
+"""``co2ta orgs``, ``co2ta keys`` and ``co2ta audit``: organisations, API keys and the ledger, run against
+the configured database (``CO2TA_DATABASE_URL``) by whoever operates the service."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+EXIT_LEDGER_MISMATCH = 1
+
+
+def _session_factory():
+    from app.config import Settings
+    from app.db.session import ensure_migrated, make_engine, make_session_factory
+
+    settings = Settings()
+    engine = make_engine(settings.resolved_database_url)
+    ensure_migrated(engine)
+    return settings, make_session_factory(engine)
+
+
+def _refuse(error) -> click.ClickException:
+    return click.ClickException(f"{error.field} {error.value!r}: {error} (rule {error.rule})")
+
+
+@click.group()
+def orgs() -> None:
+    """Organisations: manufacturers (with their WMIs), authorities, the Commission."""
+
+
+@orgs.command("create")
+@click.argument("name")
+@click.option("--kind", type=click.Choice(["manufacturer", "authority", "commission"]), required=True)
+@click.option("--wmi", "wmis", multiple=True, help="a manufacturer's World Manufacturer Identifier (repeatable)")
+@click.option("--overseen-by", "overseen_by", multiple=True, help="an authority overseeing it (repeatable)")
+def create_organisation(name: str, kind: str, wmis: tuple[str, ...], overseen_by: tuple[str, ...]) -> None:
+    """Create the organisation NAME."""
+    from app.services.access import AccessError, create_organisation
+
+    _, session_factory = _session_factory()
+    try:
+        created = create_organisation(session_factory, name, kind, wmis, overseen_by)
+    except AccessError as error:
+        raise _refuse(error) from error
+    click.echo(
+        f"organisation {created['name']} ({created['kind']}) id {created['id']}"
+        + (f", WMIs {', '.join(created['wmis'])}" if created["wmis"] else "")
+        + (f", overseen by {', '.join(created['overseen_by'])}" if created["overseen_by"] else "")
+    )
+
+
+@orgs.command("list")
+def list_organisations() -> None:
+    """List the organisations."""
+    from app.services.access import list_organisations
+
+    _, session_factory = _session_factory()
+    for organisation in list_organisations(session_factory):
+        click.echo(
+            f"{organisation['name']}\t{organisation['kind']}\t{','.join(organisation['wmis']) or '-'}\t"
+            f"{','.join(organisation['overseen_by']) or '-'}"
+        )
+
+
+@click.group()
+def keys() -> None:
+    """API keys: created for an organisation and role, shown once, stored as a hash, revocable."""
+
+
+@keys.command("create")
+@click.option("--org", "organisation", required=True, help="organisation name")
+@click.option("--role", type=click.Choice(["manufacturer", "authority", "auditor", "admin"]), required=True)
+@click.option("--valid-days", type=float, default=365.0, show_default=True, help="days until the key expires")
+@click.option("--no-expiry", is_flag=True, help="the key never expires")
+@click.option("--label", help="a note for whom the key is")
+def create_key(organisation: str, role: str, valid_days: float, no_expiry: bool, label: str | None) -> None:
+    """Create a key. The key alone is printed on stdout, once; it cannot be shown again."""
+    from app.services.access import AccessError, create_key
+
+    _, session_factory = _session_factory()
+    try:
+        created = create_key(session_factory, organisation, role, None if no_expiry else valid_days, label)
+    except AccessError as error:
+        raise _refuse(error) from error
+    expiry = created.expires_at.isoformat() if created.expires_at else "never"
+    click.echo(
+        f"API key {created.key_id} for {created.organisation} (role {created.role}), expires {expiry}; "
+        "store it now: it is shown only this once",
+        err=True,
+    )
+    click.echo(created.key)
+
+
+@keys.command("revoke")
+@click.argument("key_id")
+def revoke_key(key_id: str) -> None:
+    """Revoke the key with public id KEY_ID (the part after ``co2ta_``)."""
+    from app.services.access import AccessError, revoke_key
+
+    _, session_factory = _session_factory()
+    try:
+        revoked_at = revoke_key(session_factory, key_id)
+    except AccessError as error:
+        raise _refuse(error) from error
+    click.echo(f"API key {key_id} revoked at {revoked_at.isoformat()}")
+
+
+@keys.command("list")
+def list_keys() -> None:
+    """List the keys (ids, organisations, roles, expiry, revocation; never the keys)."""
+    from app.services.access import list_keys
+
+    _, session_factory = _session_factory()
+    for key in list_keys(session_factory):
+        click.echo(
+            f"{key['key_id']}\t{key['organisation']}\t{key['role']}\texpires {key['expires_at'] or 'never'}\t"
+            + (f"revoked {key['revoked_at']}" if key["revoked_at"] else "active")
+        )
+
+
+@click.group()
+def audit() -> None:
+    """The tamper-evident ledger of results, draws and EC records."""
+
+
+def _public_key(settings, public_key: Path | None):
+    from app.ta.signing import load_or_create_key, load_public_key, public_key_id
+
+    if public_key is None:
+        key = load_or_create_key(settings.resolved_signing_key_path)
+        return key.public_key, key.key_id
+    loaded = load_public_key(public_key.read_text(encoding="ascii"))
+    return loaded, public_key_id(loaded)
+
+
+@audit.command("verify")
+@click.option(
+    "--public-key", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="the service's public key (PEM or base64) [the local signing key]",
+)  # fmt: skip
+def verify_ledger(public_key: Path | None) -> None:
+    """Recompute the chain, its signatures and every stored object; exit 1 naming the first mismatch."""
+    from app.ta.ledger import verify
+
+    settings, session_factory = _session_factory()
+    key, key_id = _public_key(settings, public_key)
+    with session_factory() as session:
+        outcome = verify(session, key, key_id)
+    if outcome.first is None:
+        click.echo(f"ledger verified: {outcome.entries} entries, chain, signatures (key {key_id}) and objects match")
+        return
+    click.echo(f"LEDGER MISMATCH at {outcome.first}", err=True)
+    for problem in outcome.problems[1:]:
+        click.echo(f"  also: {problem}", err=True)
+    click.echo(f"{len(outcome.problems)} problem(s) in {outcome.entries} entries", err=True)
+    raise SystemExit(EXIT_LEDGER_MISMATCH)
+
+
+@audit.command("correct")
+@click.argument("kind", type=click.Choice(["result", "draw", "record"]))
+@click.argument("object_id")
+@click.option("--reason", required=True, help="why the stored object was corrected")
+def correct(kind: str, object_id: str, reason: str) -> None:
+    """Record a deliberate correction of a stored object as a new, signed ledger entry."""
+    from app.ta.ledger import NotInLedger, append_correction
+    from app.ta.signing import load_or_create_key
+
+    settings, session_factory = _session_factory()
+    key = load_or_create_key(settings.resolved_signing_key_path)
+    try:
+        with session_factory.begin() as session:
+            entry = append_correction(session, key, kind, object_id, reason)
+    except (NotInLedger, ValueError) as error:
+        raise click.ClickException(str(error)) from error
+    click.echo(f"correction entry {entry.id} (sequence {entry.sequence}) corrects entry {entry.corrects_entry_id}")

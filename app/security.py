@@ -1,0 +1,142 @@
+"""Who is calling and what they may see: API keys, roles, the tenancy scope and the submission rate limit.
+
+Organisations are of three kinds; each kind holds keys of certain roles:
+
+- ``manufacturer`` organisation → ``manufacturer`` keys: submit for, and read, its own data only. An
+  input belongs to the manufacturer that owns the World Manufacturer Identifier (WMI, the third part of
+  the family id ``IP-nn-WMI-…``); WMIs are registered to a manufacturer organisation (``co2ta orgs
+  create … --wmi``). An input without a family id (declaration/engineering mode) belongs to the
+  submitting manufacturer.
+- ``authority`` organisation (type-approval authority or technical service) → ``authority`` keys:
+  submit for, and read the data of, the manufacturers it oversees.
+- ``commission`` organisation → ``auditor`` keys (read everything, statistics, exports, the access log;
+  never submit) and ``admin`` keys (manage organisations and keys; read no type-approval data).
+
+A key is ``co2ta_<key id>_<secret>``: the secret is ``secrets.token_urlsafe(32)`` (32 random bytes);
+only the SHA-256 of the whole key is stored (a fast hash is enough for a 256-bit random secret: there
+is nothing to brute-force). The key id is public and is what logs and the access log name.
+
+``scope`` is the one place where the caller's organisation restricts which submissions (and so jobs,
+results, reports and EC records) a query can return; ``app.services.lookup`` applies it to every
+lookup by id and ``app.services.audit`` to every audit query.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import secrets
+import threading
+import time
+from dataclasses import dataclass
+from datetime import datetime
+
+from sqlalchemy import ColumnElement, false, select, true
+from sqlalchemy.orm import Session
+
+from app.db.models import ApiKey, Organisation, Oversight, Submission, utc_now
+
+MANUFACTURER, AUTHORITY, AUDITOR, ADMIN = "manufacturer", "authority", "auditor", "admin"
+ROLES = (MANUFACTURER, AUTHORITY, AUDITOR, ADMIN)
+ORGANISATION_KINDS = ("manufacturer", "authority", "commission")
+ROLES_BY_KIND = {"manufacturer": (MANUFACTURER,), "authority": (AUTHORITY,), "commission": (AUDITOR, ADMIN)}
+KEY_PREFIX = "co2ta"
+SECRET_BYTES = 32
+
+
+class Unauthorized(Exception):
+    """No key, or a key that is unknown, revoked or expired (HTTP 401). Never carries the key itself."""
+
+
+class Forbidden(Exception):
+    """The caller's role, or its organisation, may not do this (HTTP 403)."""
+
+
+@dataclass(frozen=True)
+class Principal:
+    """The authenticated caller. ``SERVICE`` is the service itself (CLI demo, tests of the workers):
+    it is never the answer to an HTTP key."""
+
+    key_id: str
+    organisation_id: str | None
+    organisation_name: str
+    role: str
+
+    @property
+    def is_service(self) -> bool:
+        return self.role == "service"
+
+
+SERVICE = Principal(key_id="service", organisation_id=None, organisation_name="co2ta service", role="service")
+
+
+def new_api_key() -> tuple[str, str]:
+    """A fresh key and its public id: ``(key_id, key)``."""
+    key_id = secrets.token_hex(6)
+    return key_id, f"{KEY_PREFIX}_{key_id}_{secrets.token_urlsafe(SECRET_BYTES)}"
+
+
+def key_sha256(key: str) -> str:
+    return hashlib.sha256(key.encode("utf-8")).hexdigest()
+
+
+def authenticate(session: Session, presented_key: str | None, now: datetime | None = None) -> Principal:
+    """The principal of a presented key; ``Unauthorized`` for none, unknown, revoked or expired keys."""
+    if not presented_key:
+        raise Unauthorized("an API key is required: send 'Authorization: Bearer <key>' or 'X-API-Key: <key>'")
+    row = session.scalars(select(ApiKey).where(ApiKey.key_sha256 == key_sha256(presented_key.strip()))).first()
+    if row is None:
+        raise Unauthorized("the API key is not valid")
+    now = now or utc_now()
+    if row.revoked_at is not None:
+        raise Unauthorized(f"API key {row.key_id} was revoked at {row.revoked_at.isoformat()}")
+    if row.expires_at is not None and row.expires_at <= now:
+        raise Unauthorized(f"API key {row.key_id} expired at {row.expires_at.isoformat()}")
+    organisation = session.get(Organisation, row.organisation_id)
+    return Principal(row.key_id, organisation.id, organisation.name, row.role)
+
+
+def require_role(principal: Principal, roles: tuple[str, ...], action: str) -> None:
+    if principal.role not in roles:
+        raise Forbidden(
+            f"a key with role {principal.role!r} may not {action}; it needs one of the roles {', '.join(roles)}"
+        )
+
+
+def scope(principal: Principal) -> ColumnElement[bool]:
+    """The condition on ``Submission`` rows the principal may see: the tenancy rule, in one place."""
+    if principal.is_service or principal.role == AUDITOR:
+        return true()
+    if principal.role == MANUFACTURER:
+        return Submission.manufacturer_org_id == principal.organisation_id
+    if principal.role == AUTHORITY:
+        return Submission.manufacturer_org_id.in_(overseen_manufacturers(principal.organisation_id))
+    return false()
+
+
+def overseen_manufacturers(authority_id: str):
+    return select(Oversight.manufacturer_id).where(Oversight.authority_id == authority_id)
+
+
+class SubmissionRateLimit:
+    """A token bucket per API key: ``burst`` submissions at once, refilled at ``per_minute``.
+
+    It lives in the API process, so with several API processes each enforces its own bucket (the
+    effective limit is multiplied by their number); one API process per deployment is the design."""
+
+    def __init__(self, per_minute: float, burst: int):
+        self.rate_per_second = per_minute / 60.0
+        self.burst = burst
+        self._buckets: dict[str, tuple[float, float]] = {}
+        self._lock = threading.Lock()
+
+    def take(self, key_id: str) -> float:
+        """Takes one token; returns 0 when granted, else the seconds until a token is available."""
+        now = time.monotonic()
+        with self._lock:
+            tokens, updated = self._buckets.get(key_id, (float(self.burst), now))
+            tokens = min(float(self.burst), tokens + (now - updated) * self.rate_per_second)
+            if tokens >= 1.0:
+                self._buckets[key_id] = (tokens - 1.0, now)
+                return 0.0
+            self._buckets[key_id] = (tokens, now)
+            return (1.0 - tokens) / self.rate_per_second

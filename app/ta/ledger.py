@@ -1,0 +1,246 @@
+"""The tamper-evident ledger: a signed hash chain over every result, family draw and EC record.
+
+Each entry (schema below) names one stored object by kind and id and holds the SHA-256 of that
+object's content (canonical JSON of its stored columns, see ``CONTENT``), the previous entry's hash and
+an Ed25519 signature of the service key over the entry. ``verify`` recomputes everything from the rows
+as they are now: a changed result, draw or record (even by SQL, bypassing the service) no longer
+matches its entry; a changed or removed entry breaks the chain or its signature; a row with no entry is
+reported too. A correction never updates an entry: it is a new entry for the same object carrying the
+corrected content's hash, the entry it corrects and a reason; the object must then match the newest
+entry that names it.
+
+Entry fields signed (canonical JSON): ``sequence`` (1, 2, …), ``kind`` (result | draw | record),
+``object_id``, ``content_sha256``, ``corrects_entry_id``, ``reason``, ``previous_entry_sha256``
+(``null`` for the first), ``created_at`` (ISO 8601 UTC) and ``key_id``; ``entry_sha256`` is the SHA-256
+of the canonical JSON of those fields plus ``signature``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
+from sqlalchemy import select, text
+from sqlalchemy.orm import Session
+
+from app.db.models import AuditFact, FamilyDraw, LedgerEntry, NotificationRecord, Result, new_id, utc_now
+from app.ta.signing import ServiceKey, canonical_json, sha256_hex, verify_signature
+
+# PostgreSQL advisory lock id serialising appends to the chain across processes (SQLite: BEGIN IMMEDIATE).
+_CHAIN_LOCK_ID = 0x0C02_7B
+
+
+def _iso(moment) -> str | None:
+    return moment.isoformat() if moment is not None else None
+
+
+def _result_content(session: Session, result: Result) -> dict:
+    facts = session.get(AuditFact, result.id)
+    return {
+        "id": result.id,
+        "submission_id": result.submission_id,
+        "family_id": result.family_id,
+        "created_at": _iso(result.created_at),
+        "document": result.document,
+        "verdict": result.verdict,
+        "policy_version": result.policy_version,
+        "draw_id": result.draw_id,
+        "draw_reused": result.draw_reused,
+        "audit_facts": None
+        if facts is None
+        else {
+            column.name: _iso(getattr(facts, column.name))
+            if column.name == "created_at"
+            else getattr(facts, column.name)
+            for column in AuditFact.__table__.columns
+        },
+    }
+
+
+def _draw_content(_session: Session, draw: FamilyDraw) -> dict:
+    return {
+        "id": draw.id,
+        "family_id": draw.family_id,
+        "result_id": draw.result_id,
+        "created_at": _iso(draw.created_at),
+        "record": draw.record,
+        "signature": draw.signature,
+        "draw": draw.draw,
+        "sampled": draw.sampled,
+    }
+
+
+def _record_content(_session: Session, record: NotificationRecord) -> dict:
+    return {
+        "id": record.id,
+        "sequence": record.sequence,
+        "result_id": record.result_id,
+        "created_at": _iso(record.created_at),
+        "record": record.record,
+        "record_sha256": record.record_sha256,
+        "previous_sha256": record.previous_sha256,
+    }
+
+
+CONTENT: dict[str, tuple[type, Callable[[Session, object], dict]]] = {
+    "result": (Result, _result_content),
+    "draw": (FamilyDraw, _draw_content),
+    "record": (NotificationRecord, _record_content),
+}
+
+
+def content_sha256(session: Session, kind: str, row: object) -> str:
+    return sha256_hex(canonical_json(CONTENT[kind][1](session, row)))
+
+
+def _signed_fields(entry: LedgerEntry) -> dict:
+    return {
+        "sequence": entry.sequence,
+        "kind": entry.kind,
+        "object_id": entry.object_id,
+        "content_sha256": entry.content_sha256,
+        "corrects_entry_id": entry.corrects_entry_id,
+        "reason": entry.reason,
+        "previous_entry_sha256": entry.previous_entry_sha256,
+        "created_at": _iso(entry.created_at),
+        "key_id": entry.key_id,
+    }
+
+
+def _entry_sha256(entry: LedgerEntry) -> str:
+    return sha256_hex(canonical_json({**_signed_fields(entry), "signature": entry.signature}))
+
+
+def append(
+    session: Session,
+    key: ServiceKey,
+    kind: str,
+    row: object,
+    corrects: LedgerEntry | None = None,
+    reason: str | None = None,
+) -> LedgerEntry:
+    """Appends an entry for ``row`` (already flushed) in the caller's transaction."""
+    if session.bind.dialect.name == "postgresql":
+        session.execute(text("SELECT pg_advisory_xact_lock(:lock_id)"), {"lock_id": _CHAIN_LOCK_ID})
+    session.flush()
+    previous = session.scalars(select(LedgerEntry).order_by(LedgerEntry.sequence.desc()).limit(1)).first()
+    entry = LedgerEntry(
+        id=new_id(),
+        sequence=previous.sequence + 1 if previous else 1,
+        created_at=utc_now(),
+        kind=kind,
+        object_id=row.id,
+        content_sha256=content_sha256(session, kind, row),
+        corrects_entry_id=corrects.id if corrects else None,
+        reason=reason,
+        previous_entry_sha256=previous.entry_sha256 if previous else None,
+        key_id=key.key_id,
+    )
+    entry.signature = key.sign(canonical_json(_signed_fields(entry)))
+    entry.entry_sha256 = _entry_sha256(entry)
+    session.add(entry)
+    session.flush()
+    return entry
+
+
+def append_result_entries(session: Session, key: ServiceKey, result: Result) -> None:
+    """The entries of a freshly written result: the result, its draw when it made a new one, its EC record."""
+    session.flush()
+    append(session, key, "result", result)
+    if result.draw_id is not None and not result.draw_reused:
+        append(session, key, "draw", session.get(FamilyDraw, result.draw_id))
+    record = session.scalars(select(NotificationRecord).where(NotificationRecord.result_id == result.id)).first()
+    if record is not None:
+        append(session, key, "record", record)
+
+
+class NotInLedger(LookupError):
+    """A correction names an object that no entry covers."""
+
+
+def append_correction(session: Session, key: ServiceKey, kind: str, object_id: str, reason: str) -> LedgerEntry:
+    """Records that the ``kind`` row ``object_id`` was corrected (its content now is the corrected one)."""
+    if kind not in CONTENT:
+        raise ValueError(f"kind must be one of {', '.join(CONTENT)}, got {kind!r}")
+    if not reason.strip():
+        raise ValueError("a correction needs a reason")
+    latest = session.scalars(
+        select(LedgerEntry)
+        .where(LedgerEntry.kind == kind, LedgerEntry.object_id == object_id)
+        .order_by(LedgerEntry.sequence.desc())
+        .limit(1)
+    ).first()
+    row = session.get(CONTENT[kind][0], object_id)
+    if latest is None or row is None:
+        raise NotInLedger(f"no {kind} {object_id!r} in the ledger")
+    return append(session, key, kind, row, corrects=latest, reason=reason)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One mismatch; ``entry_id`` is None for a stored row that no entry covers."""
+
+    entry_id: str | None
+    sequence: int | None
+    kind: str
+    object_id: str | None
+    message: str
+
+    def __str__(self) -> str:
+        where = f"entry {self.entry_id} (sequence {self.sequence})" if self.entry_id else "no entry"
+        return f"{where}, {self.kind} {self.object_id}: {self.message}"
+
+
+@dataclass(frozen=True)
+class Verification:
+    entries: int
+    problems: list[Problem]
+
+    @property
+    def first(self) -> Problem | None:
+        return self.problems[0] if self.problems else None
+
+
+def verify(session: Session, public_key: Ed25519PublicKey, key_id: str) -> Verification:
+    """Recomputes the chain, every signature and every object's content; problems in chain order."""
+    entries = session.scalars(select(LedgerEntry).order_by(LedgerEntry.sequence)).all()
+    problems: list[Problem] = []
+    newest_by_object: dict[tuple[str, str], LedgerEntry] = {}
+    previous: LedgerEntry | None = None
+    for position, entry in enumerate(entries, start=1):
+
+        def problem(message: str, entry=entry) -> None:
+            problems.append(Problem(entry.id, entry.sequence, entry.kind, entry.object_id, message))
+
+        if entry.sequence != position:
+            problem(f"sequence {entry.sequence} where {position} was expected (an entry is missing)")
+        expected_previous = previous.entry_sha256 if previous else None
+        if entry.previous_entry_sha256 != expected_previous:
+            problem("does not link to the previous entry's hash")
+        if _entry_sha256(entry) != entry.entry_sha256:
+            problem("the entry's own hash does not match its fields")
+        if entry.key_id != key_id or not verify_signature(
+            public_key, canonical_json(_signed_fields(entry)), entry.signature
+        ):
+            problem(f"the signature does not verify with key {key_id}")
+        if entry.kind not in CONTENT:
+            problem(f"unknown kind {entry.kind!r}")
+        else:
+            newest_by_object[(entry.kind, entry.object_id)] = entry
+        previous = entry
+    for (kind, object_id), entry in newest_by_object.items():
+        model, _ = CONTENT[kind]
+        row = session.get(model, object_id)
+        if row is None:
+            problems.append(Problem(entry.id, entry.sequence, kind, object_id, "the stored row is missing"))
+        elif content_sha256(session, kind, row) != entry.content_sha256:
+            problems.append(
+                Problem(entry.id, entry.sequence, kind, object_id, "the stored row differs from the ledger")
+            )
+    for kind, (model, _) in CONTENT.items():
+        for object_id in session.scalars(select(model.id)):
+            if (kind, object_id) not in newest_by_object:
+                problems.append(Problem(None, None, kind, object_id, "stored but not in the ledger"))
+    problems.sort(key=lambda found: (found.sequence is None, found.sequence or 0))
+    return Verification(len(entries), problems)
