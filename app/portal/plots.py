@@ -40,8 +40,9 @@ class BarGroup:
     values: Sequence[float | None]
 
 
-def nice_ticks(low: float, high: float, target_count: int = 5) -> list[float]:
-    """Round tick values (1, 2, 2.5 or 5 × 10ⁿ apart) covering ``low``..``high``."""
+def nice_ticks(low: float, high: float, target_count: int = 5, whole: bool = False) -> list[float]:
+    """Round tick values (1, 2, 2.5 or 5 × 10ⁿ apart; whole numbers only when ``whole``, for counts)
+    covering ``low``..``high``."""
     if not (math.isfinite(low) and math.isfinite(high)):
         return [0.0]
     if high <= low:
@@ -49,6 +50,8 @@ def nice_ticks(low: float, high: float, target_count: int = 5) -> list[float]:
     raw_step = (high - low) / max(target_count, 1)
     magnitude = 10 ** math.floor(math.log10(raw_step))
     step = next(m * magnitude for m in (1, 2, 2.5, 5, 10) if m * magnitude >= raw_step)
+    if whole:
+        step = max(1, math.ceil(step))
     first = math.floor(low / step) * step
     ticks, value = [], first
     while value <= high + step * 1e-9:
@@ -240,7 +243,7 @@ def histogram(
     for value in finite:
         counts[math.floor(value / bin_width)] += 1
     x_ticks = nice_ticks(first_bin * bin_width, (last_bin + 1) * bin_width, 8)
-    y_ticks = nice_ticks(0.0, max(counts.values()), 5)
+    y_ticks = nice_ticks(0.0, max(counts.values()), 5, whole=True)
     frame = _Frame(x_ticks, y_ticks, WIDTH_PX, HEIGHT_PX)
     parts = _axes(frame, x_ticks, y_ticks, x_label, "number of results")
     for index, number in counts.items():
@@ -261,7 +264,7 @@ def histogram(
         )
     busiest = max(counts, key=counts.get)
     description = (
-        f"{len(finite)} results from {min(finite):.2f} to {max(finite):.2f}; most ({counts[busiest]}) between "
+        f"{len(finite)} result{'' if len(finite) == 1 else 's'} from {min(finite):.2f} to {max(finite):.2f}; most ({counts[busiest]}) between "
         f"{busiest * bin_width:g} and {(busiest + 1) * bin_width:g}"
     )
     return _svg(title, description, WIDTH_PX, HEIGHT_PX, parts)
@@ -298,7 +301,7 @@ def result_figures(document: dict) -> list[Figure]:
             ("engine speed", "rpm", "engine_speed_measured_rpm", "engine_speed_simulated_rpm", "measured"),
             ("coolant temperature", "°C", "coolant_measured_c", "coolant_simulated_c", "measured"),
             (
-                "Cumulative CO2",
+                "cumulative CO2",
                 "g",
                 "co2_cumulative_identified_g",
                 "co2_cumulative_simulated_g",

@@ -477,7 +477,13 @@ async def audit_results_page(request: Request, context: Context, offset: int = 0
         audit.results_page, context.session_factory, principal, filters, AUDIT_PAGE_ROWS, max(offset, 0)
     )
     await to_thread.run_sync(
-        audit.log_access, context.session_factory, principal, "read", "audit_results", None, {"page": "portal"}
+        audit.log_access,
+        context.session_factory,
+        principal,
+        "read",
+        "audit_results",
+        None,
+        {"page": "portal"},
     )
     query = {name: value for name, value in values.items() if value}
     return render(request, "audit_results.html", principal, page=page, values=values, errors=errors,
@@ -507,7 +513,13 @@ async def audit_statistics_page(request: Request, context: Context) -> HTMLRespo
     statistics = await to_thread.run_sync(audit.statistics_view, context.session_factory, principal, filters)
     deviations = await to_thread.run_sync(_all_deviations, context, principal, filters)
     await to_thread.run_sync(
-        audit.log_access, context.session_factory, principal, "read", "audit_statistics", None, {"page": "portal"}
+        audit.log_access,
+        context.session_factory,
+        principal,
+        "read",
+        "audit_statistics",
+        None,
+        {"page": "portal"},
     )
     tolerance = context.settings.verdict_policy.tolerance_pct
     histograms = {
