@@ -67,6 +67,13 @@ OUTCOME_LABELS = {
     "not_declared": "no declared value",
 }
 DEVIATION_BIN_PCT = 1.0
+# Pages load nothing from elsewhere, cannot be framed (clickjacking) and post only to the portal.
+PAGE_HEADERS = {
+    "Content-Security-Policy": "default-src 'self'; frame-ancestors 'none'; form-action 'self'; base-uri 'none'",
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "same-origin",
+    "Cache-Control": "no-store",
+}
 
 templates = Jinja2Templates(directory=PACKAGE_DIR / "templates")
 templates.env.globals.update(
@@ -168,6 +175,7 @@ def render(
         name,
         {"principal": principal, "csrf_token": csrf_token(request), "prefix": PREFIX, **context},
         status_code=status_code,
+        headers=PAGE_HEADERS,
     )
 
 

@@ -1,0 +1,141 @@
+"""The portal's pages through the real ASGI app and a real SQLite database: sign-in and CSRF, uploads
+(errors per field; a valid workbook is queued), tenancy of jobs, role limits, the JSON status poll."""
+
+from __future__ import annotations
+
+from importlib.resources import files
+
+from conftest import csrf_of, sign_in
+
+XLSX = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
+DEMO = files("app") / "data" / "co2mpas_conventional_ta.xlsx"
+
+
+def upload(client, data: bytes, mode: str = "ta", filename: str = "input.xlsx"):
+    token = csrf_of(client.get("/portal/upload").text)
+    return client.post(
+        "/portal/upload", data={"mode": mode, "csrf_token": token}, files={"file": (filename, data, XLSX)}
+    )
+
+
+def test_pages_need_sign_in_and_come_back_after_it(client, keys):
+    answer = client.get("/portal/jobs?x=1")
+    assert (
+        answer.status_code == 303
+        and answer.headers["location"] == "/portal/sign-in?next=/portal/jobs%3Fx%3D1"
+    )
+    token = csrf_of(client.get("/portal/sign-in").text)
+    signed = client.post(
+        "/portal/sign-in", data={"api_key": keys["authority"], "csrf_token": token, "next": "/portal/upload"}
+    )
+    assert signed.status_code == 303 and signed.headers["location"] == "/portal/upload"
+    page = client.get("/portal/upload")
+    assert "Type-Approval Authority" in page.text
+    assert "frame-ancestors 'none'" in page.headers["content-security-policy"]
+
+
+def test_sign_in_refuses_bad_keys_admin_keys_and_foreign_redirects(client, keys):
+    answer = sign_in(client, "co2ta_nope_nope")
+    assert answer.status_code == 401 and "This API key is not valid" in answer.text
+    assert sign_in(client, keys["admin"]).status_code == 403
+    token = csrf_of(client.get("/portal/sign-in").text)
+    answer = client.post(
+        "/portal/sign-in",
+        data={"api_key": keys["auditor"], "csrf_token": token, "next": "https://evil.example/"},
+    )
+    assert answer.headers["location"] == "/portal/audit/statistics"
+
+
+def test_posts_without_the_session_csrf_token_are_refused(client, keys):
+    answer = client.post("/portal/sign-in", data={"api_key": keys["authority"], "csrf_token": "forged"})
+    assert answer.status_code == 400 and client.get("/portal/jobs").status_code == 303
+    sign_in(client, keys["authority"])
+    assert client.post("/portal/sign-out", data={"csrf_token": "forged"}).status_code == 400
+    assert client.get("/portal/jobs").status_code == 200
+
+
+def test_the_session_cookie_does_not_carry_the_key_in_clear(client, keys):
+    sign_in(client, keys["authority"])
+    secret = keys["authority"].split("_")[-1]
+    import base64
+
+    cookie = client.cookies["co2ta_portal"]
+    decoded = base64.b64decode(cookie.split(".")[0] + "==")
+    assert secret not in cookie and secret.encode() not in decoded
+
+
+def test_sign_out_ends_the_session(client, keys):
+    page = sign_in(client, keys["authority"]) and client.get("/portal/jobs").text
+    answer = client.post("/portal/sign-out", data={"csrf_token": csrf_of(page)})
+    assert answer.status_code == 303 and answer.headers["location"].startswith("/portal/sign-in")
+    assert client.get("/portal/jobs").status_code == 303
+    assert client.get("/portal/jobs/status.json").status_code == 401
+
+
+def test_a_broken_file_gets_every_error_with_field_value_and_rule(client, keys):
+    sign_in(client, keys["authority"])
+    answer = upload(client, b"this is not a workbook", filename="broken.xlsx")
+    assert answer.status_code == 422
+    assert 'id="input-errors"' in answer.text and "nothing was stored or queued" in answer.text
+    assert "<td><code>" in answer.text  # loc and rule columns
+
+
+def test_missing_file_and_unknown_mode_are_named(client, keys):
+    sign_in(client, keys["authority"])
+    token = csrf_of(client.get("/portal/upload").text)
+    answer = client.post("/portal/upload", data={"mode": "fast", "csrf_token": token})
+    assert answer.status_code == 422
+    assert "mode must be one of ta, declaration, engineering" in answer.text
+    assert "choose a CO2MPAS input file" in answer.text
+
+
+def test_a_valid_workbook_is_queued_and_only_its_tenants_see_the_job(client, keys):
+    sign_in(client, keys["authority"])
+    answer = upload(client, DEMO.read_bytes(), filename="co2mpas_conventional_ta.xlsx")
+    assert answer.status_code == 303, answer.text
+    job_url = answer.headers["location"]
+    job_id = job_url.rsplit("/", 1)[1]
+    assert "queued" in client.get(job_url).text
+    status = client.get("/portal/jobs/status.json").json()["jobs"]
+    assert [job["job_id"] for job in status] == [job_id] and status[0]["active"]
+    assert job_id in client.get("/portal/jobs").text
+    client.post("/portal/sign-out", data={"csrf_token": csrf_of(client.get("/portal/jobs").text)})
+    sign_in(client, keys["manufacturer"])
+    assert job_id in client.get("/portal/jobs").text
+    client.post("/portal/sign-out", data={"csrf_token": csrf_of(client.get("/portal/jobs").text)})
+    sign_in(client, keys["other_manufacturer"])
+    assert job_id not in client.get("/portal/jobs").text
+    assert client.get(job_url).status_code == 404
+    assert client.get(f"/portal/jobs/status.json?job_id={job_id}").json()["jobs"] == []
+
+
+def test_a_manufacturer_cannot_upload_another_manufacturers_family(client, keys):
+    sign_in(client, keys["other_manufacturer"])
+    answer = upload(client, DEMO.read_bytes())
+    assert answer.status_code == 422 and "not registered to Other Motors" in answer.text
+
+
+def test_roles_limit_the_pages(client, keys):
+    sign_in(client, keys["auditor"])
+    assert client.get("/portal/upload").status_code == 403
+    statistics = client.get("/portal/audit/statistics")
+    assert statistics.status_code == 200 and "0 results" in statistics.text
+    assert client.get("/portal/audit/results?deviation_min_pct=abc").text.count("must be a number") == 1
+    client.post("/portal/sign-out", data={"csrf_token": csrf_of(statistics.text)})
+    sign_in(client, keys["manufacturer"])
+    assert client.get("/portal/audit/statistics").status_code == 403
+
+
+def test_unknown_results_are_a_404_page(client, keys):
+    sign_in(client, keys["authority"])
+    for path in (
+        "/portal/results/not-an-id",
+        "/portal/results/00000000-0000-0000-0000-000000000000/report.xlsx",
+    ):
+        answer = client.get(path)
+        assert answer.status_code == 404 and "text/html" in answer.headers["content-type"]
+
+
+def test_static_files_are_served_from_the_package(client):
+    assert "drop" in client.get("/portal/static/portal.js").text
+    assert client.get("/portal/static/portal.css").headers["content-type"].startswith("text/css")
