@@ -46,7 +46,7 @@ from app.security import (
 )
 from app.services import audit
 from app.services.lookup import NotFound
-from app.services.results import notification_view, report_xlsx, result_view
+from app.services.results import job_view, notification_view, report_xlsx, result_view
 from app.services.submissions import MODES, submit
 from app.ta.signing import ServiceKey
 
@@ -138,23 +138,27 @@ def _csrf_valid(request: Request, presented: object) -> bool:
     return bool(expected) and isinstance(presented, str) and hmac.compare_digest(expected, presented)
 
 
-def signed_in(request: Request, context: ServiceContext) -> Principal | None:
+def _authenticated(context: ServiceContext, api_key: str) -> Principal:
+    with context.session_factory() as session:
+        return authenticate(session, api_key)
+
+
+async def signed_in(request: Request, context: ServiceContext) -> Principal | None:
     token = request.session.get("key")
     if not token:
         return None
     try:
         api_key = request.app.state.portal_cipher.decrypt(token.encode("ascii")).decode("utf-8")
-        with context.session_factory() as session:
-            return authenticate(session, api_key)
+        return await to_thread.run_sync(_authenticated, context, api_key)
     except (InvalidToken, Unauthorized):
         request.session.pop("key", None)
         return None
 
 
-def require_principal(
+async def require_principal(
     request: Request, context: ServiceContext, roles: tuple[str, ...] | None = None
 ) -> Principal:
-    principal = signed_in(request, context)
+    principal = await signed_in(request, context)
     if principal is None:
         raise SignInRequired()
     if roles is not None and principal.role not in roles:
@@ -201,13 +205,13 @@ def _home_of(principal: Principal) -> str:
 
 @router.get("", include_in_schema=False)
 async def portal_home(request: Request, context: Context) -> RedirectResponse:
-    principal = signed_in(request, context)
+    principal = await signed_in(request, context)
     return RedirectResponse(_home_of(principal) if principal else f"{PREFIX}/sign-in", status_code=303)
 
 
 @router.get("/sign-in")
 async def sign_in_page(request: Request, context: Context, next: str = "") -> HTMLResponse:
-    return render(request, "sign_in.html", signed_in(request, context), next=next)
+    return render(request, "sign_in.html", await signed_in(request, context), next=next)
 
 
 def _safe_next(target: str) -> str | None:
@@ -228,8 +232,7 @@ async def sign_in(request: Request, context: Context) -> Response:
                       error="The form had expired. Please sign in again.")  # fmt: skip
     api_key = str(form.get("api_key") or "").strip()
     try:
-        with context.session_factory() as session:
-            principal = authenticate(session, api_key)
+        principal = await to_thread.run_sync(_authenticated, context, api_key)
     except Unauthorized as error:
         message = "Enter your API key." if not api_key else str(error).replace("the API key", "This API key")
         return render(request, "sign_in.html", None, 401, next=target, error=message)
@@ -255,7 +258,7 @@ async def sign_out(request: Request) -> Response:
 
 @router.get("/upload")
 async def upload_page(request: Request, context: Context) -> HTMLResponse:
-    principal = require_principal(request, context, SUBMITTING_ROLES)
+    principal = await require_principal(request, context, SUBMITTING_ROLES)
     return render(request, "upload.html", principal, modes=MODE_LABELS, mode="ta")
 
 
@@ -265,7 +268,7 @@ def _field_error(loc: str, value, rule: str, message: str) -> dict:
 
 @router.post("/upload")
 async def upload(request: Request, context: Context) -> Response:
-    principal = require_principal(request, context, SUBMITTING_ROLES)
+    principal = await require_principal(request, context, SUBMITTING_ROLES)
     settings = context.settings
     form = await request.form(max_files=1, max_fields=5, max_part_size=settings.max_upload_bytes)
     mode = str(form.get("mode") or "ta")
@@ -320,7 +323,7 @@ async def upload(request: Request, context: Context) -> Response:
 
 @router.get("/jobs")
 async def jobs_page(request: Request, context: Context) -> HTMLResponse:
-    principal = require_principal(request, context)
+    principal = await require_principal(request, context)
     jobs = await to_thread.run_sync(recent_jobs, context.session_factory, principal)
     return render(request, "jobs.html", principal, jobs=jobs, may_submit=principal.role in SUBMITTING_ROLES)
 
@@ -329,7 +332,7 @@ async def jobs_page(request: Request, context: Context) -> HTMLResponse:
 async def jobs_status(request: Request, context: Context, job_id: str | None = None) -> JSONResponse:
     """What the status script polls: the caller's recent jobs, or the one ``job_id`` (401 once the
     session has ended)."""
-    principal = signed_in(request, context)
+    principal = await signed_in(request, context)
     if principal is None:
         return JSONResponse({"detail": "signed out"}, status_code=401)
     jobs = await to_thread.run_sync(partial(recent_jobs, context.session_factory, principal, job_id=job_id))
@@ -338,9 +341,7 @@ async def jobs_status(request: Request, context: Context, job_id: str | None = N
 
 @router.get("/jobs/{job_id}")
 async def job_page(request: Request, context: Context, job_id: str) -> HTMLResponse:
-    principal = require_principal(request, context)
-    from app.services.results import job_view
-
+    principal = await require_principal(request, context)
     try:
         job = await to_thread.run_sync(job_view, context.session_factory, job_id, principal)
     except NotFound as error:
@@ -351,7 +352,7 @@ async def job_page(request: Request, context: Context, job_id: str) -> HTMLRespo
 
 @router.get("/results/{result_id}")
 async def result_page(request: Request, context: Context, result_id: str) -> HTMLResponse:
-    principal = require_principal(request, context)
+    principal = await require_principal(request, context)
     try:
         view = await to_thread.run_sync(result_view, context.session_factory, result_id, principal)
     except NotFound as error:
@@ -382,7 +383,7 @@ def _json_bytes(value: dict) -> bytes:
 
 @router.get("/results/{result_id}/report.xlsx")
 async def report_download(request: Request, context: Context, result_id: str) -> Response:
-    principal = require_principal(request, context)
+    principal = await require_principal(request, context)
     try:
         content = await to_thread.run_sync(report_xlsx, context.session_factory, result_id, principal)
     except NotFound as error:
@@ -395,7 +396,7 @@ async def report_download(request: Request, context: Context, result_id: str) ->
 
 @router.get("/results/{result_id}/result.json")
 async def result_download(request: Request, context: Context, result_id: str) -> Response:
-    principal = require_principal(request, context)
+    principal = await require_principal(request, context)
     try:
         view = await to_thread.run_sync(result_view, context.session_factory, result_id, principal)
     except NotFound as error:
@@ -408,7 +409,7 @@ async def result_download(request: Request, context: Context, result_id: str) ->
 
 @router.get("/results/{result_id}/ec-record.json")
 async def record_download(request: Request, context: Context, result_id: str) -> Response:
-    principal = require_principal(request, context)
+    principal = await require_principal(request, context)
     try:
         view = await to_thread.run_sync(result_view, context.session_factory, result_id, principal)
         if not view["notification_id"]:
@@ -479,7 +480,7 @@ AUDIT_PAGE_ROWS = 100
 
 @router.get("/audit/results")
 async def audit_results_page(request: Request, context: Context, offset: int = 0) -> HTMLResponse:
-    principal = require_principal(request, context, (AUDITOR,))
+    principal = await require_principal(request, context, (AUDITOR,))
     filters, values, errors = audit_filters(dict(request.query_params))
     page = await to_thread.run_sync(
         audit.results_page, context.session_factory, principal, filters, AUDIT_PAGE_ROWS, max(offset, 0)
@@ -516,7 +517,7 @@ def _all_deviations(
 
 @router.get("/audit/statistics")
 async def audit_statistics_page(request: Request, context: Context) -> HTMLResponse:
-    principal = require_principal(request, context, (AUDITOR,))
+    principal = await require_principal(request, context, (AUDITOR,))
     filters, values, errors = audit_filters(dict(request.query_params))
     statistics = await to_thread.run_sync(audit.statistics_view, context.session_factory, principal, filters)
     deviations = await to_thread.run_sync(_all_deviations, context, principal, filters)

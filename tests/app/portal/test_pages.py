@@ -3,9 +3,13 @@
 
 from __future__ import annotations
 
+import base64
 from importlib.resources import files
 
 from conftest import csrf_of, sign_in
+
+from app.db.session import make_engine, make_session_factory
+from app.services.access import revoke_key
 
 XLSX = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
 DEMO = files("app") / "data" / "co2mpas_conventional_ta.xlsx"
@@ -57,8 +61,6 @@ def test_posts_without_the_session_csrf_token_are_refused(client, keys):
 def test_the_session_cookie_does_not_carry_the_key_in_clear(client, keys):
     sign_in(client, keys["authority"])
     secret = keys["authority"].split("_")[-1]
-    import base64
-
     cookie = client.cookies["co2ta_portal"]
     decoded = base64.b64decode(cookie.split(".")[0] + "==")
     assert secret not in cookie and secret.encode() not in decoded
@@ -139,3 +141,13 @@ def test_unknown_results_are_a_404_page(client, keys):
 def test_static_files_are_served_from_the_package(client):
     assert "drop" in client.get("/portal/static/portal.js").text
     assert client.get("/portal/static/portal.css").headers["content-type"].startswith("text/css")
+
+
+def test_revoking_the_key_ends_the_portal_session(client, keys, settings):
+    sign_in(client, keys["manufacturer"])
+    assert client.get("/portal/jobs").status_code == 200
+    engine = make_engine(settings.resolved_database_url)
+    revoke_key(make_session_factory(engine), keys["manufacturer"].split("_")[1])
+    engine.dispose()
+    assert client.get("/portal/jobs").status_code == 303
+    assert client.get("/portal/jobs/status.json").status_code == 401
