@@ -76,6 +76,7 @@ PAGE_HEADERS = {
 }
 
 templates = Jinja2Templates(directory=PACKAGE_DIR / "templates")
+templates.env.filters["utc"] = lambda moment: moment[:19].replace("T", " ") if moment else "—"
 templates.env.globals.update(
     test_name=lambda name: TEST_NAMES.get(name, name), outcome_label=OUTCOME_LABELS.get
 )
@@ -336,6 +337,9 @@ async def jobs_status(request: Request, context: Context, job_id: str | None = N
     if principal is None:
         return JSONResponse({"detail": "signed out"}, status_code=401)
     jobs = await to_thread.run_sync(partial(recent_jobs, context.session_factory, principal, job_id=job_id))
+    for job in jobs:
+        job["verdict_label"] = OUTCOME_LABELS.get(job["verdict"], job["verdict"])
+        job["result_url"] = f"{PREFIX}/results/{job['job_id']}" if job["status"] == "succeeded" else None
     return JSONResponse({"jobs": jobs}, headers={"Cache-Control": "no-store"})
 
 

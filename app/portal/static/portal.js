@@ -27,6 +27,8 @@ function updateJob(element, job) {
   if (status) status.innerHTML = `<span class="status status-${job.status}">${job.status}</span>`;
   const progress = element.querySelector("[data-field=progress]");
   if (progress) { progress.value = job.progress_pct; progress.textContent = job.progress_pct + " %"; }
+  const progressText = element.querySelector("[data-field=progress-text]");
+  if (progressText) progressText.textContent = job.progress_pct + " %";
   const stage = element.querySelector("[data-field=stage]");
   if (stage) stage.textContent = job.stage;
   const attempts = element.querySelector("[data-field=attempts]");
@@ -37,8 +39,8 @@ function updateJob(element, job) {
   if (verdict && job.verdict) {
     verdict.innerHTML = "";
     const link = document.createElement("a");
-    link.href = element.closest("[data-status-url]").dataset.statusUrl.replace("/jobs/status.json", "/results/" + job.job_id);
-    link.textContent = job.verdict.replaceAll("_", " ");
+    link.href = job.result_url;
+    link.textContent = job.verdict_label;
     verdict.appendChild(link);
   }
   const resultLink = element.querySelector("[data-field=result-link]");

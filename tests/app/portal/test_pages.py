@@ -100,6 +100,7 @@ def test_a_valid_workbook_is_queued_and_only_its_tenants_see_the_job(client, key
     assert "queued" in client.get(job_url).text
     status = client.get("/portal/jobs/status.json").json()["jobs"]
     assert [job["job_id"] for job in status] == [job_id] and status[0]["active"]
+    assert status[0]["result_url"] is None and status[0]["progress_pct"] == 0
     assert job_id in client.get("/portal/jobs").text
     client.post("/portal/sign-out", data={"csrf_token": csrf_of(client.get("/portal/jobs").text)})
     sign_in(client, keys["manufacturer"])
