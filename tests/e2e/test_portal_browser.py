@@ -155,6 +155,8 @@ def test_authority_uploads_follows_the_job_reads_the_result_downloads_and_signs_
     page.goto("/portal/jobs")
     assert "/portal/sign-in?next=/portal/jobs" in page.url
     screenshot(page, "01-sign-in")
+    page.keyboard.press("Tab")  # keyboard users first meet the skip link, then the form
+    assert page.evaluate("document.activeElement.textContent") == "Skip to content"
     page.get_by_label("API key").fill("co2ta_wrong_key")
     page.get_by_role("button", name="Sign in").click()
     assert "This API key is not valid" in page.locator("#sign-in-error").inner_text()
