@@ -26,6 +26,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, Resp
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
 from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException
 from starlette.middleware.sessions import SessionMiddleware
 
 from app.api.auth import RateLimited, take_submission_token
@@ -271,7 +272,11 @@ def _field_error(loc: str, value, rule: str, message: str) -> dict:
 async def upload(request: Request, context: Context) -> Response:
     principal = await require_principal(request, context, SUBMITTING_ROLES)
     settings = context.settings
-    form = await request.form(max_files=1, max_fields=5, max_part_size=settings.max_upload_bytes)
+    try:
+        form = await request.form(max_files=1, max_fields=5, max_part_size=settings.max_upload_bytes)
+    except HTTPException as unreadable:  # e.g. a part over the size limit
+        problem = _field_error("file", None, "form", f"the upload could not be read: {unreadable.detail}")
+        return render(request, "upload.html", principal, 422, modes=MODE_LABELS, mode="ta", errors=[problem])
     mode = str(form.get("mode") or "ta")
     upload_file = form.get("file")
     errors = []

@@ -7,8 +7,10 @@ import base64
 from importlib.resources import files
 
 from conftest import csrf_of, sign_in
+from fastapi.testclient import TestClient
 
 from app.db.session import make_engine, make_session_factory
+from app.main import create_app
 from app.services.access import revoke_key
 
 XLSX = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
@@ -152,3 +154,19 @@ def test_revoking_the_key_ends_the_portal_session(client, keys, settings):
     engine.dispose()
     assert client.get("/portal/jobs").status_code == 303
     assert client.get("/portal/jobs/status.json").status_code == 401
+
+
+def test_a_file_over_the_upload_limit_is_named_not_a_crash(settings, keys):
+    small = settings.model_copy(update={"max_upload_bytes": 10_000})
+    with TestClient(create_app(small), follow_redirects=False) as client:
+        sign_in(client, keys["authority"])
+        answer = upload(client, DEMO.read_bytes())
+    assert answer.status_code == 422 and 'id="input-errors"' in answer.text
+    assert "the file is larger than the limit of 10000 bytes" in answer.text
+
+
+def test_a_form_that_cannot_be_parsed_is_named_not_a_crash(client, keys):
+    sign_in(client, keys["authority"])
+    fields = {f"field{number}": "x" for number in range(8)}
+    answer = client.post("/portal/upload", data=fields, files={"file": ("a.xlsx", b"x", XLSX)})
+    assert answer.status_code == 422 and "the upload could not be read" in answer.text
