@@ -1,0 +1,1 @@
+"""The authority portal: server-rendered pages under /portal (``app.portal.routes``)."""
