@@ -3,6 +3,7 @@ the configured database (``CO2TA_DATABASE_URL``) by whoever operates the service
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 import click
@@ -10,14 +11,22 @@ import click
 EXIT_LEDGER_MISMATCH = 1
 
 
-def _session_factory():
+@contextmanager
+def _database():
+    """The settings and a session factory on the configured, migrated database."""
     from app.config import Settings
-    from app.db.session import ensure_migrated, make_engine, make_session_factory
+    from app.db.session import DatabaseNotMigrated, ensure_migrated, make_engine, make_session_factory
 
     settings = Settings()
     engine = make_engine(settings.resolved_database_url)
-    ensure_migrated(engine)
-    return settings, make_session_factory(engine)
+    try:
+        ensure_migrated(engine)
+    except DatabaseNotMigrated as error:
+        raise click.ClickException(str(error)) from error
+    try:
+        yield settings, make_session_factory(engine)
+    finally:
+        engine.dispose()
 
 
 def _refuse(error) -> click.ClickException:
@@ -38,9 +47,9 @@ def create_organisation(name: str, kind: str, wmis: tuple[str, ...], overseen_by
     """Create the organisation NAME."""
     from app.services.access import AccessError, create_organisation
 
-    _, session_factory = _session_factory()
     try:
-        created = create_organisation(session_factory, name, kind, wmis, overseen_by)
+        with _database() as (_, session_factory):
+            created = create_organisation(session_factory, name, kind, wmis, overseen_by)
     except AccessError as error:
         raise _refuse(error) from error
     click.echo(
@@ -55,8 +64,9 @@ def list_organisations() -> None:
     """List the organisations."""
     from app.services.access import list_organisations
 
-    _, session_factory = _session_factory()
-    for organisation in list_organisations(session_factory):
+    with _database() as (_, session_factory):
+        organisations = list_organisations(session_factory)
+    for organisation in organisations:
         click.echo(
             f"{organisation['name']}\t{organisation['kind']}\t{','.join(organisation['wmis']) or '-'}\t"
             f"{','.join(organisation['overseen_by']) or '-'}"
@@ -78,9 +88,9 @@ def create_key(organisation: str, role: str, valid_days: float, no_expiry: bool,
     """Create a key. The key alone is printed on stdout, once; it cannot be shown again."""
     from app.services.access import AccessError, create_key
 
-    _, session_factory = _session_factory()
     try:
-        created = create_key(session_factory, organisation, role, None if no_expiry else valid_days, label)
+        with _database() as (_, session_factory):
+            created = create_key(session_factory, organisation, role, None if no_expiry else valid_days, label)
     except AccessError as error:
         raise _refuse(error) from error
     expiry = created.expires_at.isoformat() if created.expires_at else "never"
@@ -98,9 +108,9 @@ def revoke_key(key_id: str) -> None:
     """Revoke the key with public id KEY_ID (the part after ``co2ta_``)."""
     from app.services.access import AccessError, revoke_key
 
-    _, session_factory = _session_factory()
     try:
-        revoked_at = revoke_key(session_factory, key_id)
+        with _database() as (_, session_factory):
+            revoked_at = revoke_key(session_factory, key_id)
     except AccessError as error:
         raise _refuse(error) from error
     click.echo(f"API key {key_id} revoked at {revoked_at.isoformat()}")
@@ -111,8 +121,9 @@ def list_keys() -> None:
     """List the keys (ids, organisations, roles, expiry, revocation; never the keys)."""
     from app.services.access import list_keys
 
-    _, session_factory = _session_factory()
-    for key in list_keys(session_factory):
+    with _database() as (_, session_factory):
+        rows = list_keys(session_factory)
+    for key in rows:
         click.echo(
             f"{key['key_id']}\t{key['organisation']}\t{key['role']}\texpires {key['expires_at'] or 'never'}\t"
             + (f"revoked {key['revoked_at']}" if key["revoked_at"] else "active")
@@ -143,9 +154,8 @@ def verify_ledger(public_key: Path | None) -> None:
     """Recompute the chain, its signatures and every stored object; exit 1 naming the first mismatch."""
     from app.ta.ledger import verify
 
-    settings, session_factory = _session_factory()
-    key, key_id = _public_key(settings, public_key)
-    with session_factory() as session:
+    with _database() as (settings, session_factory), session_factory() as session:
+        key, key_id = _public_key(settings, public_key)
         outcome = verify(session, key, key_id)
     if outcome.first is None:
         click.echo(f"ledger verified: {outcome.entries} entries, chain, signatures (key {key_id}) and objects match")
@@ -166,10 +176,9 @@ def correct(kind: str, object_id: str, reason: str) -> None:
     from app.ta.ledger import NotInLedger, append_correction
     from app.ta.signing import load_or_create_key
 
-    settings, session_factory = _session_factory()
-    key = load_or_create_key(settings.resolved_signing_key_path)
     try:
-        with session_factory.begin() as session:
+        with _database() as (settings, session_factory), session_factory.begin() as session:
+            key = load_or_create_key(settings.resolved_signing_key_path)
             entry = append_correction(session, key, kind, object_id, reason)
     except (NotInLedger, ValueError) as error:
         raise click.ClickException(str(error)) from error
