@@ -46,7 +46,7 @@ def sql(session_factory, statement) -> None:
         session.execute(statement)
 
 
-def test_untouched_verifies_and_each_tampered_row_or_entry_is_reported_with_its_entry_id(world, environment):
+def test_untouched_verifies_tampering_is_reported_with_the_entry_id_corrections_append(world, environment):
     done = subprocess.run(
         [sys.executable, "-m", "app.cli", "audit", "verify"],
         env={**os.environ, **environment},
@@ -98,13 +98,19 @@ def test_untouched_verifies_and_each_tampered_row_or_entry_is_reported_with_its_
 
     with session_factory() as session:
         last = session.scalars(select(LedgerEntry).order_by(LedgerEntry.sequence.desc()).limit(1)).one()
+        session.expunge(last)
     sql(session_factory, delete(LedgerEntry).where(LedgerEntry.id == last.id))
     outcome = audit(environment, "verify")
     assert outcome.exit_code == 1
     assert f"no entry, {last.kind} {last.object_id}: stored but not in the ledger" in outcome.output
+    with session_factory.begin() as session:
+        session.merge(last)
+    assert audit(environment, "verify").exit_code == 0
+
+    check_a_correction_is_a_new_signed_entry_and_the_chain_verifies_again(world, environment)
 
 
-def test_a_correction_is_a_new_signed_entry_and_the_chain_verifies_again(world, environment):
+def check_a_correction_is_a_new_signed_entry_and_the_chain_verifies_again(world, environment):
     session_factory = world.session_factory
     result_id = world.objects["A"]["result"]
     entry = entry_of(session_factory, "result", result_id)
