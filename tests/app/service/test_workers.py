@@ -4,6 +4,7 @@ the time limit stops a job."""
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import re
@@ -31,7 +32,12 @@ def demo_workbook() -> bytes:
 
 def submit_demo(session_factory, settings, data: bytes, mode="declaration") -> str:
     return submit(
-        session_factory, settings, data, mode=mode, principal=SERVICE, filename=DEMO_INPUT,
+        session_factory,
+        settings,
+        data,
+        mode=mode,
+        principal=SERVICE,
+        filename=DEMO_INPUT,
         content_type=XLSX_MEDIA_TYPE,
     ).job_id
 
@@ -205,13 +211,16 @@ def test_workers_stop_when_their_pool_process_is_killed(settings, tmp_path):
         text=True,
     )
     started = []
-    for line in pool.stderr:
-        if match := re.search(r"started \(pid (\d+)\)", line):
-            started.append(int(match.group(1)))
-        if len(started) == 2:
-            break
-    pool.kill()
-    pool.wait()
+    try:
+        for line in pool.stderr:
+            if match := re.search(r"started \(pid (\d+)\)", line):
+                started.append(int(match.group(1)))
+            if len(started) == 2:
+                break
+    finally:
+        pool.kill()
+        pool.wait()
+    assert len(started) == 2, "the pool did not log two started workers"
 
     def all_gone() -> bool:
         for pid in started:
@@ -222,4 +231,9 @@ def test_workers_stop_when_their_pool_process_is_killed(settings, tmp_path):
             return False
         return True
 
-    wait_until(all_gone, 15, "the orphaned workers to stop")
+    try:
+        wait_until(all_gone, 15, "the orphaned workers to stop")
+    finally:
+        for pid in started:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
