@@ -196,6 +196,9 @@ def test_a_ta_submission_over_http_gives_result_report_and_a_verifiable_record(s
         assert delivered[second_record["record_id"]] == second_record
     ledger = subprocess.run([*CO2TA, "audit", "verify"], env=server.environment, capture_output=True, text=True)
     assert ledger.returncode == 0 and "ledger verified" in ledger.stdout, ledger.stderr
+    server_log = (Path(server.environment["CO2TA_DATA_DIR"]) / "serve.log").read_text()
+    assert "/api/v1/submissions" in server_log  # uvicorn's access log is there, without the key
+    assert server.api_key.split("_", 2)[2] not in server_log
 
 
 def test_invalid_input_is_a_422_with_every_error_and_nothing_is_queued(server):

@@ -1,0 +1,139 @@
+"""API keys on SQLite and PostgreSQL: their form, both headers, revocation and expiry, the per-key
+submission rate limit, and that a key is never in the logs, in an answer (but the one creating it) or
+in the database in clear. The result read here comes from the real pipeline (``access_world``)."""
+
+from __future__ import annotations
+
+import logging
+
+import pytest
+from access_helpers import bearer
+from access_world import case_for, world_of
+from click.testing import CliRunner
+from fastapi.testclient import TestClient
+from sqlalchemy import select, text
+
+from app.cli import main as co2ta
+from app.db.models import ApiKey, Base
+from app.main import create_app
+from app.security import key_sha256
+from app.services.access import create_key, revoke_key
+
+
+@pytest.fixture
+def world(settings, session_factory):
+    with world_of(settings, session_factory, tenants=("A",)) as world:
+        yield world
+
+
+@pytest.fixture
+def keys_world(settings, session_factory):
+    """The organisations and keys only (no correlation)."""
+    with world_of(settings, session_factory, tenants=()) as world:
+        yield world
+
+
+# an authenticated reader gets 404 for a job that does not exist, everyone else 401 or 403
+NO_SUCH_JOB = "/api/v1/jobs/00000000-0000-0000-0000-000000000000"
+
+
+def test_a_key_is_random_shown_once_and_stored_as_its_hash(keys_world):
+    world = keys_world
+    key = world.keys["manufacturer"]
+    prefix, key_id, secret = key.split("_", 2)
+    assert prefix == "co2ta" and len(secret) >= 43  # token_urlsafe(32): 32 random bytes
+    with world.session_factory() as session:
+        row = session.get(ApiKey, key_id)
+    assert row.key_sha256 == key_sha256(key) and row.role == "manufacturer"
+    listed = world.client.get("/api/v1/admin/keys", headers=bearer(world.keys["admin"])).json()["keys"]
+    assert key_id in {entry["key_id"] for entry in listed} and all("key" not in entry for entry in listed)
+
+
+def test_both_headers_work_and_anything_else_is_a_401(keys_world):
+    world, job_url = keys_world, NO_SUCH_JOB
+    key = world.keys["manufacturer"]
+    assert world.client.get(job_url, headers={"X-API-Key": key}).status_code == 404
+    assert world.client.get(job_url, headers={"Authorization": f"Bearer {key}"}).status_code == 404
+    for headers in ({}, {"Authorization": f"Basic {key}"}, {"Authorization": "Bearer "}, {"X-API-Key": key[:-1]}):
+        refused = world.client.get(job_url, headers=headers)
+        assert refused.status_code == 401 and refused.headers["www-authenticate"] == "Bearer", headers
+
+
+def test_revocation_and_expiry_take_effect_at_once(keys_world):
+    world, job_url = keys_world, NO_SUCH_JOB
+    created = create_key(world.session_factory, "Manufacturer A", "manufacturer")
+    assert world.client.get(job_url, headers=bearer(created.key)).status_code == 404
+    revoke_key(world.session_factory, created.key_id)
+    refused = world.client.get(job_url, headers=bearer(created.key))
+    assert refused.status_code == 401 and f"API key {created.key_id} was revoked" in refused.json()["detail"]
+    expired = world.client.get(job_url, headers=bearer(world.keys["expired"]))
+    assert expired.status_code == 401 and "expired at" in expired.json()["detail"]
+
+
+def test_submissions_are_rate_limited_per_key(settings, session_factory, keys_world):
+    world = keys_world
+    limited = settings.model_copy(update={"submission_burst": 2, "submission_rate_per_minute": 1.0})
+    other = create_key(session_factory, "Manufacturer A", "manufacturer").key
+    with TestClient(create_app(limited)) as client:
+
+        def submit(key: str):
+            return client.post("/api/v1/submissions", content=b"{}", headers={**bearer(key),
+                               "content-type": "application/json"})  # fmt: skip
+
+        assert [submit(world.keys["manufacturer"]).status_code for _ in range(2)] == [422, 422]
+        refused = submit(world.keys["manufacturer"])
+        assert refused.status_code == 429 and int(refused.headers["retry-after"]) >= 1
+        assert "CO2TA_SUBMISSION_RATE_PER_MINUTE" in refused.json()["detail"]
+        assert submit(other).status_code == 422  # another key has its own bucket
+        assert client.get(NO_SUCH_JOB, headers=bearer(world.keys["manufacturer"])).status_code == 404  # reads: free
+
+
+def test_keys_never_appear_in_logs_answers_or_the_database(world, caplog):
+    caplog.set_level(logging.DEBUG)
+    keys = dict(world.keys)
+    created = CliRunner().invoke(
+        co2ta, ["keys", "create", "--org", "Manufacturer A", "--role", "manufacturer"],
+        env={"CO2TA_DATABASE_URL": world.settings.database_url, "CO2TA_DATA_DIR": str(world.settings.data_dir)},
+    )  # fmt: skip
+    assert created.exit_code == 0
+    keys["cli"] = created.stdout.strip()
+    from_admin = world.client.post(
+        "/api/v1/admin/keys", json={"organisation": "Manufacturer B", "role": "manufacturer"},
+        headers=bearer(keys["admin"]),
+    ).json()  # fmt: skip
+    keys["admin_created"] = from_admin["key"]  # this answer is the one place a key is shown
+
+    answers = []
+    own, job_id = world.objects["A"]["result"], world.objects["A"]["job"]
+    for role, key in keys.items():
+        for method, path, body in (
+            ("GET", f"/api/v1/results/{own}", None),
+            ("GET", f"/api/v1/jobs/{job_id}", None),
+            ("GET", "/api/v1/results/00000000-0000-0000-0000-000000000000", None),
+            ("GET", "/api/v1/audit/statistics?gearbox_type=x", None),
+            ("POST", "/api/v1/submissions?mode=ta", b'{"vehicle_family_id": 7}'),
+            ("POST", "/api/v1/submissions?mode=ta", case_for("BBB")),
+            ("GET", "/api/v1/admin/keys", None),
+        ):
+            response = world.client.request(
+                method, path, content=body, headers={**bearer(key), "content-type": "application/json"}
+            )
+            answers.append(f"{role} {method} {path} {response.status_code} {response.headers} {response.text}")
+    assert {answer.split(" ")[3] for answer in answers} >= {"200", "401", "403", "404", "422"}
+    world.run_queued_jobs()  # the worker's logs too
+
+    everything_logged = caplog.text + created.stderr
+    with world.session_factory() as session:
+        stored = [
+            repr(row) for table in Base.metadata.sorted_tables for row in session.execute(select(table)).all()
+        ]
+        hashes = set(session.scalars(select(ApiKey.key_sha256)))
+        if session.bind.dialect.name == "postgresql":  # also the raw text PostgreSQL holds
+            stored += [str(row) for row in session.execute(text("SELECT key_sha256, key_id FROM api_keys"))]
+    database = "\n".join(stored)
+    for role, key in keys.items():
+        secret = key.split("_", 2)[2]  # the key id is hex; the secret may hold "_"
+        assert secret not in everything_logged, f"the {role} key is in the logs"
+        assert secret not in "\n".join(answers), f"the {role} key is in an answer"
+        assert secret not in database, f"the {role} key is in the database"
+        assert key_sha256(key) in hashes or role == "unknown"
