@@ -1,0 +1,223 @@
+"""Real service processes on loopback for the fault tests: `co2ta serve` / `co2ta worker` subprocesses in
+their own process groups (so a test can SIGKILL a whole process tree), a notification receiver that can
+be taken down, and the shipped demo case as submissions."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from functools import cache
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from importlib.resources import files
+from pathlib import Path
+
+import httpx
+from sqlalchemy import select
+
+from app.db.models import Job, NotificationRecord, Result
+
+CO2TA = [sys.executable, "-m", "app.cli"]
+DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
+FAST_RECOVERY = {
+    "CO2TA_LEASE_SECONDS": "2",
+    "CO2TA_HEARTBEAT_SECONDS": "0.5",
+    "CO2TA_POLL_INTERVAL_SECONDS": "0.05",
+    "CO2TA_RETRY_BACKOFF_SECONDS": "0.2",
+    "CO2TA_NOTIFY_BACKOFF_SECONDS": "0.2",
+    "CO2TA_NOTIFY_MAX_BACKOFF_SECONDS": "1",
+    "CO2TA_NOTIFY_TIMEOUT_SECONDS": "2",
+}
+
+
+@cache
+def demo_case_json() -> bytes:
+    """The shipped TA demo workbook in its canonical JSON form (no workbook parsing per submission)."""
+    from app.inputs import load_input
+
+    data = files("app.data").joinpath(DEMO_INPUT).read_bytes()
+    return load_input(data, filename=DEMO_INPUT, mode="ta").canonical_json()
+
+
+def submit_demo(session_factory, settings, mode: str = "ta") -> str:
+    """Queues the demo case as the service itself (no HTTP); returns the job id."""
+    from app.security import SERVICE
+    from app.services.submissions import submit
+
+    return submit(session_factory, settings, demo_case_json(), mode=mode, principal=SERVICE).job_id
+
+
+def manufacturer_headers(session_factory) -> dict[str, str]:
+    """An organisation owning the demo's WMI and a manufacturer API key for it, as request headers."""
+    from app.services.access import create_key, create_organisation
+    from app.services.submissions import manufacturer_of
+
+    wmi = manufacturer_of(json.loads(demo_case_json())["vehicle_family_id"])
+    create_organisation(session_factory, "Reliability Motors", "manufacturer", wmis=(wmi,))
+    key = create_key(session_factory, "Reliability Motors", "manufacturer").key
+    return {"Authorization": f"Bearer {key}"}
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def service_environment(database_url: str, data_dir: Path, **overrides: str) -> dict[str, str]:
+    environment = {**os.environ, **FAST_RECOVERY, "CO2TA_DATABASE_URL": database_url}
+    environment["CO2TA_DATA_DIR"] = str(data_dir)
+    environment.update(overrides)
+    return environment
+
+
+class ServiceProcess:
+    """One `co2ta …` command in its own session; its output goes to a log file that failures show."""
+
+    def __init__(self, arguments: list[str], environment: dict[str, str], log_path: Path):
+        self.log_path = log_path
+        with log_path.open("ab") as log:
+            self.process = subprocess.Popen(
+                [*CO2TA, *arguments], env=environment, stdout=log, stderr=log, start_new_session=True
+            )
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace")[-5000:]
+
+    def worker_processes(self) -> list[int]:
+        """Pids of the pool's worker processes: children started by any thread (replacements come from
+        the pool's monitor thread), without multiprocessing's resource tracker."""
+        pids = []
+        for children in Path(f"/proc/{self.process.pid}/task").glob("*/children"):
+            try:
+                pids += [int(pid) for pid in children.read_text().split()]
+            except FileNotFoundError:
+                continue
+        return [pid for pid in pids if b"spawn_main" in _command_line(pid)]
+
+    def kill_group(self) -> None:
+        """SIGKILL the whole process tree (the machine lost power, as far as the service can tell)."""
+        try:
+            os.killpg(self.process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        self.process.wait(30)
+
+    def stop(self, timeout_seconds: float = 60) -> None:
+        if self.process.poll() is None:
+            os.killpg(self.process.pid, signal.SIGTERM)
+            try:
+                self.process.wait(timeout_seconds)
+            except subprocess.TimeoutExpired:
+                self.kill_group()
+
+
+def _command_line(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except (FileNotFoundError, ProcessLookupError):
+        return b""
+
+
+def start_api(
+    environment: dict[str, str], log_path: Path, concurrency: int, port: int | None = None
+) -> tuple[ServiceProcess, str]:
+    port = port or free_port()
+    service = ServiceProcess(
+        ["serve", "--port", str(port), "--concurrency", str(concurrency)], environment, log_path
+    )
+    url = f"http://127.0.0.1:{port}"
+    wait_until(lambda: _ready(url, service), 60, f"the API at {url}", service)
+    return service, url
+
+
+def _ready(url: str, service: ServiceProcess) -> bool:
+    assert service.process.poll() is None, f"the service exited:\n{service.log()}"
+    try:
+        return httpx.get(f"{url}/readyz", timeout=5).status_code == 200
+    except httpx.TransportError:
+        return False
+
+
+def wait_until(condition, timeout_seconds: float, what: str, service: ServiceProcess | None = None):
+    deadline = time.monotonic() + timeout_seconds
+    while time.monotonic() < deadline:
+        if value := condition():
+            return value
+        time.sleep(0.1)
+    log = f"\nservice log:\n{service.log()}" if service else ""
+    raise AssertionError(f"timed out after {timeout_seconds} s waiting for {what}{log}")
+
+
+def jobs_by_status(session_factory, job_ids) -> Counter:
+    with session_factory() as session:
+        statuses = session.execute(select(Job.status).where(Job.id.in_(list(job_ids)))).scalars().all()
+    return Counter(statuses)
+
+
+def assert_each_job_completed_exactly_once(session_factory, job_ids: list[str]) -> list[Job]:
+    """Every job succeeded with one result; TA results have one EC record each and the records form an
+    unbroken hash chain (no record lost, duplicated or written twice under a lost lease)."""
+    with session_factory() as session:
+        jobs = session.scalars(select(Job).where(Job.id.in_(job_ids))).all()
+        result_ids = session.scalars(select(Result.id)).all()
+        records = session.scalars(select(NotificationRecord).order_by(NotificationRecord.sequence)).all()
+    assert sorted(job.id for job in jobs) == sorted(job_ids)
+    assert Counter(job.status for job in jobs) == {"succeeded": len(job_ids)}
+    assert sorted(result_ids) == sorted(job_ids)
+    assert sorted(record.result_id for record in records) == sorted(job_ids)
+    assert [record.sequence for record in records] == list(range(1, len(records) + 1))
+    for previous, record in zip(records, records[1:], strict=False):
+        assert record.previous_sha256 == previous.record_sha256
+    return jobs
+
+
+class NotificationReceiver:
+    """The EC's receiving end on a fixed loopback port. ``up()``/``down()`` start and stop listening
+    (down: connections are refused). It answers 503 while ``refusing``; ``accepted`` counts the records
+    it acknowledged with 2xx per idempotency key."""
+
+    def __init__(self):
+        self.port = free_port()
+        self.accepted: Counter[str] = Counter()
+        self.records: dict[str, dict] = {}
+        self.refusing = False
+        self._server: ThreadingHTTPServer | None = None
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}/ec/records"
+
+    def up(self) -> None:
+        receiver = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_POST(self):
+                record = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                status = 503 if receiver.refusing else 202
+                if status == 202:
+                    key = self.headers["Idempotency-Key"]
+                    receiver.accepted[key] += 1
+                    receiver.records[key] = record
+                self.send_response(status)
+                self.send_header("Content-Length", "0")
+                self.end_headers()
+
+            def log_message(self, *_args):
+                pass
+
+        ThreadingHTTPServer.allow_reuse_address = True
+        self._server = ThreadingHTTPServer(("127.0.0.1", self.port), Handler)
+        threading.Thread(target=self._server.serve_forever, daemon=True).start()
+
+    def down(self) -> None:
+        if self._server is not None:
+            self._server.shutdown()
+            self._server.server_close()
+            self._server = None

@@ -1,0 +1,70 @@
+"""Workers SIGKILLed again and again during a multi-job run: every job completes exactly once.
+
+`co2ta worker --concurrency 2` runs against a real database; every ``KILL_INTERVAL_SECONDS`` one of its
+worker processes (one that has had time to start) gets SIGKILL (the pool starts a replacement, the killed job's lease expires and
+another worker takes it over). The CI runs ``CO2TA_RELIABILITY_JOBS`` jobs (default 60 on SQLite, 40 on
+PostgreSQL, which shares the two cores with its server: about 30 s each); the issue's full run is
+``CO2TA_RELIABILITY_JOBS=200`` (figures in RELIABILITY.md).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import signal
+import time
+
+import pytest
+from reliability_helpers import (
+    ServiceProcess,
+    assert_each_job_completed_exactly_once,
+    jobs_by_status,
+    service_environment,
+    submit_demo,
+)
+
+from app.config import Settings
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
+KILL_INTERVAL_SECONDS = 3.0
+WORKER_START_SECONDS = 3.0
+DEFAULT_JOBS = {"sqlite": 60, "postgresql": 40}
+
+
+def test_every_job_completes_exactly_once_while_workers_are_killed(database_url, session_factory, tmp_path):
+    backend = "postgresql" if database_url.startswith("postgresql") else "sqlite"
+    job_count = int(os.environ.get("CO2TA_RELIABILITY_JOBS", DEFAULT_JOBS[backend]))
+    settings = Settings(database_url=database_url, data_dir=tmp_path)
+    job_ids = [submit_demo(session_factory, settings) for _ in range(job_count)]
+
+    environment = service_environment(database_url, tmp_path, CO2TA_MAX_ATTEMPTS="50")
+    pool = ServiceProcess(["worker", "--concurrency", "2"], environment, tmp_path / "worker.log")
+    kills = 0
+    first_seen: dict[int, float] = {}
+    started = time.monotonic()
+    try:
+        while jobs_by_status(session_factory, job_ids).get("succeeded", 0) < job_count:
+            assert pool.process.poll() is None, pool.log()
+            assert time.monotonic() - started < 540, (jobs_by_status(session_factory, job_ids), pool.log())
+            time.sleep(KILL_INTERVAL_SECONDS)
+            now = time.monotonic()
+            for pid in pool.worker_processes():
+                first_seen.setdefault(pid, now)
+            # a worker needs a moment to start (imports): killing newborns would only test the imports
+            if ready := [pid for pid, seen in first_seen.items() if now - seen >= WORKER_START_SECONDS]:
+                victim = random.choice(ready)
+                del first_seen[victim]
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(victim, signal.SIGKILL)
+                    kills += 1
+    finally:
+        pool.stop()
+    elapsed = time.monotonic() - started
+
+    jobs = assert_each_job_completed_exactly_once(session_factory, job_ids)
+    taken_over = [job for job in jobs if job.attempts > 1]
+    print(
+        f"{job_count} jobs on {backend}: {kills} SIGKILLs, {len(taken_over)} jobs taken over, {elapsed:.1f} s"
+    )
+    assert kills >= 3 and taken_over, "the kills never hit a running job: the test proved nothing"
