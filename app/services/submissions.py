@@ -83,8 +83,8 @@ def submit(
 
 def manufacturer_of(family_id: str | None) -> str | None:
     """The manufacturer as the input identifies it: the World Manufacturer Identifier, the third part of
-    the official family id (``IP-nn-WMI-…``). Until submitters are authenticated organisations this is
-    the only manufacturer identity an input carries."""
+    the official family id (``IP-nn-WMI-…``); the organisation that owns it (``manufacturer_wmis``) is
+    the submission's tenant."""
     if family_id is None:
         return None
     parts = family_id.split("-")
