@@ -112,6 +112,13 @@ def test_every_route_every_role_own_and_other_tenant(world):
     assert wrong == [], "\n".join(wrong)
     assert len(outcomes) == len(MATRIX) * len(ROLES)
 
+    # what an authority submits for a manufacturer it oversees belongs to that manufacturer
+    accepted = world.submit(world.keys["authority"], case_for("AAA", serial="9999"))
+    job_url = f"/api/v1/jobs/{accepted.json()['job_id']}"
+    readers = {role: world.client.get(job_url, headers=bearer(world.keys[role])).status_code
+               for role in ("authority", "manufacturer", "manufacturer_b", "auditor")}  # fmt: skip
+    assert readers == {"authority": 200, "manufacturer": 200, "manufacturer_b": 404, "auditor": 200}
+
 
 def test_the_matrix_covers_every_api_route(settings):
     routes = {

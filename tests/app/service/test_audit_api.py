@@ -58,7 +58,7 @@ def numpy_statistics(values: list[float]) -> dict:
     return {
         "count": array.size,
         "mean_pct": array.mean(),
-        "std_pct": array.std(ddof=1),
+        "std_pct": array.std(ddof=1) if array.size > 1 else None,  # a sample std needs two
         "min_pct": array.min(),
         "q1_pct": q1,
         "median_pct": median,
@@ -97,11 +97,7 @@ def check_statistics_equal_numpy_on_the_same_results(world):
                 assert set(answer["cycles"][cycle][grouping]) == set(groups[grouping])
                 for label, values in groups[grouping].items():
                     computed = answer["cycles"][cycle][grouping][label]
-                    expected = numpy_statistics(values)
-                    if len(values) == 1:
-                        assert computed["std_pct"] is None
-                        computed, expected = {**computed, "std_pct": 0}, {**expected, "std_pct": 0}
-                    assert computed == pytest.approx(expected), (cycle, grouping, label)
+                    assert computed == pytest.approx(numpy_statistics(values)), (cycle, grouping, label)
 
 
 def check_filters_and_pagination_select_the_right_results(world):
