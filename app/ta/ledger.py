@@ -238,6 +238,7 @@ def verify(session: Session, public_key: Ed25519PublicKey, key_id: str) -> Verif
             problems.append(
                 Problem(entry.id, entry.sequence, kind, object_id, "the stored row differs from the ledger")
             )
+        session.expunge_all()  # one object (documents are large) in memory at a time
     for kind, (model, _) in CONTENT.items():
         for object_id in session.scalars(select(model.id)):
             if (kind, object_id) not in newest_by_object:
