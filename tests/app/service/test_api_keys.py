@@ -17,7 +17,7 @@ from app.cli import main as co2ta
 from app.db.models import ApiKey, Base
 from app.main import create_app
 from app.security import key_sha256
-from app.services.access import create_key, revoke_key
+from app.services.access import create_key
 
 
 @pytest.fixture
@@ -63,9 +63,15 @@ def test_revocation_and_expiry_take_effect_at_once(keys_world):
     world, job_url = keys_world, NO_SUCH_JOB
     created = create_key(world.session_factory, "Manufacturer A", "manufacturer")
     assert world.client.get(job_url, headers=bearer(created.key)).status_code == 404
-    revoke_key(world.session_factory, created.key_id)
+    environment = {"CO2TA_DATABASE_URL": world.settings.database_url, "CO2TA_DATA_DIR": str(world.settings.data_dir)}
+    revoked = CliRunner().invoke(co2ta, ["keys", "revoke", created.key_id], env=environment)
+    assert revoked.exit_code == 0 and f"API key {created.key_id} revoked at" in revoked.output
     refused = world.client.get(job_url, headers=bearer(created.key))
     assert refused.status_code == 401 and f"API key {created.key_id} was revoked" in refused.json()["detail"]
+    listed = CliRunner().invoke(co2ta, ["keys", "list"], env=environment).output
+    assert f"{created.key_id}\tManufacturer A\tmanufacturer" in listed and "revoked" in listed
+    assert created.key.split("_", 2)[2] not in listed
+    assert CliRunner().invoke(co2ta, ["keys", "revoke", "nope"], env=environment).exit_code != 0
     expired = world.client.get(job_url, headers=bearer(world.keys["expired"]))
     assert expired.status_code == 401 and "expired at" in expired.json()["detail"]
 
