@@ -12,7 +12,7 @@ import sys
 import pytest
 from access_world import world_of
 from click.testing import CliRunner
-from sqlalchemy import delete, func, select, update
+from sqlalchemy import delete, func, select, text, update
 
 from app.cli import main as co2ta
 from app.db.models import AuditFact, FamilyDraw, LedgerEntry, NotificationRecord, Result
@@ -70,8 +70,9 @@ def test_untouched_verifies_tampering_is_reported_with_the_entry_id_corrections_
          update(Result).where(Result.id == result_id).values(verdict=original[0])),
         ("result", result_id, update(AuditFact).where(AuditFact.result_id == result_id).values(nedc_h_deviation_pct=0.5),
          update(AuditFact).where(AuditFact.result_id == result_id).values(nedc_h_deviation_pct=original[3])),
-        ("draw", draw.id, update(FamilyDraw).where(FamilyDraw.id == draw.id).values(draw=(original[1] + 1) % 100),
-         update(FamilyDraw).where(FamilyDraw.id == draw.id).values(draw=original[1])),
+        ("draw", draw.id,  # the plain SQL an intruder with database access would type
+         text("UPDATE family_draws SET draw = :draw WHERE id = :id").bindparams(draw=(original[1] + 1) % 100, id=draw.id),
+         text("UPDATE family_draws SET draw = :draw WHERE id = :id").bindparams(draw=original[1], id=draw.id)),
         ("record", record.id,
          update(NotificationRecord).where(NotificationRecord.id == record.id).values(
              record={**original[2], "manufacturer": "XXX"}),
