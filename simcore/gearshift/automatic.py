@@ -124,22 +124,34 @@ def _walk_gears(limits: ShiftLimits, velocity_kmh, wheel_power_kw, feasible, ini
     return np.asarray(gears, dtype=int)
 
 
-def _best_threshold(values: np.ndarray, exceeds: np.ndarray) -> float | None:
-    """Threshold with the fewest misclassified samples for the rule ``value > threshold ⇔ exceeds``.
+def _best_thresholds(values: np.ndarray, exceeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of ``values`` (candidates × samples): the threshold with the fewest misclassified samples
+    for the rule ``value > threshold ⇔ exceeds``, and that number of misclassified samples.
 
     A decision stump: every midpoint between sorted neighbours is a candidate, errors are counted with
-    cumulative sums. None without samples of both classes.
+    cumulative sums, then recounted exactly at the chosen threshold (ties in the values).
     """
+    order = np.argsort(values, axis=1, kind="stable")
+    x = np.take_along_axis(values, order, axis=1)
+    y = exceeds[order]
+    zeros = np.zeros((x.shape[0], 1), dtype=int)
+    # errors(k) with the threshold just above x[k-1]: exceeding samples at or below + holding ones above.
+    exceeding_below = np.concatenate((zeros, np.cumsum(y, axis=1)), axis=1)
+    holding_above = np.concatenate((zeros, np.cumsum((~y)[:, ::-1], axis=1)), axis=1)[:, ::-1]
+    errors = exceeding_below + holding_above
+    k = np.argmin(errors[:, 1:-1], axis=1) + 1 if x.shape[1] > 1 else np.ones(x.shape[0], dtype=int)
+    rows = np.arange(x.shape[0])
+    thresholds = 0.5 * (x[rows, k - 1] + x[rows, np.minimum(k, x.shape[1] - 1)])
+    misclassified = np.sum((values > thresholds[:, None]) != exceeds[None, :], axis=1)
+    return thresholds, misclassified
+
+
+def _best_threshold(values: np.ndarray, exceeds: np.ndarray) -> float | None:
+    """The stump threshold for one set of values; None without samples of both classes."""
     if values.size == 0 or exceeds.all() or not exceeds.any():
         return None
-    order = np.argsort(values, kind="stable")
-    x, y = values[order], exceeds[order]
-    # errors(k) with the threshold just above x[k-1]: exceeding samples at or below + holding ones above.
-    exceeding_below = np.concatenate(([0], np.cumsum(y)))
-    holding_above = np.concatenate(([0], np.cumsum((~y)[::-1])))[::-1]
-    errors = exceeding_below + holding_above
-    k = int(np.argmin(errors[1:-1])) + 1 if x.size > 1 else 1
-    return float(0.5 * (x[k - 1] + x[min(k, x.size - 1)]))
+    thresholds, _ = _best_thresholds(values[None, :], exceeds)
+    return float(thresholds[0])
 
 
 def _discriminant_slope(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> float | None:
@@ -173,17 +185,10 @@ def _gspv_boundary(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray)
     slope = _discriminant_slope(velocity, power, exceeds)
     if slope is None:
         return None
-    best: tuple[int, float, float] | None = None
-    candidates = np.concatenate((SLOPE_GRID_KMH_PER_KW, slope * np.linspace(0.5, 1.5, 21)))
-    for candidate in np.unique(candidates):
-        adjusted = velocity - candidate * power
-        threshold = _best_threshold(adjusted, exceeds)
-        if threshold is None:
-            continue
-        errors = int(np.sum((adjusted > threshold) != exceeds))
-        if best is None or errors < best[0]:
-            best = (errors, threshold, float(candidate))
-    return None if best is None else (best[1], best[2])
+    candidates = np.unique(np.concatenate((SLOPE_GRID_KMH_PER_KW, slope * np.linspace(0.5, 1.5, 21))))
+    thresholds, misclassified = _best_thresholds(velocity[None, :] - candidates[:, None] * power[None, :], exceeds)
+    best = int(np.argmin(misclassified))
+    return float(thresholds[best]), float(candidates[best])
 
 
 def fit_limits(
