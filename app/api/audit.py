@@ -2,14 +2,14 @@
 
 Filters (all optional, combined with AND): ``manufacturer`` (organisation name or WMI), ``authority``
 (name of the authority overseeing the manufacturer), ``fuel_type``, ``gearbox_type``, ``mode``,
-``created_from``/``created_to`` (ISO 8601, ``created_to`` exclusive), ``deviation_min_pct``/
+``created_from``/``created_to`` (ISO 8601, UTC when without zone; ``created_to`` exclusive), ``deviation_min_pct``/
 ``deviation_max_pct`` (on ``deviation_cycle`` nedc_h or nedc_l; either cycle when absent), ``verdict``,
 ``sampled``, ``model_version``. Every call is recorded in the access log.
 """
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query
@@ -52,8 +52,8 @@ def audit_filters(
         fuel_type=fuel_type,
         gearbox_type=gearbox_type,
         mode=mode,
-        created_from=created_from,
-        created_to=created_to,
+        created_from=_utc(created_from),
+        created_to=_utc(created_to),
         deviation_min_pct=deviation_min_pct,
         deviation_max_pct=deviation_max_pct,
         deviation_cycle=deviation_cycle,
@@ -64,6 +64,11 @@ def audit_filters(
 
 
 Filters = Annotated[AuditFilters, Depends(audit_filters)]
+
+
+def _utc(moment: datetime | None) -> datetime | None:
+    """A time without a zone is taken as UTC (the service's time base)."""
+    return moment.replace(tzinfo=UTC) if moment is not None and moment.tzinfo is None else moment
 
 
 def _detail(filters: AuditFilters, **extra) -> dict:

@@ -22,6 +22,7 @@ from app.security import (
 )
 
 WMI_LENGTH = 3
+MAX_VALID_DAYS = 3650  # keys without an end are --no-expiry, not a huge number
 
 
 class AccessError(ValueError):
@@ -132,8 +133,10 @@ def create_key(
                 "role", role, "role_for_kind",
                 f"a {owner.kind} organisation holds keys of role {', '.join(ROLES_BY_KIND[owner.kind])}",
             )  # fmt: skip
-        if valid_days is not None and valid_days <= 0:
-            raise AccessError("valid_days", valid_days, "positive", "a key must be valid for more than 0 days")
+        if valid_days is not None and not 0 < valid_days <= MAX_VALID_DAYS:
+            raise AccessError(
+                "valid_days", valid_days, "range", f"a key is valid for more than 0 and at most {MAX_VALID_DAYS} days"
+            )
         key_id, key = new_api_key()
         expires_at = utc_now() + timedelta(days=valid_days) if valid_days is not None else None
         session.add(

@@ -47,6 +47,13 @@ def test_a_key_is_random_shown_once_and_stored_as_its_hash(keys_world):
     assert row.key_sha256 == key_sha256(key) and row.role == "manufacturer"
     listed = world.client.get("/api/v1/admin/keys", headers=bearer(world.keys["admin"])).json()["keys"]
     assert key_id in {entry["key_id"] for entry in listed} and all("key" not in entry for entry in listed)
+    for valid_days in (0, 1e308):
+        refused = world.client.post("/api/v1/admin/keys", headers=bearer(world.keys["admin"]), json={
+            "organisation": "Manufacturer A", "role": "manufacturer", "valid_days": valid_days})  # fmt: skip
+        assert refused.status_code == 422 and refused.json()["errors"][0]["loc"] == "valid_days"
+    wrong_role = world.client.post("/api/v1/admin/keys", headers=bearer(world.keys["admin"]),
+                                   json={"organisation": "Manufacturer A", "role": "auditor"})  # fmt: skip
+    assert wrong_role.status_code == 422 and wrong_role.json()["errors"][0]["rule"] == "role_for_kind"
 
 
 def test_both_headers_work_and_anything_else_is_a_401(keys_world):

@@ -124,6 +124,7 @@ def check_filters_and_pagination_select_the_right_results(world):
     assert total(model_version=items[0]["model_version"]) == len(items) and total(model_version="other") == 0
     first = min(item["created_at"] for item in items)
     assert total(created_from=first) == len(items) and total(created_to=first) == 0
+    assert total(created_from="2000-01-01T00:00:00", created_to="2000-01-02") == 0  # no zone: UTC
     assert total(mode="ta") == len(items) and total(mode="engineering") == 0
 
     pages = [as_auditor(world, "/api/v1/audit/results", limit=3, offset=offset).json() for offset in (0, 3, 6)]
