@@ -63,6 +63,8 @@ def create_organisation(
 ) -> dict:
     """A new organisation; a manufacturer with its WMIs and the authorities that oversee it."""
     name = name.strip()
+    wmis = tuple(sorted({wmi.strip().upper() for wmi in wmis}))
+    overseen_by = tuple(sorted(set(overseen_by)))
     if not name:
         raise AccessError("name", name, "required", "an organisation needs a name")
     if kind not in ORGANISATION_KINDS:
@@ -76,7 +78,6 @@ def create_organisation(
         session.add(organisation)
         session.flush()
         for wmi in wmis:
-            wmi = wmi.strip().upper()
             if len(wmi) != WMI_LENGTH or not wmi.isalnum():
                 raise AccessError("wmi", wmi, "format", f"a WMI is {WMI_LENGTH} letters or digits, got {wmi!r}")
             owner = session.get(ManufacturerWmi, wmi)
@@ -92,8 +93,8 @@ def create_organisation(
             "id": organisation.id,
             "name": organisation.name,
             "kind": kind,
-            "wmis": sorted(wmi.strip().upper() for wmi in wmis),
-            "overseen_by": sorted(overseen_by),
+            "wmis": list(wmis),
+            "overseen_by": list(overseen_by),
         }
 
 

@@ -56,6 +56,25 @@ def test_a_key_is_random_shown_once_and_stored_as_its_hash(keys_world):
     assert wrong_role.status_code == 422 and wrong_role.json()["errors"][0]["rule"] == "role_for_kind"
 
 
+def test_organisations_are_checked_when_created(keys_world):
+    def create(**body):
+        return keys_world.client.post("/api/v1/admin/organisations", json=body, headers=bearer(keys_world.keys["admin"]))
+
+    made = create(name="Maker C", kind="manufacturer", wmis=["ccc", "CCC"], overseen_by=["Authority A"] * 2)
+    assert made.status_code == 201 and made.json()["wmis"] == ["CCC"] and made.json()["overseen_by"] == ["Authority A"]
+    for body, (loc, rule) in (
+        ({"name": "Maker C", "kind": "manufacturer"}, ("name", "unique")),
+        ({"name": "Maker D", "kind": "manufacturer", "wmis": ["CCC"]}, ("wmi", "unique")),
+        ({"name": "Maker D", "kind": "manufacturer", "wmis": ["TOOLONG"]}, ("wmi", "format")),
+        ({"name": "Maker D", "kind": "manufacturer", "overseen_by": ["Maker C"]}, ("overseen_by", "authority")),
+        ({"name": "Maker D", "kind": "manufacturer", "overseen_by": ["Nobody"]}, ("overseen_by", "exists")),
+        ({"name": "TAA D", "kind": "authority", "wmis": ["DDD"]}, ("kind", "manufacturer_only")),
+    ):
+        refused = create(**body)
+        assert refused.status_code == 422, body
+        assert (refused.json()["errors"][0]["loc"], refused.json()["errors"][0]["rule"]) == (loc, rule), body
+
+
 def test_both_headers_work_and_anything_else_is_a_401(keys_world):
     world, job_url = keys_world, NO_SUCH_JOB
     key = world.keys["manufacturer"]
