@@ -58,7 +58,11 @@ def check_quality(case: CaseInput, findings: Findings) -> None:
         key = cycle.lower().replace("-", "_")
         wltc = cycles.wltc(expected_wltc_class(case, test))
         series = test.series
-        if series.times_s.size != wltc.times_s.size or not _all_finite(series):
+        if (
+            series.times_s.size != wltc.times_s.size
+            or not _all_finite(series)
+            or not np.allclose(series.times_s, wltc.times_s)
+        ):
             continue  # the series rules already reported why the signals cannot be compared
         _check_units(cycle, key, test, wltc, findings)
         _check_time_shift(cycle, key, test, case.drivetrain.gearbox_type, findings)

@@ -259,8 +259,9 @@ def _check_times(path: str, times: np.ndarray, expected_samples: int | None, cyc
                        f"{times[index]:g} s ({off_grid.size} irregular steps).", index)
         sound = False
     if expected_samples is not None and times.size != expected_samples:
+        span = f" ({times[0]:g}-{times[-1]:g} s)" if times.size else ""
         findings.error(path, times.size, "cycle_length",
-                       f"The series has {times.size} samples ({times[0]:g}-{times[-1]:g} s) but the {cycle_name} "
+                       f"The series has {times.size} samples{span} but the {cycle_name} "
                        f"needs {expected_samples} (0-{expected_samples - 1} s at 1 Hz).")
         sound = False
     return sound
