@@ -48,4 +48,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(module.router)
     install_metrics(app, app.state.context.session_factory)
     install_portal(app, settings, app.state.context.key)
+    _document_case_schema(app)
     return app
+
+
+def _document_case_schema(app: FastAPI) -> None:
+    """Adds the JSON input format's schema to the OpenAPI components the submissions body refers to."""
+    generate = app.openapi
+
+    def openapi_with_case_schema() -> dict:
+        if app.openapi_schema is None:
+            schema = generate()
+            schema.setdefault("components", {}).setdefault("schemas", {}).update(submissions.case_schema_components())
+        return app.openapi_schema
+
+    app.openapi = openapi_with_case_schema

@@ -13,15 +13,24 @@ from pydantic import TypeAdapter, ValidationError
 from app.api.auth import Submitter, take_submission_token
 from app.api.dependencies import Context
 from app.api.errors import invalid_input_response
+from app.inputs.schema import CaseInput
 from app.services.submissions import MODES, submit
 
 router = APIRouter(prefix="/api/v1", tags=["submissions"])
 _MODE = TypeAdapter(Literal["ta", "declaration", "engineering"])
 
+def case_schema_components() -> dict:
+    """The JSON input format (``app.inputs.schema.CaseInput``) and its parts, as OpenAPI components."""
+    schema = CaseInput.model_json_schema(ref_template="#/components/schemas/{model}")
+    components = schema.pop("$defs", {})
+    components["CaseInput"] = schema
+    return components
+
+
 _REQUEST_BODY = {
     "required": True,
     "content": {
-        "application/json": {"schema": {"type": "object", "description": "a case in the JSON input format"}},
+        "application/json": {"schema": {"$ref": "#/components/schemas/CaseInput"}},
         "multipart/form-data": {
             "schema": {
                 "type": "object",
