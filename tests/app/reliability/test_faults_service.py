@@ -82,7 +82,11 @@ def test_records_reach_a_receiver_that_was_down_later_once_per_idempotency_key(
 
     def delivery_attempts() -> list[int]:
         with session_factory() as session:
-            return session.scalars(select(OutboxDelivery.attempts)).all()
+            return session.scalars(select(OutboxDelivery.attempts).order_by(OutboxDelivery.id)).all()
+
+    def delivery_statuses() -> list[str]:
+        with session_factory() as session:
+            return session.scalars(select(OutboxDelivery.status)).all()
 
     try:
         with httpx.Client(base_url=url, timeout=60) as client:
@@ -104,16 +108,7 @@ def test_records_reach_a_receiver_that_was_down_later_once_per_idempotency_key(
         )
         assert not receiver.accepted
         receiver.refusing = False
-        with session_factory() as session:
-            wait_until(
-                lambda: (
-                    session.scalars(select(OutboxDelivery.status)).all() == ["delivered"] * 3
-                    or session.rollback()
-                ),
-                60,
-                "the deliveries",
-                service,
-            )
+        wait_until(lambda: delivery_statuses() == ["delivered"] * 3, 60, "the deliveries", service)
     finally:
         service.stop()
         receiver.down()
