@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from functools import partial
 from typing import Literal
 
@@ -17,6 +18,7 @@ from app.inputs.schema import CaseInput
 from app.services.submissions import MODES, submit
 
 router = APIRouter(prefix="/api/v1", tags=["submissions"])
+log = logging.getLogger("co2ta.api")
 _MODE = TypeAdapter(Literal["ta", "declaration", "engineering"])
 
 def case_schema_components() -> dict:
@@ -112,6 +114,14 @@ async def create_submission(
         limiter=context.submission_slots,
     )
     job_url = f"/api/v1/jobs/{accepted.job_id}"
+    log.info(
+        "submission %s (%s, mode %s, family %s) queued",
+        accepted.submission_id,
+        accepted.source_format,
+        accepted.mode,
+        accepted.family_id,
+        extra={"job_id": accepted.job_id},
+    )
     return JSONResponse(
         {
             "job_id": accepted.job_id,

@@ -12,6 +12,7 @@ starts a replacement for any that dies unexpectedly.
 
 from __future__ import annotations
 
+import contextvars
 import logging
 import multiprocessing
 import os
@@ -162,7 +163,10 @@ class Worker:
                 except Exception:  # noqa: BLE001 - a failed beat is retried at the next interval
                     log.exception("job %s: heartbeat failed", claimed.job_id)
 
-        thread = threading.Thread(target=beat, name=f"heartbeat-{claimed.job_id}", daemon=True)
+        # the copied context carries the job id into the heartbeat's log lines
+        thread = threading.Thread(
+            target=contextvars.copy_context().run, args=(beat,), name=f"heartbeat-{claimed.job_id}", daemon=True
+        )
         thread.start()
         try:
             yield

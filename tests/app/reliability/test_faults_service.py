@@ -70,6 +70,11 @@ def test_jobs_queued_when_the_api_host_dies_run_after_it_restarts(database_url, 
     finally:
         service.stop()
     assert_each_job_completed_exactly_once(session_factory, job_ids)
+    logs = (tmp_path / "serve-1.log").read_text() + (tmp_path / "serve-2.log").read_text()
+    for job_id in job_ids:  # one logfmt line per event; the job id is a field of the API's and the worker's
+        lines = [line for line in logs.splitlines() if f"job_id={job_id}" in line]
+        assert any("logger=co2ta.api" in line and "queued" in line for line in lines), job_id
+        assert any("logger=co2ta.worker" in line and "succeeded" in line for line in lines), job_id
 
 
 def test_records_reach_a_receiver_that_was_down_later_once_per_idempotency_key(
