@@ -75,34 +75,20 @@ def nedc(gearbox_type: str = "manual", n_gears: int | None = None) -> Cycle:
     kind = gearbox_type.strip().lower() if isinstance(gearbox_type, str) else gearbox_type
     if kind not in NEDC_GEARBOX_TYPES:
         raise ValueError(f"gearbox_type {gearbox_type!r} is not one of {', '.join(NEDC_GEARBOX_TYPES)}")
-    if kind != "manual":
-        if n_gears is not None:
-            raise ValueError(
-                f"n_gears={n_gears!r}: the NEDC gear schedule exists only for manual gearboxes, "
-                f"not for gearbox_type {gearbox_type!r}"
-            )
-        table = read_table("nedc_automatic.csv")
-        return Cycle(
-            name="NEDC",
-            times_s=table["time_s"],
-            velocity_kmh=table["velocity_kmh"],
-            phase_names=NEDC_PHASE_NAMES,
-            phase_bounds_s=NEDC_PHASE_BOUNDS_S,
+    if kind != "manual" and n_gears is not None:
+        raise ValueError(
+            f"n_gears={n_gears!r}: the NEDC gear schedule exists only for manual gearboxes, "
+            f"not for gearbox_type {gearbox_type!r}"
         )
-    table = read_table("nedc.csv")
-    if n_gears is None:
-        return Cycle(
-            name="NEDC",
-            times_s=table["time_s"],
-            velocity_kmh=table["velocity_kmh"],
-            phase_names=NEDC_PHASE_NAMES,
-            phase_bounds_s=NEDC_PHASE_BOUNDS_S,
-        )
-    if isinstance(n_gears, bool) or not isinstance(n_gears, int | np.integer) or n_gears < 1:
+    if n_gears is not None and (isinstance(n_gears, bool) or not isinstance(n_gears, int | np.integer) or n_gears < 1):
         raise ValueError(f"n_gears={n_gears!r} must be a whole number of gears >= 1")
-    schedule = read_table("nedc_manual_gears.csv")
-    column = "gear_6speed" if n_gears >= 6 else "gear_5speed"
-    gears = _read_only(np.minimum(schedule[column], n_gears).astype(int))
+    table = read_table("nedc.csv" if kind == "manual" else "nedc_automatic.csv")
+    gears = clutch_disengaged = None
+    if n_gears is not None:
+        schedule = read_table("nedc_manual_gears.csv")
+        column = "gear_6speed" if n_gears >= 6 else "gear_5speed"
+        gears = _read_only(np.minimum(schedule[column], n_gears).astype(int))
+        clutch_disengaged = _read_only(schedule["clutch_disengaged"] == 1)
     return Cycle(
         name="NEDC",
         times_s=table["time_s"],
@@ -110,7 +96,7 @@ def nedc(gearbox_type: str = "manual", n_gears: int | None = None) -> Cycle:
         phase_names=NEDC_PHASE_NAMES,
         phase_bounds_s=NEDC_PHASE_BOUNDS_S,
         gears=gears,
-        clutch_disengaged=_read_only(schedule["clutch_disengaged"] == 1),
+        clutch_disengaged=clutch_disengaged,
     )
 
 

@@ -15,6 +15,7 @@ import pytest
 from simcore import cycles
 from simcore.clutch_tc import SlipModel
 from simcore.co2 import CO2Parameters, EngineMapContext
+from simcore.correlate import conditions_on_cycle
 from simcore.electrics import ElectricsModel
 from simcore.engine import IdleModel, full_load_curve
 from simcore.fuels import fuel_properties
@@ -120,17 +121,7 @@ def build_diesel_model() -> VehicleModel:
 def conditions_for(
     cycle: cycles.Cycle, road_load: RoadLoad, initial_temperature_c: float, initial_soc_pct: float = 90.0
 ) -> CycleConditions:
-    return CycleConditions(
-        name=cycle.name,
-        road_load=road_load,
-        times_s=cycle.times_s,
-        velocity_kmh=cycle.velocity_kmh,
-        phase_names=cycle.phase_names,
-        phase_bounds_s=cycle.phase_bounds_s,
-        initial_temperature_c=initial_temperature_c,
-        initial_state_of_charge_pct=initial_soc_pct,
-        gears=cycle.gears,
-    )
+    return conditions_on_cycle(cycle, cycle.name, road_load, initial_temperature_c, initial_soc_pct, cycle.gears, None)
 
 
 @pytest.fixture(scope="session")
