@@ -13,6 +13,7 @@ its transactions start with ``BEGIN IMMEDIATE`` (see ``app.db.session``).
 
 from __future__ import annotations
 
+import logging
 import uuid
 from dataclasses import dataclass
 from datetime import datetime, timedelta
@@ -23,6 +24,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.db.models import Job, utc_now
 
 QUEUED, RUNNING, SUCCEEDED, FAILED = "queued", "running", "succeeded", "failed"
+log = logging.getLogger("co2ta.queue")
 
 
 class LeaseLost(RuntimeError):
@@ -73,6 +75,7 @@ def claim(session_factory: sessionmaker[Session], worker_id: str, lease_seconds:
                     f"lease ({job.lease_owner}); no attempts left"
                 )
                 _finish(job, FAILED, now)
+                log.error("job %s: failed: %s", job.id, job.error)
                 continue
             job.status = RUNNING
             job.attempts += 1

@@ -30,26 +30,28 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 KILL_INTERVAL_SECONDS = 2.0
 WORKER_START_SECONDS = 2.0
 DEFAULT_JOBS = {"sqlite": 60, "postgresql": 40}
+# Attempts are bounded so that a job which kills every worker it runs on ends 'failed' instead of looping.
+# Here a job may be hit by several kills and, on a loaded machine, lose a lease to a slow heartbeat: the
+# bound is raised for the run. It is stored with each job when it is submitted, so the submitting side
+# and the workers get the same value.
+MAX_ATTEMPTS = 20
+ENDED = ("succeeded", "failed")
 
 
 def test_every_job_completes_exactly_once_while_workers_are_killed(database_url, session_factory, tmp_path):
     backend = "postgresql" if database_url.startswith("postgresql") else "sqlite"
-    if not os.environ.get("CO2TA_RELIABILITY_KILLS"):
-        # Open bug: with a SIGKILL every 2 s a job can end 'failed' before its attempts are exhausted (seen
-        # on PostgreSQL, 1 of 40-100 jobs; once in CI on SQLite) and the run waits out its time limit.
-        # Skipped in CI until fixed; reproduce with CO2TA_RELIABILITY_KILLS=1.
-        pytest.skip("known bug under repeated SIGKILL (see the comment); run with CO2TA_RELIABILITY_KILLS=1")
     job_count = int(os.environ.get("CO2TA_RELIABILITY_JOBS", DEFAULT_JOBS[backend]))
-    settings = Settings(database_url=database_url, data_dir=tmp_path)
+    settings = Settings(database_url=database_url, data_dir=tmp_path, max_attempts=MAX_ATTEMPTS)
     job_ids = [submit_demo(session_factory, settings) for _ in range(job_count)]
 
-    environment = service_environment(database_url, tmp_path, CO2TA_MAX_ATTEMPTS="50")
+    environment = service_environment(database_url, tmp_path, CO2TA_MAX_ATTEMPTS=str(MAX_ATTEMPTS))
     pool = ServiceProcess(["worker", "--concurrency", "2"], environment, tmp_path / "worker.log")
     kills = 0
     first_seen: dict[int, float] = {}
     started = time.monotonic()
     try:
-        while jobs_by_status(session_factory, job_ids).get("succeeded", 0) < job_count:
+        # until every job has ended: a job that ends 'failed' shows in the assertion below at once
+        while sum(jobs_by_status(session_factory, job_ids).get(end, 0) for end in ENDED) < job_count:
             assert pool.process.poll() is None, pool.log()
             assert time.monotonic() - started < 540, (jobs_by_status(session_factory, job_ids), pool.log())
             time.sleep(KILL_INTERVAL_SECONDS)
@@ -68,6 +70,7 @@ def test_every_job_completes_exactly_once_while_workers_are_killed(database_url,
     elapsed = time.monotonic() - started
 
     jobs = assert_each_job_completed_exactly_once(session_factory, job_ids)
+    assert all(job.max_attempts == MAX_ATTEMPTS for job in jobs)
     taken_over = [job for job in jobs if job.attempts > 1]
     print(
         f"{job_count} jobs on {backend}: {kills} SIGKILLs, {len(taken_over)} jobs taken over, {elapsed:.1f} s"
