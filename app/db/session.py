@@ -13,7 +13,7 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, Select, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -57,6 +57,15 @@ def make_session_factory(engine: Engine) -> sessionmaker[Session]:
 
 def is_postgresql(engine: Engine) -> bool:
     return engine.dialect.name == "postgresql"
+
+
+def claim_first(session: Session, statement: Select):
+    """The first row ``statement`` selects, held by this transaction until it ends, or None. Rows that
+    other transactions hold are skipped on PostgreSQL (``FOR UPDATE SKIP LOCKED``), so claimers never wait
+    on each other; on SQLite the transaction's ``BEGIN IMMEDIATE`` already serialises claimers."""
+    if session.bind.dialect.name == "postgresql":
+        statement = statement.with_for_update(skip_locked=True)
+    return session.scalars(statement.limit(1)).first()
 
 
 def alembic_config(url: str) -> Config:

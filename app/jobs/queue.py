@@ -22,6 +22,7 @@ from sqlalchemy import and_, func, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Job, utc_now
+from app.db.session import claim_first
 
 QUEUED, RUNNING, SUCCEEDED, FAILED = "queued", "running", "succeeded", "failed"
 log = logging.getLogger("co2ta.queue")
@@ -62,11 +63,8 @@ def claim(session_factory: sessionmaker[Session], worker_id: str, lease_seconds:
                     )
                 )
                 .order_by(Job.available_at)
-                .limit(1)
             )
-            if session.bind.dialect.name == "postgresql":
-                statement = statement.with_for_update(skip_locked=True)
-            job = session.scalars(statement).first()
+            job = claim_first(session, statement)
             if job is None:
                 return None
             if job.status == RUNNING and job.attempts >= job.max_attempts:

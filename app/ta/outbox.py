@@ -20,6 +20,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
 from app.db.models import NotificationRecord, OutboxDelivery, utc_now
+from app.db.session import claim_first
 
 PENDING, DELIVERED = "pending", "delivered"
 _CLAIM_MARGIN_SECONDS = 30.0
@@ -60,11 +61,8 @@ def _claim(session_factory: sessionmaker[Session], settings: Settings) -> Claime
             select(OutboxDelivery)
             .where(OutboxDelivery.status == PENDING, OutboxDelivery.next_attempt_at <= now)
             .order_by(OutboxDelivery.next_attempt_at)
-            .limit(1)
         )
-        if session.bind.dialect.name == "postgresql":
-            statement = statement.with_for_update(skip_locked=True)
-        delivery = session.scalars(statement).first()
+        delivery = claim_first(session, statement)
         if delivery is None:
             return None
         delivery.attempts += 1
