@@ -15,6 +15,7 @@ from app.api.limits import BodySizeLimit
 from app.api.metrics import install_metrics
 from app.config import Settings
 from app.db.session import ensure_migrated, make_engine, make_session_factory
+from app.portal.api_docs import install_api_docs
 from app.portal.routes import install_portal
 from app.ta.signing import load_or_create_key
 
@@ -29,8 +30,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         title="co2ta",
         summary="WLTP to NEDC CO2 correlation type-approval service",
         version="1",
-        docs_url="/docs",
-        openapi_url="/openapi.json",
+        # served by install_api_docs, for callers with a key or a portal session
+        openapi_url=None,
+        docs_url=None,
+        redoc_url=None,
     )
     app.state.context = ServiceContext(
         settings=settings,
@@ -46,8 +49,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(module.router, dependencies=[Depends(authenticated)])
     for module in (keys, health):  # public: the service's public key, health and readiness
         app.include_router(module.router)
-    install_metrics(app, app.state.context.session_factory)
+    install_metrics(app, app.state.context.session_factory)  # admin and auditor keys
     install_portal(app, settings, app.state.context.key)
+    install_api_docs(app)  # any key, or a portal session
     _document_case_schema(app)
     return app
 
@@ -59,7 +63,9 @@ def _document_case_schema(app: FastAPI) -> None:
     def openapi_with_case_schema() -> dict:
         if app.openapi_schema is None:
             schema = generate()
-            schema.setdefault("components", {}).setdefault("schemas", {}).update(submissions.case_schema_components())
+            schema.setdefault("components", {}).setdefault("schemas", {}).update(
+                submissions.case_schema_components()
+            )
         return app.openapi_schema
 
     app.openapi = openapi_with_case_schema

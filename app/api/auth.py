@@ -23,15 +23,15 @@ from app.security import (
     require_role,
 )
 
-_bearer = HTTPBearer(auto_error=False, description="an API key as a bearer token")
-_api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="an API key")
+bearer_header = HTTPBearer(auto_error=False, description="an API key as a bearer token")
+api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="an API key")
 
 
 def authenticated(
     request: Request,
     context: Context,
-    bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-    api_key: Annotated[str | None, Depends(_api_key_header)],
+    bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_header)],
+    api_key: Annotated[str | None, Depends(api_key_header)],
 ) -> Principal:
     """The principal of the request's key (401 without a valid one); cached for the request."""
     presented = api_key or (bearer.credentials if bearer else None)
@@ -52,9 +52,14 @@ def allow(*roles: str, action: str):
 
 
 Submitter = Annotated[Principal, allow(MANUFACTURER, AUTHORITY, action="submit inputs")]
-DataReader = Annotated[Principal, allow(MANUFACTURER, AUTHORITY, AUDITOR, action="read jobs, results and EC records")]
+DataReader = Annotated[
+    Principal, allow(MANUFACTURER, AUTHORITY, AUDITOR, action="read jobs, results and EC records")
+]
 Auditor = Annotated[Principal, allow(AUDITOR, action="use the audit API")]
 Admin = Annotated[Principal, allow(ADMIN, action="manage organisations and keys")]
+# The metrics name no tenant but show every tenant's activity (request and job counts): only the
+# Commission's keys read them, and a scraper needs no more than an auditor's read-only key.
+MetricsReader = Annotated[Principal, allow(ADMIN, AUDITOR, action="read the service metrics")]
 
 
 def install_access_control(app: FastAPI) -> None:

@@ -1,4 +1,5 @@
-"""GET /metrics: Prometheus text format (queue depth, job durations, failures, deliveries, requests)."""
+"""GET /metrics: Prometheus text format (queue depth, job durations, failures, deliveries, requests), for
+admin and auditor keys (Prometheus sends one with its ``authorization`` scrape setting)."""
 
 from __future__ import annotations
 
@@ -7,13 +8,14 @@ from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.api.auth import MetricsReader
 from app.observability import RequestMetricsMiddleware, ServiceMetrics
 
 router = APIRouter(tags=["health"])
 
 
 @router.get("/metrics", response_class=Response, responses={200: {"content": {CONTENT_TYPE_LATEST: {}}}})
-def metrics(request: Request) -> Response:
+def metrics(request: Request, _reader: MetricsReader) -> Response:
     return Response(generate_latest(request.app.state.metrics.registry), media_type=CONTENT_TYPE_LATEST)
 
 

@@ -108,7 +108,7 @@ def install_portal(app: FastAPI, settings: Settings, key: ServiceKey) -> None:
         secret_key=session_secret.hex(),
         session_cookie=SESSION_COOKIE,
         max_age=int(settings.portal_session_hours * 3600),
-        path=PREFIX,
+        path="/",  # the portal's session also opens the API documentation (/docs, /openapi.json)
         same_site="lax",
         https_only=settings.portal_secure_cookie,
     )
@@ -217,12 +217,9 @@ async def sign_in_page(request: Request, context: Context, next: str = "") -> HT
 
 
 def _safe_next(target: str) -> str | None:
-    """Only a path inside the portal: never an absolute URL (no open redirect)."""
-    return (
-        target
-        if target.startswith(f"{PREFIX}/") and not target.startswith("//") and "\\" not in target
-        else None
-    )
+    """Only a path inside the portal, or the API documentation: never an absolute URL (no open redirect)."""
+    inside = target.startswith(f"{PREFIX}/") and not target.startswith("//") and "\\" not in target
+    return target if inside or target == "/docs" else None
 
 
 @router.post("/sign-in")

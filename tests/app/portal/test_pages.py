@@ -76,6 +76,27 @@ def test_sign_out_ends_the_session(client, keys):
     assert client.get("/portal/jobs/status.json").status_code == 401
 
 
+def test_the_portal_session_opens_the_api_documentation(client, keys):
+    refused = client.get("/docs")
+    assert refused.status_code == 401 and 'href="/portal/sign-in?next=/docs"' in refused.text
+    assert client.get("/openapi.json").status_code == 401
+    token = csrf_of(client.get("/portal/sign-in?next=/docs").text)
+    signed = client.post(
+        "/portal/sign-in", data={"api_key": keys["manufacturer"], "csrf_token": token, "next": "/docs"}
+    )
+    assert signed.status_code == 303 and signed.headers["location"] == "/docs"
+    docs = client.get("/docs")
+    assert docs.status_code == 200 and "'/openapi.json'" in docs.text
+    assert "/api/v1/submissions" in client.get("/openapi.json").json()["paths"]
+    client.post("/portal/sign-out", data={"csrf_token": csrf_of(client.get("/portal/jobs").text)})
+    assert client.get("/openapi.json").status_code == 401
+    # the portal's session is not a key for the rest of the API
+    sign_in(client, keys["auditor"])
+    assert (
+        client.get("/metrics").status_code == 401 and client.get("/api/v1/audit/results").status_code == 401
+    )
+
+
 def test_a_broken_file_gets_every_error_with_field_value_and_rule(client, keys):
     sign_in(client, keys["authority"])
     answer = upload(client, b"this is not a workbook", filename="broken.xlsx")

@@ -64,6 +64,16 @@ def manufacturer_headers(session_factory) -> dict[str, str]:
     return {"Authorization": f"Bearer {key}"}
 
 
+def auditor_headers(session_factory) -> dict[str, str]:
+    """A Commission organisation and an auditor API key for it (the key a metrics scraper holds), as
+    request headers."""
+    from app.services.access import create_key, create_organisation
+
+    create_organisation(session_factory, "Reliability Commission", "commission")
+    key = create_key(session_factory, "Reliability Commission", "auditor").key
+    return {"Authorization": f"Bearer {key}"}
+
+
 def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))

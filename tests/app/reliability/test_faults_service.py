@@ -16,6 +16,7 @@ import pytest
 from reliability_helpers import (
     NotificationReceiver,
     assert_each_job_completed_exactly_once,
+    auditor_headers,
     demo_case_json,
     jobs_by_status,
     manufacturer_headers,
@@ -128,7 +129,7 @@ def test_a_locked_sqlite_database_is_a_503_with_retry_after_and_nothing_is_lost(
     upgrade(url)
     engine = make_engine(url)
     session_factory = make_session_factory(engine)
-    headers = manufacturer_headers(session_factory)
+    headers, scraper = manufacturer_headers(session_factory), auditor_headers(session_factory)
     environment = service_environment(url, tmp_path, CO2TA_SQLITE_BUSY_TIMEOUT_SECONDS="1")
     service, base_url = start_api(environment, tmp_path / "serve.log", concurrency=0)
     try:
@@ -146,7 +147,7 @@ def test_a_locked_sqlite_database_is_a_503_with_retry_after_and_nothing_is_lost(
                 lock.execute("ROLLBACK")
                 lock.close()
             after = accepted_job_ids(client, headers, 1)
-            metrics = client.get("/metrics", headers=headers).text
+            metrics = client.get("/metrics", headers=scraper).text
     finally:
         service.stop()
     with session_factory() as session:

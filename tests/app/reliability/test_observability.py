@@ -9,7 +9,7 @@ import logging
 import pytest
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
-from reliability_helpers import manufacturer_headers, submit_demo
+from reliability_helpers import auditor_headers, manufacturer_headers, submit_demo
 
 from app.config import Settings
 from app.jobs import queue
@@ -75,7 +75,9 @@ def test_metrics_and_worker_logs_follow_jobs_through_the_queue(database_url, ses
         headers = manufacturer_headers(client.app.state.context.session_factory)
         # the answer depends on tenancy (the job was queued before its WMI had an owner); only its timing counts
         client.get(f"/api/v1/jobs/{waiting}", headers=headers)
-        text = client.get("/metrics").text
+        scraped = client.get("/metrics", headers=auditor_headers(client.app.state.context.session_factory))
+        assert scraped.status_code == 200
+        text = scraped.text
     values = samples(text)
     assert values[("co2ta_jobs", (("status", "succeeded"),))] == 1
     assert values[("co2ta_jobs", (("status", "failed"),))] == 1

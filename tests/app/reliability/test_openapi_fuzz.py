@@ -39,7 +39,7 @@ def service(tmp_path_factory):
         "manufacturer": manufacturer_headers(session_factory),
         "admin": {"Authorization": f"Bearer {admin_key}"},
     }
-    return schemathesis.openapi.from_asgi("/openapi.json", app), keys
+    return schemathesis.openapi.from_asgi("/openapi.json", app, headers=keys["manufacturer"]), keys
 
 
 @pytest.mark.parametrize(

@@ -3,7 +3,9 @@
 "own" objects belong to Manufacturer A (overseen by Authority A, whose keys are the ``authority`` role
 here); "other" objects to Manufacturer B. Another tenant's object is 404, never 403; a role that may not
 use a route is 403; no key, or an unknown, revoked or expired one, is 401. The results come from the
-real pipeline (see ``access_world``). A route under /api/ missing from the matrix fails the test.
+real pipeline (see ``access_world``). Only health, readiness and the public key answer without a key;
+the API documentation takes any key (or a portal session: see the portal tests), the metrics an admin
+or auditor key. A route of the app missing from the matrix fails the test.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from access_world import case_for, world_of
 from fastapi.routing import APIRoute
 
 from app.main import create_app
+from app.portal.routes import PREFIX as PORTAL_PREFIX
 from app.services.access import create_key
 
 ROLES = ("none", "unknown", "revoked", "expired", "manufacturer", "authority", "auditor", "admin")
@@ -28,6 +31,7 @@ def expect(manufacturer: int, authority: int, auditor: int, admin: int) -> dict[
 
 
 PUBLIC = dict.fromkeys(ROLES, 200)
+NOT_FOUND = dict.fromkeys(ROLES, 404)  # FastAPI's default documentation routes are not served
 READ_OWN = expect(manufacturer=200, authority=200, auditor=200, admin=403)
 READ_OTHER = expect(manufacturer=404, authority=404, auditor=200, admin=403)
 SUBMIT_OWN = expect(manufacturer=202, authority=202, auditor=403, admin=403)
@@ -35,6 +39,8 @@ SUBMIT_OTHER = expect(manufacturer=403, authority=403, auditor=403, admin=403)
 AUDIT = expect(manufacturer=403, authority=403, auditor=200, admin=403)
 ADMIN_READ = expect(manufacturer=403, authority=403, auditor=403, admin=200)
 ADMIN_WRITE = expect(manufacturer=403, authority=403, auditor=403, admin=201)
+ANY_KEY = expect(manufacturer=200, authority=200, auditor=200, admin=200)
+METRICS = expect(manufacturer=403, authority=403, auditor=200, admin=200)
 
 # (method, route, tenant, expected status by role); tenant None: the route names no tenant's object
 MATRIX = [
@@ -65,8 +71,10 @@ MATRIX = [
     ("GET", "/api/v1/admin/keys", None, ADMIN_READ),
     ("POST", "/api/v1/admin/keys", None, ADMIN_WRITE),
     ("DELETE", "/api/v1/admin/keys/{key_id}", None, ADMIN_READ),
-    *(("GET", route, None, PUBLIC) for route in ("/healthz", "/readyz", "/api/v1/keys", "/openapi.json", "/docs",
-                                                   "/metrics")),
+    *(("GET", route, None, PUBLIC) for route in ("/healthz", "/readyz", "/api/v1/keys")),
+    *(("GET", route, None, ANY_KEY) for route in ("/openapi.json", "/docs")),
+    ("GET", "/metrics", None, METRICS),
+    *(("GET", route, None, NOT_FOUND) for route in ("/redoc", "/docs/oauth2-redirect")),
 ]  # fmt: skip
 
 
@@ -89,7 +97,11 @@ def request_for(world, method: str, route: str, tenant: str | None, serial: iter
     if route == "/api/v1/admin/organisations" and method == "POST":
         return {"method": method, "url": path, "json": {"name": f"Authority {number}", "kind": "authority"}}
     if route == "/api/v1/admin/keys" and method == "POST":
-        return {"method": method, "url": path, "json": {"organisation": "Manufacturer A", "role": "manufacturer"}}
+        return {
+            "method": method,
+            "url": path,
+            "json": {"organisation": "Manufacturer A", "role": "manufacturer"},
+        }
     return {"method": method, "url": path}
 
 
@@ -120,11 +132,11 @@ def test_every_route_every_role_own_and_other_tenant(world):
     assert readers == {"authority": 200, "manufacturer": 200, "manufacturer_b": 404, "auditor": 200}
 
 
-def test_the_matrix_covers_every_api_route(settings):
+def test_the_matrix_covers_every_route_outside_the_portal(settings):
     routes = {
         (method, route.path)
         for route in create_app(settings).routes
-        if isinstance(route, APIRoute) and route.path.startswith("/api/")
+        if isinstance(route, APIRoute) and not route.path.startswith(PORTAL_PREFIX)
         for method in route.methods
     }
     covered = {(method, route) for method, route, _tenant, _expected in MATRIX}

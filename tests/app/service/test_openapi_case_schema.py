@@ -12,13 +12,17 @@ from app.config import Settings
 from app.db.session import upgrade
 from app.inputs import demo_path, load_input_path
 from app.main import create_app
+from app.services.access import create_key, create_organisation
 
 
 @pytest.fixture(scope="module")
 def openapi(tmp_path_factory) -> dict:
     settings = Settings(data_dir=tmp_path_factory.mktemp("openapi"))
     upgrade(settings.resolved_database_url)
-    with TestClient(create_app(settings)) as client:
+    app = create_app(settings)
+    create_organisation(app.state.context.session_factory, "Docs Motors", "manufacturer")
+    key = create_key(app.state.context.session_factory, "Docs Motors", "manufacturer").key
+    with TestClient(app, headers={"X-API-Key": key}) as client:
         response = client.get("/openapi.json")
     assert response.status_code == 200
     return response.json()
