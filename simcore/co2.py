@@ -65,8 +65,8 @@ def initial_co2_parameters(
     for the piston speed n = stroke·rpm/30000: N = 30·n/stroke, so l1 = −4.5/stroke [bar/(m/s)] and
     l2 = −45/stroke² [bar/(m/s)²]. The official defaults (b > 0, l2 ≈ −0.003 for petrol) let fuel barely
     rise with speed at low load, which under-predicts the NEDC: its R83 gear schedule runs the engine
-    faster at lower load than the WLTP. The final calibration step may still move b (see
-    ``simcore.calibrate.co2``).
+    faster at lower load than the WLTP. Calibration fits only the levels a, l and t (see
+    ``simcore.calibrate.co2``): these shape terms stay as set here.
     """
     l1 = -4.5 / stroke_mm
     l2 = -45.0 / stroke_mm**2

@@ -8,9 +8,15 @@ Only per-phase bag totals are measured, so the instantaneous CO2 is first rebuil
    the efficiency a and friction l are a linear least-squares fit of bmep on the identified fmep.
 3. Cold fit: the friction exponent t on the warm-up samples (a bounded scalar search).
 4. Repeat 1–3 until the rescaling factors move by less than 1e-4 (at most 100 iterations).
-5. Final fit on the phase integrals themselves: a, b, l and t adjusted so the simulated bags match the
-   measured ones, with a weak prior pulling towards the iterated values (it keeps the problem well posed
-   with four bags) and, where declared, the hot idle fuel consumption as one more observation.
+5. Final fit on the phase integrals themselves: a, l and t adjusted so the simulated bags match the
+   measured ones within their measurement uncertainty, with a weak prior pulling towards the iterated
+   values (it keeps the problem well posed with four bags) and, where declared, the hot idle fuel
+   consumption as one more observation.
+
+The shape terms (b, c, a2, l1, l2) keep their engine-type values throughout. Along the WLTP the piston
+speed and the load rise together from phase to phase, so four bags cannot tell a speed effect from a
+load effect; the NEDC's R83 schedule breaks that link (fast and lightly loaded), and a speed term fitted
+on the WLTP then extrapolates a load effect as if it were a speed effect.
 
 The cold-start penalty is a property of the engine (friction as a function of coolant temperature),
 so it carries over to the NEDC through the predicted NEDC warm-up, not as a per-cycle constant.
@@ -41,10 +47,12 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "l2": (-0.05, 0.0),
     "t": (0.0, 8.0),
 }
-FINAL_FIT_PARAMETERS = ("a", "b", "l", "t")
+FINAL_FIT_PARAMETERS = ("a", "l", "t")
 # Prior widths of the final fit: how far from the iterated values each parameter may move cheaply.
-PRIOR_SIGMA = {"a": 0.05, "b": 0.01, "l": 0.6, "t": 2.0}
-BAG_SIGMA_RELATIVE = 0.001
+PRIOR_SIGMA = {"a": 0.05, "l": 0.6, "t": 2.0}
+# The bags' measurement uncertainty (1 σ, relative): a spread of ±0.5 % is a standard deviation of about
+# 0.3 %. Fitting the bags more tightly than that fits their noise, which the shape terms then extrapolate.
+BAG_SIGMA_RELATIVE = 0.003
 # The declared idle consumption is a firm observation (2 %): it pins the friction at low speed,
 # which dominates the NEDC's long idle and low-load stretches.
 IDLE_FUEL_SIGMA_RELATIVE = 0.02

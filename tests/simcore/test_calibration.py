@@ -126,6 +126,26 @@ def test_noise_and_missing_currents_degrade_gracefully_with_a_warning(known_vehi
     assert abs(error_pct) <= 3.0
 
 
+def test_bag_measurement_noise_is_not_amplified_into_the_nedc(known_vehicle, road_loads):
+    """Bags measured within ±0.5 % (uniform, as a CO2 analyser's spread): the NEDC stays within 0.5 %.
+
+    A calibration that reproduces the noisy bags exactly moves its parameters to fit the noise and
+    extrapolates it to the NEDC at two to three times its size.
+    """
+    wltp, nedc = road_loads
+    known = known_vehicle()
+    truth = nedc_g_km(known, nedc)
+    clean = measured_wltp(known, wltp)
+    rng = np.random.default_rng(5)
+    errors = []
+    for _ in range(6):
+        noise = rng.uniform(-0.005, 0.005, len(WLTP_PHASES))
+        bags = {phase: clean.bag_co2_g_km[phase] * (1.0 + e) for phase, e in zip(WLTP_PHASES, noise, strict=True)}
+        recovered, _ = calibrate_vehicle(known.spec, replace(clean, bag_co2_g_km=bags), "wltp_h")
+        errors.append((nedc_g_km(recovered, nedc) / truth - 1.0) * 100.0)
+    assert max(abs(e) for e in errors) <= NEDC_TOLERANCE_PCT, errors
+
+
 def test_correlate_predicts_nedc_h_and_l_with_their_own_models_and_reports_the_deviation(known_vehicle, road_loads):
     wltp, nedc = road_loads
     known_h = known_vehicle()
