@@ -15,7 +15,16 @@ import numpy as np
 
 from simcore import MODEL_VERSION
 from simcore.calibrate.vehicle import calibrate_vehicle, measured_combined_g_km
-from simcore.cycles import Cycle, nedc, wltc, wltc_class
+from simcore.cycles import (
+    WLTC_CLASS3B_MIN_VELOCITY_KMH,
+    Cycle,
+    downscaled,
+    downscaling_factor,
+    nedc,
+    power_to_mass_ratio_w_per_kg,
+    wltc,
+    wltc_class,
+)
 from simcore.simulate import VehicleModel, simulate
 from simcore.types import (
     CalibrationReport,
@@ -73,13 +82,21 @@ def nedc_conditions(model: VehicleModel, road_load: RoadLoad, name: str, declare
 def theoretical_wltc_conditions(model: VehicleModel, test: WltpMeasurement, name: str) -> tuple[CycleConditions, list[str]]:
     """The theoretical WLTC of the vehicle's class for the WLTP self-prediction.
 
-    Manual boxes keep the gears identified on the measured test (the theoretical trace and the driven
-    one agree within the trace tolerance); that is flagged, as the official tool does, because those
-    gears are not the legally computed ones.
+    The class follows the power-to-mass ratio and the declared maximum speed (3b when unknown); a
+    vehicle whose rated power barely covers the class's decisive acceleration drives it downscaled
+    (GTR 15 Annex 1 §8, on this test's mass and road loads). Manual boxes keep the gears identified on
+    the measured test (the theoretical trace and the driven one agree within the trace tolerance); that
+    is flagged, as the official tool does, because those gears are not the legally computed ones.
     """
     warnings = []
-    mass = test.road_load.mass_running_order_kg or test.road_load.test_mass_kg
-    cycle = wltc(wltc_class(model.spec.engine.max_power_kw * 1000.0 / mass, 130.0))
+    road_load = test.road_load
+    rated_kw = model.spec.engine.max_power_kw
+    power_to_mass = power_to_mass_ratio_w_per_kg(rated_kw, road_load.mass_running_order_kg or road_load.test_mass_kg)
+    key = wltc_class(power_to_mass, test.maximum_velocity_kmh or WLTC_CLASS3B_MIN_VELOCITY_KMH)
+    factor = downscaling_factor(
+        key, rated_kw, road_load.test_mass_kg, road_load.f0_n, road_load.f1_n_per_kmh, road_load.f2_n_per_kmh2
+    )
+    cycle = downscaled(wltc(key), key, factor)
     gears = None
     if model.spec.drivetrain.gearbox_type == "manual":
         measured_gears = np.asarray(test.gears if test.gears is not None else [], dtype=int)

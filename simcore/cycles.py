@@ -34,6 +34,33 @@ NEDC_GEARBOX_TYPES = ("manual", "automatic", "cvt")
 WLTC_CLASS1_MAX_PMR_W_PER_KG = 22.0
 WLTC_CLASS2_MAX_PMR_W_PER_KG = 34.0
 WLTC_CLASS3B_MIN_VELOCITY_KMH = 120.0
+DRIVER_MASS_KG = 75.0
+# GTR 15 Annex 1 §8.3: the rotating masses' allowance (3 %) in the power the downscaling checks.
+DOWNSCALING_ROTATING_MASS_FACTOR = 1.03
+# Below this factor (rounded to three decimals) the cycle is driven unscaled (Sub-Annex 1 §8.3).
+DOWNSCALING_MIN_FACTOR = 0.01
+
+
+@dataclass(frozen=True)
+class Downscaling:
+    """GTR 15 Annex 1 §8 for one class: the scaled stretch [s] (start, turning point, end), the second
+    whose power demand decides, and f_dsc = a1 · r_max + b1 where r_max = P_req / P_rated ≥ r0."""
+
+    start_s: int
+    turning_s: int
+    end_s: int
+    reference_s: int
+    r0: float
+    a1: float
+    b1: float
+
+
+DOWNSCALING = {
+    "1": Downscaling(651, 848, 906, 764, 0.978, 0.680, -0.665),
+    "2": Downscaling(1520, 1725, 1742, 1574, 0.866, 0.606, -0.525),
+    "3a": Downscaling(1533, 1724, 1762, 1566, 0.867, 0.588, -0.510),
+    "3b": Downscaling(1533, 1724, 1762, 1566, 0.867, 0.588, -0.510),
+}
 
 
 @dataclass(frozen=True)
@@ -151,6 +178,60 @@ def wltc_class(power_to_mass_w_per_kg: float, max_velocity_kmh: float) -> str:
     if power_to_mass_w_per_kg <= WLTC_CLASS2_MAX_PMR_W_PER_KG:
         return "2"
     return "3a" if max_velocity_kmh < WLTC_CLASS3B_MIN_VELOCITY_KMH else "3b"
+
+
+def power_to_mass_ratio_w_per_kg(rated_power_kw: float, mass_in_running_order_kg: float) -> float:
+    """PMR [W/kg]: rated power over the mass in running order without the 75 kg driver (GTR 15 Annex 1 §2)."""
+    return rated_power_kw * 1000.0 / max(mass_in_running_order_kg - DRIVER_MASS_KG, 1.0)
+
+
+def downscaling_factor(
+    wltc_class: str, rated_power_kw: float, test_mass_kg: float, f0_n: float, f1_n_per_kmh: float, f2_n_per_kmh2: float
+) -> float:
+    """f_dsc of GTR 15 Annex 1 §8.3 for a vehicle on its class's cycle (0 when the cycle is not scaled).
+
+    The decisive power demand is the road load plus 1.03 × the inertia force at the class's reference
+    second, P_req [kW] = (f0·v + f1·v² + f2·v³ + 1.03 · TM · a · v) / 3600 (v in km/h, a in m/s²);
+    r_max = P_req / P_rated. f_dsc is rounded to three decimals and applied only above 0.01.
+    """
+    key = _normalised_wltc_class(wltc_class)
+    rule = DOWNSCALING[key]
+    trace = wltc(key).velocity_kmh
+    v = float(trace[rule.reference_s])
+    a = float(trace[rule.reference_s + 1] - trace[rule.reference_s]) / 3.6
+    required_kw = (
+        f0_n * v + f1_n_per_kmh * v**2 + f2_n_per_kmh2 * v**3 + DOWNSCALING_ROTATING_MASS_FACTOR * test_mass_kg * a * v
+    ) / 3600.0
+    ratio = required_kw / rated_power_kw
+    factor = round(rule.a1 * ratio + rule.b1, 3) if ratio >= rule.r0 else 0.0
+    return factor if factor > DOWNSCALING_MIN_FACTOR else 0.0
+
+
+def downscaled(cycle: Cycle, wltc_class: str, factor: float) -> Cycle:
+    """The class's WLTC with its scaled stretch slowed by ``factor`` (GTR 15 Annex 1 §8.2).
+
+    Up to the turning point each second's acceleration is reduced by (1 − f_dsc); after it the
+    deceleration is stretched so the trace meets the original again at the end of the stretch:
+    v_{i+1} = v_i + a_i · (1 − f_dsc) · 3.6 up to the turning point, then v_{i+1} = v_i + a_i · f_corr · 3.6
+    with f_corr = (v_dsc,turn − v_end) / (v_turn − v_end). ``factor`` 0 returns the cycle unchanged.
+    """
+    if factor <= 0.0:
+        return cycle
+    rule = DOWNSCALING[_normalised_wltc_class(wltc_class)]
+    original = np.asarray(cycle.velocity_kmh, dtype=float)
+    steps = np.diff(original)
+    velocity = original.copy()
+    start, turn, end = rule.start_s, rule.turning_s, rule.end_s
+    velocity[start + 1 : turn + 1] = original[start] + np.cumsum(steps[start:turn] * (1.0 - factor))
+    correction = (velocity[turn] - original[end]) / (original[turn] - original[end])
+    velocity[turn + 1 : end + 1] = velocity[turn] + np.cumsum(steps[turn:end] * correction)
+    return Cycle(
+        name=f"{cycle.name} downscaled f_dsc={factor:.3f}",
+        times_s=cycle.times_s,
+        velocity_kmh=_read_only(velocity),
+        phase_names=cycle.phase_names,
+        phase_bounds_s=cycle.phase_bounds_s,
+    )
 
 
 def phase_integrals(times_s: np.ndarray, rate: np.ndarray, phase_bounds_s: tuple[float, ...]) -> np.ndarray:

@@ -130,6 +130,8 @@ class WltpMeasurement:
     ``bag_co2_g_km`` maps the WLTP phase names (``WLTP_PHASES``) to the measured bag values.
     Optional series are ``None`` when absent. Currents follow the CO2MPAS convention: alternator
     current negative while the alternator delivers, battery current positive while charging.
+    ``maximum_velocity_kmh`` is the vehicle's declared maximum speed where known; it picks the WLTC
+    class 3a or 3b of the self-prediction (unknown: 3b).
     """
 
     road_load: RoadLoad
@@ -145,6 +147,7 @@ class WltpMeasurement:
     battery_current_a: np.ndarray | None = None
     engine_load_pct: np.ndarray | None = None
     declared_co2_g_km: float | None = None
+    maximum_velocity_kmh: float | None = None
 
 
 @dataclass(frozen=True)

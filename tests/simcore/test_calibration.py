@@ -18,7 +18,7 @@ from simcore import cycles
 from simcore.calibrate.vehicle import calibrate_vehicle
 from simcore.clutch_tc import SlipModel
 from simcore.co2 import initial_co2_parameters
-from simcore.correlate import correlate, nedc_conditions
+from simcore.correlate import correlate, nedc_conditions, theoretical_wltc_conditions
 from simcore.gearshift.cvt import CVTModel
 from simcore.simulate import VehicleModel, simulate
 from simcore.types import WLTP_PHASES, CorrelationCase, CycleConditions, RoadLoad, WltpMeasurement
@@ -144,6 +144,24 @@ def test_bag_measurement_noise_is_not_amplified_into_the_nedc(known_vehicle, roa
         recovered, _ = calibrate_vehicle(known.spec, replace(clean, bag_co2_g_km=bags), "wltp_h")
         errors.append((nedc_g_km(recovered, nedc) / truth - 1.0) * 100.0)
     assert max(abs(e) for e in errors) <= NEDC_TOLERANCE_PCT, errors
+
+
+def test_the_self_check_drives_the_class_and_downscaling_of_the_vehicle(known_vehicle, road_loads):
+    """3b by default, 3a for a declared maximum speed below 120 km/h, the class-2 cycle downscaled for a weak
+    engine (35 kW over 1375 kg: PMR 25.5 W/kg; r_max = 0.955 at 1574 s, f_dsc = 0.054)."""
+    wltp, _ = road_loads
+    known = known_vehicle()
+    measured = measured_wltp(known, wltp)
+    default, _ = theoretical_wltc_conditions(known, measured, "wltp_h")
+    np.testing.assert_array_equal(default.velocity_kmh, cycles.wltc("3b").velocity_kmh)
+    slow, _ = theoretical_wltc_conditions(known, replace(measured, maximum_velocity_kmh=115.0), "wltp_h")
+    np.testing.assert_array_equal(slow.velocity_kmh, cycles.wltc("3a").velocity_kmh)
+    weak_engine = replace(known.spec.engine, max_power_kw=35.0)
+    weak = replace(known, spec=replace(known.spec, engine=weak_engine))
+    scaled, _ = theoretical_wltc_conditions(weak, measured, "wltp_h")
+    assert cycles.downscaling_factor("2", 35.0, wltp.test_mass_kg, wltp.f0_n, wltp.f1_n_per_kmh, wltp.f2_n_per_kmh2) == 0.054
+    np.testing.assert_array_equal(scaled.velocity_kmh, cycles.downscaled(cycles.wltc("2"), "2", 0.054).velocity_kmh)
+    assert scaled.velocity_kmh.max() < cycles.wltc("2").velocity_kmh.max()
 
 
 def test_correlate_predicts_nedc_h_and_l_with_their_own_models_and_reports_the_deviation(known_vehicle, road_loads):

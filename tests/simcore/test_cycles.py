@@ -261,6 +261,38 @@ def test_wltc_class_rejects_bad_input(pmr, v_max, field):
         cycles.wltc_class(pmr, v_max)
 
 
+def test_power_to_mass_ratio_leaves_out_the_driver():
+    assert cycles.power_to_mass_ratio_w_per_kg(85.0, 1325.0) == pytest.approx(85_000.0 / 1250.0)
+
+
+def test_downscaling_factor_follows_the_decisive_power_demand():
+    # Class 3 decides at 1566 s: 111.9 km/h, 0.5 m/s². P_req = (120·111.9 + 0.5·111.9² + 0.03·111.9³
+    # + 1.03·1300·0.5·111.9) / 3600 = 37.96 kW; r_max = 0.949 ≥ 0.867, f_dsc = 0.588·0.949 − 0.510 = 0.048.
+    assert cycles.downscaling_factor("3b", 40.0, 1300.0, 120.0, 0.5, 0.03) == 0.048
+    # r_max below r0: the cycle is driven unscaled.
+    assert cycles.downscaling_factor("3b", 100.0, 1300.0, 120.0, 0.5, 0.03) == 0.0
+    # 43 kW: r_max = 0.883 ≥ r0 but f_dsc = 0.009 ≤ 0.01, not applied; 42 kW: r_max = 0.904, f_dsc = 0.021.
+    assert cycles.downscaling_factor("3b", 43.0, 1300.0, 120.0, 0.5, 0.03) == 0.0
+    assert cycles.downscaling_factor("3b", 42.0, 1300.0, 120.0, 0.5, 0.03) == 0.021
+
+
+@pytest.mark.parametrize("factor", [0.05, 0.2])
+def test_downscaling_slows_only_the_scaled_stretch_and_rejoins_the_trace(factor):
+    original = cycles.wltc("3b")
+    scaled = cycles.downscaled(original, "3b", factor)
+    rule = cycles.DOWNSCALING["3b"]
+    np.testing.assert_array_equal(scaled.velocity_kmh[: rule.start_s + 1], original.velocity_kmh[: rule.start_s + 1])
+    np.testing.assert_allclose(scaled.velocity_kmh[rule.end_s :], original.velocity_kmh[rule.end_s :], atol=1e-9)
+    # Up to the turning point every acceleration is cut by (1 − f_dsc).
+    stretch = slice(rule.start_s, rule.turning_s)
+    np.testing.assert_allclose(
+        np.diff(scaled.velocity_kmh)[stretch], (1.0 - factor) * np.diff(original.velocity_kmh)[stretch], atol=1e-9
+    )
+    assert scaled.velocity_kmh.max() < original.velocity_kmh.max()
+    assert np.all(scaled.velocity_kmh <= original.velocity_kmh + 1e-9)
+    assert cycles.downscaled(original, "3b", 0.0) is original
+
+
 def test_shipped_cycle_files_match_shared_checksums():
     checks_path = next((path for path in SHARED_CYCLE_CHECKS if path.exists()), None)
     if checks_path is None:
