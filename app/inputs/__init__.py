@@ -8,15 +8,16 @@ at once. A ``ValidatedInput`` keeps the canonical case, the warnings and the has
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Literal, get_args
 
+import pydantic_core
+
 from app.inputs.errors import InputError, InputErrors, InputWarning, Locator
 from app.inputs.excel import read_workbook
-from app.inputs.jsonform import build_case, parse_json
+from app.inputs.jsonform import build_case, parse_json, parse_valid_case
 from app.inputs.quality import check_quality
 from app.inputs.rules import Findings, check_raw_time_bases, validate_case
 from app.inputs.schema import CaseInput
@@ -31,8 +32,17 @@ ZIP_MAGIC = b"PK\x03\x04"
 OLE_MAGIC = b"\xd0\xcf\x11\xe0"
 
 __all__ = [
-    "MAX_UPLOAD_BYTES", "MODES", "CaseInput", "InputError", "InputErrors", "InputWarning", "Mode",
-    "ValidatedInput", "demo_path", "load_input", "load_input_path",
+    "MAX_UPLOAD_BYTES",
+    "MODES",
+    "CaseInput",
+    "InputError",
+    "InputErrors",
+    "InputWarning",
+    "Mode",
+    "ValidatedInput",
+    "demo_path",
+    "load_input",
+    "load_input_path",
 ]
 
 
@@ -47,10 +57,48 @@ class ValidatedInput:
     family_id: str | None
     raw_sha256: str
 
+    @classmethod
+    def from_canonical(
+        cls,
+        canonical: bytes,
+        *,
+        canonical_sha256: str,
+        mode: Mode,
+        warnings: list[dict],
+        source_format: SourceFormat,
+        raw_sha256: str,
+    ) -> ValidatedInput:
+        """The input as ``load_input`` accepted it, rebuilt from its stored ``canonical_json()`` and the
+        warnings found then: parsed against the schema, not judged again (the rules and data-quality
+        checks of ``mode`` ran at submission and their outcome is in ``warnings``). Canonical bytes that
+        no longer match ``canonical_sha256`` (changed after they were stored) are an ``InputErrors``."""
+        actual_sha256 = hashlib.sha256(canonical).hexdigest()
+        if actual_sha256 != canonical_sha256:
+            raise InputErrors(
+                [
+                    InputError(
+                        "canonical_json",
+                        actual_sha256,
+                        "canonical_sha256",
+                        f"The stored input's SHA-256 is {actual_sha256}, not the "
+                        f"{canonical_sha256} recorded when it was accepted.",
+                    )
+                ]
+            )
+        case = CaseInput.model_validate_json(canonical)
+        return cls(
+            mode=mode,
+            case=case,
+            warnings=tuple(InputWarning(**warning) for warning in warnings),
+            source_format=source_format,
+            family_id=case.vehicle_family_id,
+            raw_sha256=raw_sha256,
+        )
+
     def canonical_json(self) -> bytes:
-        """Deterministic JSON of ``case``: sorted keys, no whitespace."""
-        return json.dumps(self.case.model_dump(mode="json"), sort_keys=True, separators=(",", ":"),
-                          allow_nan=False).encode()
+        """Deterministic JSON of ``case``: sorted keys, no whitespace, UTF-8. pydantic's encoder writes it
+        (the ~40 000 numbers of a case take it a tenth of ``json.dumps``'s time, on every submission)."""
+        return pydantic_core.to_json(_sorted_keys(self.case.model_dump(mode="json")))
 
     def sha256(self) -> str:
         """SHA-256 (hex) of the raw bytes as received."""
@@ -62,50 +110,90 @@ class ValidatedInput:
         return correlation_case(self.case)
 
 
+def _sorted_keys(value):
+    """``value`` with every object's keys in sorted order; lists of plain values (the series) as they are."""
+    if isinstance(value, dict):
+        return {key: _sorted_keys(value[key]) for key in sorted(value)}
+    if isinstance(value, list) and not set(map(type, value)).isdisjoint((dict, list)):
+        return [_sorted_keys(item) for item in value]
+    return value
+
+
 def _format_of(data: bytes, filename: str | None, content_type: str | None) -> SourceFormat:
     if data.startswith(ZIP_MAGIC):
         return "xlsx"
     if data.startswith(OLE_MAGIC):
-        raise InputErrors([InputError("file", filename, "format",
-                                      "This is an old binary .xls workbook; save it as .xlsx (Excel 2007+).")])
-    declared_xlsx = (filename or "").lower().endswith((".xlsx", ".xlsm")) or "spreadsheet" in (content_type or "")
+        raise InputErrors(
+            [
+                InputError(
+                    "file",
+                    filename,
+                    "format",
+                    "This is an old binary .xls workbook; save it as .xlsx (Excel 2007+).",
+                )
+            ]
+        )
+    declared_xlsx = (filename or "").lower().endswith((".xlsx", ".xlsm")) or "spreadsheet" in (
+        content_type or ""
+    )
     if declared_xlsx:
-        raise InputErrors([InputError("file", filename, "xlsx_container",
-                                      "The file is named or typed as xlsx but is not a zip workbook "
-                                      "(truncated or damaged).")])
+        raise InputErrors(
+            [
+                InputError(
+                    "file",
+                    filename,
+                    "xlsx_container",
+                    "The file is named or typed as xlsx but is not a zip workbook (truncated or damaged).",
+                )
+            ]
+        )
     return "json"
 
 
-def load_input(data: bytes, *, filename: str | None = None, content_type: str | None = None,
-               mode: Mode = "declaration") -> ValidatedInput:
+def load_input(
+    data: bytes, *, filename: str | None = None, content_type: str | None = None, mode: Mode = "declaration"
+) -> ValidatedInput:
     """Read and validate one input (xlsx workbook or JSON form). Raises ``InputErrors`` with all errors."""
     if mode not in MODES:
-        raise InputErrors([InputError("mode", mode, "mode", f"Mode {mode!r} is not one of {', '.join(MODES)}.")])
+        raise InputErrors(
+            [InputError("mode", mode, "mode", f"Mode {mode!r} is not one of {', '.join(MODES)}.")]
+        )
     if not isinstance(data, bytes | bytearray | memoryview):
-        raise InputErrors([InputError("file", type(data).__name__, "bytes", "The input must be the file's bytes.")])
+        raise InputErrors(
+            [InputError("file", type(data).__name__, "bytes", "The input must be the file's bytes.")]
+        )
     data = bytes(data)
     if not data:
         raise InputErrors([InputError("file", 0, "empty", "The input is empty.")])
     if len(data) > MAX_UPLOAD_BYTES:
-        raise InputErrors([InputError("file", len(data), "max_upload_size",
-                                      f"The input has {len(data) / 2**20:.1f} MiB, more than the limit of "
-                                      f"{MAX_UPLOAD_BYTES / 2**20:.0f} MiB.")])
+        raise InputErrors(
+            [
+                InputError(
+                    "file",
+                    len(data),
+                    "max_upload_size",
+                    f"The input has {len(data) / 2**20:.1f} MiB, more than the limit of "
+                    f"{MAX_UPLOAD_BYTES / 2**20:.0f} MiB.",
+                )
+            ]
+        )
     source_format = _format_of(data, filename, content_type)
-    skip_paths: set[str] = set()
     warnings: list[InputWarning] = []
     if source_format == "xlsx":
         workbook = read_workbook(data)
         document, locator, errors = workbook.document, workbook.locator, list(workbook.errors)
         warnings.extend(workbook.warnings)
-        skip_paths = workbook.unreadable
         if not document:
             raise InputErrors(errors)
+        case, schema_errors = build_case(document, locator, workbook.unreadable)
     else:
-        document, errors = parse_json(data)
-        locator = Locator()
-        if document is None:
-            raise InputErrors(errors)
-    case, schema_errors = build_case(document, locator, skip_paths)
+        locator, document, errors, schema_errors = Locator(), None, [], []
+        case = parse_valid_case(data)
+        if case is None:  # not a valid case: read it again step by step, to say what is wrong
+            document, errors = parse_json(data)
+            if document is None:
+                raise InputErrors(errors)
+            case, schema_errors = build_case(document, locator)
     errors.extend(schema_errors)
     findings = Findings(locator)
     if case is None:
@@ -132,12 +220,22 @@ def load_input_path(path: str | Path, *, mode: Mode = "declaration") -> Validate
     try:
         size = path.stat().st_size
         if size > MAX_UPLOAD_BYTES:
-            raise InputErrors([InputError("file", size, "max_upload_size",
-                                          f"{path.name} has {size / 2**20:.1f} MiB, more than the limit of "
-                                          f"{MAX_UPLOAD_BYTES / 2**20:.0f} MiB.")])
+            raise InputErrors(
+                [
+                    InputError(
+                        "file",
+                        size,
+                        "max_upload_size",
+                        f"{path.name} has {size / 2**20:.1f} MiB, more than the limit of "
+                        f"{MAX_UPLOAD_BYTES / 2**20:.0f} MiB.",
+                    )
+                ]
+            )
         data = path.read_bytes()
     except OSError as error:
-        raise InputErrors([InputError("file", str(path), "file", f"Cannot read {path}: {error.strerror}.")]) from None
+        raise InputErrors(
+            [InputError("file", str(path), "file", f"Cannot read {path}: {error.strerror}.")]
+        ) from None
     return load_input(data, filename=path.name, mode=mode)
 
 

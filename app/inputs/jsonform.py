@@ -22,23 +22,54 @@ def parse_json(data: bytes) -> tuple[dict[str, Any] | None, list[InputError]]:
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as error:
-        return None, [InputError("file", None, "json_encoding",
-                                 f"The JSON input is not UTF-8 text (byte {error.start}).")]
+        return None, [
+            InputError(
+                "file", None, "json_encoding", f"The JSON input is not UTF-8 text (byte {error.start})."
+            )
+        ]
     try:
         document = json.loads(text)
     except json.JSONDecodeError as error:
-        return None, [InputError(f"line {error.lineno} column {error.colno}", None, "json_syntax",
-                                 f"The input is not valid JSON: {error.msg} at line {error.lineno}, "
-                                 f"column {error.colno}.")]
+        return None, [
+            InputError(
+                f"line {error.lineno} column {error.colno}",
+                None,
+                "json_syntax",
+                f"The input is not valid JSON: {error.msg} at line {error.lineno}, column {error.colno}.",
+            )
+        ]
     except RecursionError:
         return None, [InputError("file", None, "json_depth", "The JSON input is nested too deeply.")]
     if not isinstance(document, dict):
-        return None, [InputError("file", type(document).__name__, "json_object",
-                                 "The JSON input must be an object with the case fields (see the OpenAPI schema).")]
+        return None, [
+            InputError(
+                "file",
+                type(document).__name__,
+                "json_object",
+                "The JSON input must be an object with the case fields (see the OpenAPI schema).",
+            )
+        ]
     if _depth(document) > MAX_JSON_DEPTH:
-        return None, [InputError("file", None, "json_depth",
-                                 f"The JSON input is nested deeper than {MAX_JSON_DEPTH} levels.")]
+        return None, [
+            InputError(
+                "file", None, "json_depth", f"The JSON input is nested deeper than {MAX_JSON_DEPTH} levels."
+            )
+        ]
     return document, []
+
+
+def parse_valid_case(data: bytes) -> CaseInput | None:
+    """The case in ``data`` parsed and checked against ``CaseInput`` in one step (pydantic reads the
+    bytes itself, no intermediate dict), or ``None`` when ``data`` is not a plain valid case, which
+    ``parse_json`` and ``build_case`` then read again to say exactly what is wrong. Cases with
+    ``engineering.other_inputs`` (free JSON) take that path too: only it checks their nesting depth."""
+    try:
+        case = CaseInput.model_validate_json(data)
+    except ValidationError:
+        return None
+    if case.engineering is not None and case.engineering.other_inputs:
+        return None
+    return case
 
 
 def _depth(value: Any, level: int = 0) -> int:
@@ -51,8 +82,9 @@ def _depth(value: Any, level: int = 0) -> int:
     return level
 
 
-def build_case(document: dict[str, Any], locator: Locator,
-               skip_paths: set[str] = frozenset()) -> tuple[CaseInput | None, list[InputError]]:
+def build_case(
+    document: dict[str, Any], locator: Locator, skip_paths: set[str] = frozenset()
+) -> tuple[CaseInput | None, list[InputError]]:
     """Validate a document against ``CaseInput``; every field error at once, located."""
     try:
         return CaseInput.model_validate(document), []
@@ -62,8 +94,11 @@ def build_case(document: dict[str, Any], locator: Locator,
             path = ".".join(str(part) if part != "" else '""' for part in item["loc"]) or "(document)"
             if any(path == skipped or path.startswith(skipped + ".") for skipped in skip_paths):
                 continue  # the reader already said why this part is missing
-            errors.append(InputError(locator(path), _short(item.get("input")), item["type"],
-                                     f"{path}: {_message(item)}"))
+            errors.append(
+                InputError(
+                    locator(path), _short(item.get("input")), item["type"], f"{path}: {_message(item)}"
+                )
+            )
         return None, errors
 
 
@@ -74,7 +109,7 @@ def _message(item: dict) -> str:
         return "is not a field of the case (check the spelling; see the OpenAPI schema)."
     message = item["msg"]
     if message.startswith("Value error, "):
-        message = message[len("Value error, "):]
+        message = message[len("Value error, ") :]
     return message + ("" if message.endswith(".") else ".")
 
 

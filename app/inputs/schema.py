@@ -46,6 +46,9 @@ FAMILY_ID_FORMAT = "IP-nn-XXX-yyyy-nnnn (or RL/RM/PR-…), or IP-<2-15 chars>-<3
 _FUEL_ALIASES = {"biomethane": "NG", "ng or biomethane": "NG", "e85": "ethanol", "ethanol(e85)": "ethanol"}
 
 
+_PLAIN_NUMBER_TYPES = frozenset((float, int))  # exact types: bool, a subclass of int, is not a number here
+
+
 def _as_float_array(value: Any) -> np.ndarray:
     """A 1-D float array from a list of numbers or a numeric numpy array; a clear error otherwise.
 
@@ -60,9 +63,12 @@ def _as_float_array(value: Any) -> np.ndarray:
             raise ValueError(f"must hold numbers, got an array of {value.dtype}")
         array = value.astype(float, copy=False)
     elif isinstance(value, list | tuple):
-        for index, item in enumerate(value):
-            if isinstance(item, bool) or not isinstance(item, numbers.Real):
-                raise ValueError(f"element [{index}] = {item!r} is not a number")
+        # A JSON list holds only floats and ints: checking the set of element types is >10 times faster
+        # than isinstance on each element (a case has ~40 000 samples); anything else gets the full check.
+        if not set(map(type, value)) <= _PLAIN_NUMBER_TYPES:
+            for index, item in enumerate(value):
+                if isinstance(item, bool) or not isinstance(item, numbers.Real):
+                    raise ValueError(f"element [{index}] = {item!r} is not a number")
         array = np.asarray(value, dtype=float)
         if array.ndim != 1:
             raise ValueError("must be a flat list of numbers")
@@ -124,8 +130,12 @@ class EngineInput(_Model):
     speed_at_max_power_rpm: float = Field(ge=1_000, le=12_000)
     idle_speed_rpm: float | None = Field(None, ge=300, le=2_000, description="hot idle, rpm")
     idle_fuel_consumption_g_s: float | None = Field(None, gt=0, le=5, description="hot idle, S/S off, g/s")
-    full_load_speeds_rpm: Annotated[list[Annotated[float, Field(ge=0, le=15_000)]], Field(max_length=500)] = []
-    full_load_powers_kw: Annotated[list[Annotated[float, Field(ge=-50, le=1_000)]], Field(max_length=500)] = []
+    full_load_speeds_rpm: Annotated[
+        list[Annotated[float, Field(ge=0, le=15_000)]], Field(max_length=500)
+    ] = []
+    full_load_powers_kw: Annotated[
+        list[Annotated[float, Field(ge=-50, le=1_000)]], Field(max_length=500)
+    ] = []
 
 
 class DrivetrainInput(_Model):
@@ -356,4 +366,10 @@ class CaseInput(_Model):
         return {name: test for name, test in tests.items() if test is not None}
 
 
-CYCLE_FIELDS = {"WLTP-H": "wltp_h", "WLTP-L": "wltp_l", "WLTP-M": "wltp_m", "NEDC-H": "nedc_h", "NEDC-L": "nedc_l"}
+CYCLE_FIELDS = {
+    "WLTP-H": "wltp_h",
+    "WLTP-L": "wltp_l",
+    "WLTP-M": "wltp_m",
+    "NEDC-H": "nedc_h",
+    "NEDC-L": "nedc_l",
+}

@@ -24,6 +24,7 @@ import traceback
 from contextlib import contextmanager
 
 import httpx
+from sqlalchemy import select
 from sqlalchemy.exc import DBAPIError
 
 from app.config import Settings
@@ -120,18 +121,33 @@ class Worker:
                 log.error("job %s: attempt %d failed: %s", claimed.job_id, claimed.attempt, summary)
 
     def _compute(self, claimed: queue.ClaimedJob) -> dict:
-        """Re-creates the validated input from the stored bytes and runs the correlation on it."""
+        """Rebuilds the input the API validated from its stored canonical form and runs the correlation.
+
+        The input is not judged again: its rules and data-quality checks ran when it was accepted (that
+        outcome is the stored warnings), and its canonical form, written by the input layer itself, must
+        still match the SHA-256 stored with it."""
         from app.correlation import run_correlation
-        from app.inputs import load_input
+        from app.inputs import ValidatedInput
 
         with self.session_factory() as session:
-            submission = session.get(Submission, claimed.submission_id)
-            raw, mode = submission.raw_input, submission.mode
-            filename, content_type = submission.filename, submission.content_type
-        queue.heartbeat(
-            self.session_factory, claimed, self.settings.lease_seconds, stage="validating", progress=0.1
+            stored = session.execute(
+                select(
+                    Submission.canonical_json,
+                    Submission.canonical_sha256,
+                    Submission.mode,
+                    Submission.warnings,
+                    Submission.source_format,
+                    Submission.input_sha256,
+                ).where(Submission.id == claimed.submission_id)
+            ).one()
+        validated = ValidatedInput.from_canonical(
+            stored.canonical_json,
+            canonical_sha256=stored.canonical_sha256,
+            mode=stored.mode,
+            warnings=stored.warnings,
+            source_format=stored.source_format,
+            raw_sha256=stored.input_sha256,
         )
-        validated = load_input(raw, filename=filename, content_type=content_type, mode=mode)
         queue.heartbeat(
             self.session_factory, claimed, self.settings.lease_seconds, stage="correlating", progress=0.2
         )
@@ -165,7 +181,10 @@ class Worker:
 
         # the copied context carries the job id into the heartbeat's log lines
         thread = threading.Thread(
-            target=contextvars.copy_context().run, args=(beat,), name=f"heartbeat-{claimed.job_id}", daemon=True
+            target=contextvars.copy_context().run,
+            args=(beat,),
+            name=f"heartbeat-{claimed.job_id}",
+            daemon=True,
         )
         thread.start()
         try:

@@ -4,8 +4,11 @@ service stores).
 Cycle figures are g/km; ``deviation_pct`` is ``(predicted / declared − 1) · 100``. ``series`` holds
 the full 1 Hz signals for plots (per WLTP test: measured vs simulated engine speed and coolant
 temperature, identified vs simulated cumulative CO2; per NEDC: velocity, gear, engine speed, coolant,
-CO2 rate and cumulative CO2), rounded to 0.001 of their unit to keep the document small (about
-350 kB); the WLTP self-check on the theoretical WLTC is summarised by its figures only.
+CO2 rate and cumulative CO2), each rounded to what a plot or a reader can use (``SERIES_RESOLUTION``:
+1 rpm, 0.01 °C, 0.001 g/s, 0.01 g…); values that are whole numbers (times at 1 Hz, gears, engine
+speeds) are JSON integers. The document is stored, hashed into the ledger and served with every
+result, so its size is paid on every job (about 250 kB). The WLTP self-check on the theoretical WLTC
+is summarised by its figures only.
 Engineering-mode results carry ``"engineering": true``.
 """
 
@@ -20,7 +23,24 @@ from app.inputs.quality import combined_bag_co2_g_km
 from simcore.types import CalibrationReport, CorrelationResult, CycleResult
 
 DOCUMENT_SCHEMA = "co2ta.result/1"
-SERIES_DECIMALS = 3
+SERIES_RESOLUTION = {
+    "times_s": 3,
+    "velocity_kmh": 2,
+    "gear": 0,
+    "engine_speed_rpm": 0,
+    "engine_speed_measured_rpm": 0,
+    "engine_speed_simulated_rpm": 0,
+    "coolant_temperature_c": 2,
+    "coolant_measured_c": 2,
+    "coolant_simulated_c": 2,
+    "co2_g_s": 3,
+    "co2_identified_g_s": 3,
+    "co2_simulated_g_s": 3,
+    "co2_cumulative_g": 2,
+    "co2_cumulative_identified_g": 2,
+    "co2_cumulative_simulated_g": 2,
+}
+"""Decimals kept of each plotted series: well below what a plot or the report's reader resolves."""
 WLTP_PLOT_SERIES = (
     "engine_speed_measured_rpm",
     "engine_speed_simulated_rpm",
@@ -39,8 +59,15 @@ def _number(value) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _rounded(values: np.ndarray) -> list[float | None]:
-    array = np.round(np.asarray(values, dtype=float), SERIES_DECIMALS)
+def _rounded(name: str, values: np.ndarray) -> list[float | int | None]:
+    """``values`` to the resolution of series ``name``; whole numbers as ints (they encode several times
+    faster and shorter than floats), non-finite values as ``None`` (a gap in the plot)."""
+    array = np.round(np.asarray(values, dtype=float), SERIES_RESOLUTION[name])
+    finite = np.isfinite(array)
+    if finite.all():
+        if np.array_equal(array, np.trunc(array)) and np.abs(array).max(initial=0.0) < 2**53:
+            return array.astype(np.int64).tolist()
+        return array.tolist()
     return [item if math.isfinite(item) else None for item in array.tolist()]
 
 
@@ -62,12 +89,13 @@ def _cycle(result: CycleResult) -> dict:
 def _cycle_series(result: CycleResult) -> dict:
     series = result.series
     times = np.asarray(series["times_s"], dtype=float)
-    plotted = {"times_s": _rounded(times)}
+    plotted = {"times_s": _rounded("times_s", times)}
     for name in CYCLE_PLOT_SERIES:
         if name in series:
-            plotted[name] = _rounded(series[name])
+            plotted[name] = _rounded(name, series[name])
     if "co2_g_s" in series:
-        plotted["co2_cumulative_g"] = _rounded(_cumulative_g(times, np.asarray(series["co2_g_s"], dtype=float)))
+        cumulative_g = _cumulative_g(times, np.asarray(series["co2_g_s"], dtype=float))
+        plotted["co2_cumulative_g"] = _rounded("co2_cumulative_g", cumulative_g)
     return plotted
 
 
@@ -92,14 +120,16 @@ def _calibration(report: CalibrationReport) -> dict:
 def _calibration_series(report: CalibrationReport) -> dict:
     series = report.series
     times = np.asarray(series["times_s"], dtype=float)
-    plotted = {"times_s": _rounded(times)}
+    plotted = {"times_s": _rounded("times_s", times)}
     for name in WLTP_PLOT_SERIES:
         if name in series:
-            plotted[name] = _rounded(series[name])
-    for source, target in (("co2_identified_g_s", "co2_cumulative_identified_g"),
-                           ("co2_simulated_g_s", "co2_cumulative_simulated_g")):
+            plotted[name] = _rounded(name, series[name])
+    for source, target in (
+        ("co2_identified_g_s", "co2_cumulative_identified_g"),
+        ("co2_simulated_g_s", "co2_cumulative_simulated_g"),
+    ):
         if source in series:
-            plotted[target] = _rounded(_cumulative_g(times, np.asarray(series[source], dtype=float)))
+            plotted[target] = _rounded(target, _cumulative_g(times, np.asarray(series[source], dtype=float)))
     return plotted
 
 
@@ -116,7 +146,10 @@ def result_document(result: CorrelationResult, validated: ValidatedInput) -> dic
         "deviation_pct": {name: _number(value) for name, value in result.deviation_pct.items()},
         "failures": list(result.failures),
         "warnings": [warning.as_dict() for warning in validated.warnings]
-        + [{"loc": "model", "code": "model", "message": message, "value": None} for message in result.warnings],
+        + [
+            {"loc": "model", "code": "model", "message": message, "value": None}
+            for message in result.warnings
+        ],
         "calibration": {name: _calibration(report) for name, report in result.calibrations.items()},
         "series": {},
     }
@@ -126,7 +159,10 @@ def result_document(result: CorrelationResult, validated: ValidatedInput) -> dic
         if predicted is None:
             document[name] = None
             continue
-        document[name] = {**_cycle(predicted), "declared_g_km": _number(test.declared_co2_g_km) if test else None}
+        document[name] = {
+            **_cycle(predicted),
+            "declared_g_km": _number(test.declared_co2_g_km) if test else None,
+        }
         document["series"][name] = _cycle_series(predicted)
     wltp_tests = {"wltp_h": case.wltp_h, "wltp_l": case.wltp_l, "wltp_m": case.wltp_m}
     for name, test in wltp_tests.items():
@@ -140,13 +176,13 @@ def result_document(result: CorrelationResult, validated: ValidatedInput) -> dic
             "measured_g_km": _number(measured),
             "measured_phases_g_km": test.bag_co2_g_km.model_dump(),
             "declared_g_km": _number(test.targets.declared_co2_emission_value_g_km),
-            "self_check_deviation_pct": _number((simulated.co2_g_km / measured - 1) * 100) if measured else None,
+            "self_check_deviation_pct": _number((simulated.co2_g_km / measured - 1) * 100)
+            if measured
+            else None,
         }
     for name, report in result.calibrations.items():
         document["series"][name] = _calibration_series(report)
-    document["extra_cycles"] = [
-        {"name": extra.name, **_cycle(extra)} for extra in result.extra_cycles
-    ]
+    document["extra_cycles"] = [{"name": extra.name, **_cycle(extra)} for extra in result.extra_cycles]
     return document
 
 
@@ -173,10 +209,16 @@ def summary_lines(document: dict) -> list[str]:
             measured = values.get("measured_g_km")
             lines.append(
                 f"  {name.upper().replace('_', '-')} self-check: simulated {values['co2_g_km']:.2f} g/km"
-                + (f" vs bags {measured:.2f} ({values['self_check_deviation_pct']:+.2f} %)" if measured else "")
+                + (
+                    f" vs bags {measured:.2f} ({values['self_check_deviation_pct']:+.2f} %)"
+                    if measured
+                    else ""
+                )
             )
     failures = document.get("failures") or []
-    lines.append(f"  quality failures: {len(failures)}" + ("" if failures else " (all fits within their limits)"))
+    lines.append(
+        f"  quality failures: {len(failures)}" + ("" if failures else " (all fits within their limits)")
+    )
     lines += [f"    x {failure}" for failure in failures]
     warnings = document.get("warnings") or []
     if warnings:

@@ -40,13 +40,27 @@ def test_document_has_calibration_quality_and_plot_series(demo_document):
     assert calibration["parameters"] and calibration["quality"]
     assert set(calibration["quality"][0]) == {"submodel", "metric", "value", "limit", "passed", "detail"}
     series = demo_document["series"]
-    for name in ("engine_speed_measured_rpm", "engine_speed_simulated_rpm", "coolant_measured_c",
-                 "coolant_simulated_c", "co2_cumulative_simulated_g"):
+    for name in (
+        "engine_speed_measured_rpm",
+        "engine_speed_simulated_rpm",
+        "coolant_measured_c",
+        "coolant_simulated_c",
+        "co2_cumulative_simulated_g",
+    ):
         assert len(series["wltp_h"][name]) == 1801
     assert len(series["nedc_h"]["co2_cumulative_g"]) == 1181
     cumulative = series["nedc_h"]["co2_cumulative_g"]
     total_g = demo_document["nedc_h"]["co2_g_km"] * demo_document["nedc_h"]["distance_km"]
     assert cumulative[-1] == pytest.approx(total_g, rel=0.01)
+
+
+def test_plot_series_keep_the_resolution_a_plot_needs_and_no_more(demo_document):
+    """The document is stored, hashed and served with every result: its series are rounded per unit."""
+    wltp = demo_document["series"]["wltp_h"]
+    assert all(type(value) is int for value in wltp["times_s"] + wltp["engine_speed_simulated_rpm"])
+    assert all(value == round(value, 2) for value in wltp["coolant_simulated_c"])
+    assert all(type(value) is int for value in demo_document["series"]["nedc_h"]["gear"])
+    assert len(json.dumps(demo_document)) < 350_000
 
 
 def test_document_is_plain_json_with_input_warnings(demo_document):
@@ -64,7 +78,9 @@ def test_engineering_results_are_marked():
 def test_run_command_prints_the_document_and_a_summary(tmp_path):
     runner = CliRunner()
     report = tmp_path / "report.xlsx"
-    outcome = runner.invoke(main, ["run", str(demo_path(ta=True)), "--mode", "ta", "--json", "--report", str(report)])
+    outcome = runner.invoke(
+        main, ["run", str(demo_path(ta=True)), "--mode", "ta", "--json", "--report", str(report)]
+    )
     assert outcome.exit_code == 0, outcome.output
     assert json.loads(outcome.output)["nedc_h"]["co2_g_km"] > 0
     assert report.read_bytes().startswith(b"PK")
@@ -80,10 +96,14 @@ def _with_extra_cycle(document: dict) -> bytes:
 
     wltc = cycles.wltc("3b")
     extra = {
-        "name": "WLTC 3b at 14 °C", "road_load": document["nedc_h"]["road_load"],
-        "times_s": wltc.times_s.tolist(), "velocity_kmh": wltc.velocity_kmh.tolist(),
-        "phase_names": list(wltc.phase_names), "phase_bounds_s": list(wltc.phase_bounds_s),
-        "initial_temperature_c": 14.0, "initial_state_of_charge_pct": 90.0,
+        "name": "WLTC 3b at 14 °C",
+        "road_load": document["nedc_h"]["road_load"],
+        "times_s": wltc.times_s.tolist(),
+        "velocity_kmh": wltc.velocity_kmh.tolist(),
+        "phase_names": list(wltc.phase_names),
+        "phase_bounds_s": list(wltc.phase_bounds_s),
+        "initial_temperature_c": 14.0,
+        "initial_state_of_charge_pct": 90.0,
     }
     return json.dumps({**document, "engineering": {"extra_cycles": [extra]}}).encode()
 

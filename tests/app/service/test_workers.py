@@ -15,7 +15,7 @@ from importlib.resources import files
 import pytest
 from sqlalchemy import select
 
-from app.db.models import Job, Result
+from app.db.models import Job, Result, Submission
 from app.jobs.worker import worker_process_main
 from app.security import SERVICE
 from app.services.submissions import submit
@@ -88,6 +88,51 @@ def test_two_workers_share_the_queue_and_never_run_one_job(session_factory, sett
     assert {one.lease_owner for one in jobs} == {"worker-a", "worker-b"}
     with session_factory() as session:
         assert sorted(session.scalars(select(Result.id)).all()) == sorted(job_ids)
+
+
+def test_the_worker_computes_from_the_stored_canonical_form_what_the_raw_input_gives(
+    session_factory, settings, demo_workbook
+):
+    """The worker trusts the submission's validation and reads only its canonical form: the result is
+    the one the raw workbook gives, warnings included."""
+    from app.correlation import run_correlation
+    from app.inputs import load_input
+    from app.services.results import plain_json
+
+    job_id = submit_demo(session_factory, settings, demo_workbook, mode="ta")
+    worker = start_worker(settings, "worker-canonical")
+    try:
+        wait_until(lambda: job(session_factory, job_id).status == "succeeded", 120, "the job")
+    finally:
+        stop([worker])
+    with session_factory() as session:
+        stored = session.get(Result, job_id).document
+    validated = load_input(demo_workbook, filename=DEMO_INPUT, content_type=XLSX_MEDIA_TYPE, mode="ta")
+    assert stored == plain_json(run_correlation(validated))
+    assert stored["input_sha256"] == validated.sha256() and stored["warnings"]
+
+
+def test_a_stored_input_changed_after_acceptance_fails_its_job_permanently(
+    session_factory, settings, demo_workbook
+):
+    job_id = submit_demo(session_factory, settings, demo_workbook)
+    with session_factory.begin() as session:
+        submission = session.get(Submission, job(session_factory, job_id).submission_id)
+        submission.canonical_json = submission.canonical_json.replace(
+            b'"capacity_cc":', b'"capacity_cc": ', 1
+        )
+    worker = start_worker(settings, "worker-tampered")
+    try:
+        failed = wait_until(
+            lambda: (j := job(session_factory, job_id)).status == "failed" and j, 60, "the failure"
+        )
+    finally:
+        stop([worker])
+    assert (
+        failed.attempts == 1 and "not the" in failed.error and "recorded when it was accepted" in failed.error
+    )
+    with session_factory() as session:
+        assert session.get(Result, job_id) is None
 
 
 def freeze_mid_job(session_factory, process, timeout_seconds=60.0) -> str:
