@@ -67,8 +67,10 @@ def slip_speed_rpm(
 def torque_converter_efficiency(speed_ratio: np.ndarray) -> np.ndarray:
     """Efficiency of the converter [-] from its speed ratio gearbox/engine (k-factor curve).
 
-    The torque ratio falls linearly from the stall ratio at speed ratio 0 to 1 at the lock-up ratio;
-    efficiency = torque ratio · speed ratio, and 1 once locked.
+    The torque ratio falls linearly from the stall ratio at speed ratio 0 to 1 at the lock-up ratio
+    (the coupling point); efficiency = torque ratio · speed ratio. Above the coupling point the converter
+    transmits the torque unchanged, so its efficiency is the speed ratio itself (the slip power heats the
+    oil); it reaches 1 only when locked.
     """
     ratio = np.clip(np.asarray(speed_ratio, dtype=float), 0.0, 1.0)
     torque_ratio = np.where(
@@ -76,7 +78,7 @@ def torque_converter_efficiency(speed_ratio: np.ndarray) -> np.ndarray:
         STALL_TORQUE_RATIO + (1.0 - STALL_TORQUE_RATIO) * ratio / LOCKUP_SPEED_RATIO,
         1.0,
     )
-    return np.where(ratio < LOCKUP_SPEED_RATIO, np.clip(torque_ratio * ratio, 0.05, 1.0), 1.0)
+    return np.clip(torque_ratio * ratio, 0.05, 1.0)
 
 
 def coupling_power_in_kw(

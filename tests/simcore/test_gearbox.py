@@ -158,3 +158,12 @@ def test_torque_converter_efficiency_is_a_proper_efficiency():
     # Torque multiplication: efficiency above the speed ratio while slipping.
     slipping = (ratios > 0.05) & (ratios < 0.87)
     assert np.all(efficiency[slipping] > ratios[slipping])
+
+
+def test_a_coupled_converter_loses_its_slip_power():
+    """Above the coupling point the torque passes unchanged: efficiency = speed ratio, continuous at the
+    coupling point, 1 only when locked."""
+    coupled = np.array([0.87, 0.9, 0.95, 0.99, 1.0])
+    np.testing.assert_allclose(torque_converter_efficiency(coupled), coupled)
+    below, above = torque_converter_efficiency(np.array([0.87 - 1e-9, 0.87]))
+    assert below == pytest.approx(above, abs=1e-6)
