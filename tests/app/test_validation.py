@@ -6,6 +6,7 @@ import json
 import shutil
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,25 @@ def test_validate_prints_the_table_per_nedc_cycle_with_errors_against_truth(two_
         assert row["mean_pct"] == pytest.approx(np.mean(errors))
         assert row["std_pct"] == pytest.approx(np.std(errors, ddof=1))
         assert row["within_4_pct"] == pytest.approx(100.0 * np.mean(np.abs(errors) <= 4.0))
+
+
+def test_phase_errors_split_each_case_into_its_urban_and_extra_urban_part(two_cases):
+    from app.validation import phase_summary, run_case
+
+    outcomes = [run_case(two_cases / name) for name in ("case-002", "case-005")]
+    for cycle in ("nedc_h", "nedc_l"):
+        for phase in ("udc", "eudc"):
+            errors = []
+            for outcome in outcomes:
+                truth = json.loads((two_cases / outcome.case / "truth.json").read_text())[cycle][phase]
+                expected = (outcome.predicted_phases_g_km[cycle][phase] / truth - 1.0) * 100.0
+                assert outcome.phase_error_pct(cycle, phase) == pytest.approx(expected)
+                errors.append(expected)
+            row = phase_summary(outcomes)[f"{cycle}.{phase}"]
+            assert row["count"] == 2 and row["mean_pct"] == pytest.approx(np.mean(errors))
+    # A case without phase truth has no phase error, and its cycle no phase row.
+    bare = replace(outcomes[0], truth_phases_g_km={})
+    assert bare.phase_error_pct("nedc_h", "udc") is None and phase_summary([bare]) == {}
 
 
 def test_validate_on_a_folder_without_cases_is_a_clear_error(tmp_path):
