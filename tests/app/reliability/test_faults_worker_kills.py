@@ -1,10 +1,11 @@
 """Workers SIGKILLed again and again during a multi-job run: every job completes exactly once.
 
-`co2ta worker --concurrency 2` runs against a real database; every ``KILL_INTERVAL_SECONDS`` one of its
-worker processes (one that has had time to start) gets SIGKILL (the pool starts a replacement, the killed job's lease expires and
-another worker takes it over). The CI runs ``CO2TA_RELIABILITY_JOBS`` jobs (default 60 on SQLite, 40 on
-PostgreSQL, which shares the two cores with its server: about 30 s each); the issue's full run is
-``CO2TA_RELIABILITY_JOBS=200`` (figures in RELIABILITY.md).
+`co2ta worker --concurrency 2` runs against a real database. Every ``KILL_INTERVAL_SECONDS``, provided a
+job has succeeded since the previous kill, one of its worker processes (one that has started its claim
+loop) gets SIGKILL; the pool starts a replacement, the killed job's lease expires and another worker takes
+it over. The CI runs ``CO2TA_RELIABILITY_JOBS`` jobs (default 60 on SQLite, 40 on PostgreSQL, which
+shares the two cores with its server); the issue's full run is ``CO2TA_RELIABILITY_JOBS=200`` (figures in
+RELIABILITY.md).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import os
 import random
+import re
 import signal
 import time
 
@@ -28,7 +30,6 @@ from app.config import Settings
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 KILL_INTERVAL_SECONDS = 2.0
-WORKER_START_SECONDS = 2.0
 DEFAULT_JOBS = {"sqlite": 60, "postgresql": 40}
 # Attempts are bounded so that a job which kills every worker it runs on ends 'failed' instead of looping.
 # Here a job may be hit by several kills and, on a loaded machine, lose a lease to a slow heartbeat: the
@@ -46,25 +47,27 @@ def test_every_job_completes_exactly_once_while_workers_are_killed(database_url,
 
     environment = service_environment(database_url, tmp_path, CO2TA_MAX_ATTEMPTS=str(MAX_ATTEMPTS))
     pool = ServiceProcess(["worker", "--concurrency", "2"], environment, tmp_path / "worker.log")
-    kills = 0
-    first_seen: dict[int, float] = {}
+    kills, succeeded_at_last_kill = 0, 0
     started = time.monotonic()
     try:
+        status = jobs_by_status(session_factory, job_ids)
         # until every job has ended: a job that ends 'failed' shows in the assertion below at once
-        while sum(jobs_by_status(session_factory, job_ids).get(end, 0) for end in ENDED) < job_count:
+        while sum(status.get(end, 0) for end in ENDED) < job_count:
             assert pool.process.poll() is None, pool.log()
-            assert time.monotonic() - started < 540, (jobs_by_status(session_factory, job_ids), pool.log())
+            assert time.monotonic() - started < 540, (status, pool.log())
             time.sleep(KILL_INTERVAL_SECONDS)
-            now = time.monotonic()
-            for pid in pool.worker_processes():
-                first_seen.setdefault(pid, now)
-            # a worker needs a moment to start (imports): killing newborns would only test the imports
-            if ready := [pid for pid, seen in first_seen.items() if now - seen >= WORKER_START_SECONDS]:
-                victim = random.choice(ready)
-                del first_seen[victim]
+            status = jobs_by_status(session_factory, job_ids)
+            # Killing faster than jobs can finish (a loaded machine, a fresh worker's first job) would
+            # starve the run: a job that outlives every worker given to it rightly ends 'failed' once its
+            # attempts are used up. So a kill waits until a job has succeeded since the previous one.
+            if status.get("succeeded", 0) == succeeded_at_last_kill:
+                continue
+            # only workers that have started their loop: killing one still importing tests nothing
+            if ready := sorted(set(pool.worker_processes()) & started_worker_pids(pool)):
                 with contextlib.suppress(ProcessLookupError):
-                    os.kill(victim, signal.SIGKILL)
+                    os.kill(random.choice(ready), signal.SIGKILL)
                     kills += 1
+                succeeded_at_last_kill = status.get("succeeded", 0)
     finally:
         pool.stop()
     elapsed = time.monotonic() - started
@@ -76,3 +79,10 @@ def test_every_job_completes_exactly_once_while_workers_are_killed(database_url,
         f"{job_count} jobs on {backend}: {kills} SIGKILLs, {len(taken_over)} jobs taken over, {elapsed:.1f} s"
     )
     assert kills >= 3 and taken_over, "the kills never hit a running job: the test proved nothing"
+
+
+def started_worker_pids(pool: ServiceProcess) -> set[int]:
+    """Worker processes that logged the start of their claim loop."""
+    return {
+        int(pid) for pid in re.findall(r"started \(pid (\d+)\)", pool.log_path.read_text(errors="replace"))
+    }
