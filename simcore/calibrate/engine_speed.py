@@ -9,6 +9,10 @@ from simcore.clutch_tc import LOCKUP_VELOCITY_KMH, SlipModel, slipping
 from simcore.engine import IdleModel
 
 ENGINE_RUNNING_MIN_RPM = 100.0
+# Within this of the idle speed the engine is taken to sit on its idle floor (a few times the speed noise).
+IDLE_FLOOR_MARGIN_RPM = 50.0
+# A converter slip this large while driving is a gear identified wrongly, not slip.
+GEAR_STEP_OUTLIER_RPM = 1000.0
 
 
 def identify_thermostat_c(coolant_temperature_c: np.ndarray) -> float:
@@ -68,24 +72,30 @@ def identify_slip(
     gearbox_speed_rpm: np.ndarray,
     gearbox_power_kw: np.ndarray,
     gears: np.ndarray,
+    idle_speed_rpm: np.ndarray,
 ) -> SlipModel:
     """Slip model from the measured speed difference engine − gearbox.
 
-    Torque converter: non-negative least squares of the slip on [1, P⁺, a⁺] where it slips.
+    Torque converter: non-negative least squares of the slip on [1, P⁺, a⁺] where it slips, on the
+    seconds the engine runs above its idle speed: at the idle floor the engine speed is set by the idle
+    governor, not by the converter (the model reproduces that floor itself).
     Clutch: the median engine speed while launching in first gear below 12 km/h.
     """
     velocity = np.asarray(velocity_kmh, dtype=float)
     running = engine_speed_rpm > ENGINE_RUNNING_MIN_RPM
     if kind == "torque_converter":
         probe = SlipModel("torque_converter", lockup_velocity_kmh=LOCKUP_VELOCITY_KMH)
-        mask = slipping(probe, velocity, acceleration_ms2) & running & (gears > 0) & (velocity > 2.0)
+        above_idle = engine_speed_rpm > np.asarray(idle_speed_rpm, dtype=float) + IDLE_FLOOR_MARGIN_RPM
+        mask = slipping(probe, velocity, acceleration_ms2) & running & above_idle & (gears > 0) & (velocity > 2.0)
         if mask.sum() < 20:
             return probe
         slip = engine_speed_rpm[mask] - gearbox_speed_rpm[mask]
         design = np.column_stack(
             [np.ones(mask.sum()), np.maximum(gearbox_power_kw[mask], 0.0), np.maximum(acceleration_ms2[mask], 0.0)]
         )
-        keep = np.abs(slip - np.median(slip)) < 4.0 * (np.median(np.abs(slip - np.median(slip))) + 1.0)
+        # The slip is heavy-tailed by nature (hundreds of rpm while launching, nearly none once coupled):
+        # only a full gear step, a mis-identified gear, is an outlier.
+        keep = np.abs(slip) < GEAR_STEP_OUTLIER_RPM
         coefficients, _ = nnls(design[keep], np.maximum(slip[keep], 0.0))
         return SlipModel("torque_converter", *map(float, coefficients), lockup_velocity_kmh=LOCKUP_VELOCITY_KMH)
     launching = running & (gears == 1) & (velocity > 0.0) & (velocity < 12.0) & (acceleration_ms2 > 0.0)

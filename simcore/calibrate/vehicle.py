@@ -176,7 +176,9 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         test.initial_temperature_c,
     )
     gearbox_in = np.where(disengaged, 0.0, gearbox_power_in_kw(gearbox_out, gearbox_speed, probe_temperature))
-    slip = identify_slip(slip_kind, velocity, acceleration, engine_speed, gearbox_speed, gearbox_in, gears)
+    slip = identify_slip(
+        slip_kind, velocity, acceleration, engine_speed, gearbox_speed, gearbox_in, gears, idle.idle_speed_rpm(coolant)
+    )
     if spec.drivetrain.gearbox_type == "automatic":
         shifting, shifting_scores = calibrate_shifting(
             gears, velocity, wheel_power, gearbox_out, engine_speed, svr,

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from simcore import cycles
+from simcore.calibrate.engine_speed import identify_slip
 from simcore.calibrate.vehicle import calibrate_vehicle
 from simcore.clutch_tc import SlipModel
 from simcore.co2 import initial_co2_parameters
@@ -114,6 +115,34 @@ def test_calibration_recovers_the_nedc_co2_of_a_known_vehicle(gearbox_type, know
     assert recovered.start_stop.enabled and recovered.start_stop.stop_delay_s == known.start_stop.stop_delay_s
     co2_quality = next(q for q in report.quality if q.submodel == "co2_params")
     assert co2_quality.passed
+
+
+def test_the_converter_slip_of_a_known_automatic_is_recovered(known_vehicle, road_loads):
+    """Strong launch slip: at low speed the engine sits on its idle floor, which the fit must leave out."""
+    wltp, _ = road_loads
+    known = replace(known_vehicle("automatic"), slip=SlipModel("torque_converter", 20.0, 3.0, 250.0))
+    recovered, _ = calibrate_vehicle(known.spec, measured_wltp(known, wltp), "wltp_h")
+    assert recovered.slip.c0_rpm == pytest.approx(20.0, rel=0.02)
+    assert recovered.slip.c_power_rpm_per_kw == pytest.approx(3.0, rel=0.02)
+    assert recovered.slip.c_accel_rpm_per_ms2 == pytest.approx(250.0, rel=0.02)
+
+
+def test_launch_slip_is_data_not_outliers():
+    """Most slipping seconds barely slip (coupled cruising below the lock-up speed); the launches slip by
+    hundreds of rpm. They are what the slip model is for, not outliers to filter away."""
+    cruise, launch = 300, 100
+    acceleration = np.concatenate([np.zeros(cruise), np.linspace(0.5, 1.5, launch)])
+    velocity = np.concatenate([np.full(cruise, 35.0), np.linspace(5.0, 20.0, launch)])
+    gears = np.concatenate([np.full(cruise, 3), np.ones(launch, dtype=int)])
+    gearbox_speed = velocity * np.where(gears == 1, 100.0, 40.0)
+    power = np.where(gears == 1, 20.0, 5.0)
+    engine_speed = gearbox_speed + 2.0 + 300.0 * acceleration
+    slip = identify_slip(
+        "torque_converter", velocity, acceleration, engine_speed, gearbox_speed, power, gears, np.full(velocity.size, 700.0)
+    )
+    assert slip.c0_rpm == pytest.approx(2.0, abs=0.01)
+    assert slip.c_power_rpm_per_kw == pytest.approx(0.0, abs=1e-3)
+    assert slip.c_accel_rpm_per_ms2 == pytest.approx(300.0, rel=1e-3)
 
 
 def test_noise_and_missing_currents_degrade_gracefully_with_a_warning(known_vehicle, road_loads):
