@@ -233,11 +233,15 @@ def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged
         )
         return speed, np.where(on, power, 0.0)
 
-    # The state loop's fuel series: warm idle, engine on, alternator at its running current (the loop
-    # then switches the engine and the alternator; their effect on the waste heat is second order).
+    # The state loop's fuel series: warm idle, engine on, the alternator delivering what it will while the
+    # engine runs (its recuperation current while braking). The loop then switches the engine off at stops
+    # and limits a full battery's charge; those change the waste heat only a little. The recuperation does
+    # not: its load decides whether the engine is fired or cut off while braking.
     warm = np.full(times.size, model.co2.trg_c)
     on = np.ones(times.size, dtype=bool)
-    running = np.full(times.size, model.electrics.running_current_a)
+    electrics = model.electrics
+    recuperating = braking & electrics.has_energy_recuperation
+    running = np.where(recuperating, electrics.recuperation_current_a, electrics.running_current_a)
     speed, power = engine_power_and_speed(warm, on, running)
     fuel_warm = fuel_rate_at_friction_g_s(power, speed, 1.0, model.co2, model.engine_map)
     fuel_per_friction = fuel_rate_at_friction_g_s(power, speed, 2.0, model.co2, model.engine_map) - fuel_warm

@@ -9,6 +9,7 @@ from simcore.clutch_tc import LOCKUP_VELOCITY_KMH, SlipModel
 from simcore.correlate import correlate
 from simcore.cycles import nedc
 from simcore.simulate import simulate
+from simcore.thermal import coolant_temperature_open_loop_c, waste_heat_kw
 from simcore.types import CorrelationCase, WltpMeasurement
 from simcore.vehicle import acceleration_ms2
 
@@ -233,6 +234,23 @@ def test_correlation_round_trip_recovers_the_models_own_nedc(diesel_model, wltc_
     assert parameters["electric_load_a"] == pytest.approx(diesel_model.electrics.load_current_a, abs=0.5)
     assert parameters["start_stop_delay_s"] == diesel_model.start_stop.stop_delay_s
     assert parameters["thermal_k_heat_k_per_kj"] == pytest.approx(diesel_model.thermal.k_heat_k_per_kj, rel=0.1)
+
+
+def test_the_state_loop_warms_the_coolant_with_the_waste_heat_of_its_own_fuel(diesel_model, wltc_conditions):
+    """The per-second loop evaluates fuel from precomputed series; with a recuperating alternator (which
+    decides whether the engine is fired while braking) they must still give the heat of the final fuel."""
+    electrics = replace(diesel_model.electrics, running_current_a=0.0, recuperation_current_a=80.0,
+                        has_energy_recuperation=True)
+    model = replace(diesel_model, electrics=electrics)
+    series = simulate(model, wltc_conditions).series
+    fuel_power_kw = series["fuel_g_s"] * model.engine_map.lower_heating_value_kj_kg / 1000.0
+    heat = np.where(series["engine_on"], waste_heat_kw(fuel_power_kw, series["engine_power_kw"]), 0.0)
+    balance = coolant_temperature_open_loop_c(
+        heat, wltc_conditions.initial_temperature_c, wltc_conditions.initial_temperature_c, model.thermal
+    )
+    warming = balance < model.thermal.thermostat_c - 2.0
+    assert warming.sum() > 300
+    np.testing.assert_allclose(series["coolant_temperature_c"][warming], balance[warming], atol=0.3)
 
 
 @pytest.fixture(scope="module")
