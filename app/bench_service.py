@@ -1,14 +1,25 @@
 """Service benchmark: submission latency with concurrent clients, and jobs per minute.
 
-    python -m app.bench_service [--url URL] [--clients 50] [--submissions 300]
+    python -m app.bench_service [--url URL] [--clients 50] [--submissions 300] [--rate R]
 
 Without ``--url`` it starts its own service on a fresh SQLite database in a temporary folder (loopback
-only) in two phases: first the API alone (``co2ta serve --concurrency 0``) takes the submissions, so
-the latency is that of validation + persistence; then ``co2ta worker`` (one process per core) drains
-the queue, and jobs per minute is measured from the first job's start to the last job's end. It is
-compared with the ideal ``cores × 60 / per-case model time`` (model time measured here on one case).
-With ``--url`` both happen at once on the given service. Each submission is the shipped CO2MPAS TA
-demo input in its canonical JSON form (no workbook parsing).
+only) in two phases. First the API alone (``co2ta serve --concurrency 0``: no worker runs, so the cores
+serve only submissions) takes the submissions, so the latency is that of validation + persistence
+(HTTP, parsing, rules, canonical form, SHA-256, database insert):
+
+* one client, one submission after another;
+* ``--clients`` clients back to back (closed loop): the API saturated. This gives the submission
+  capacity; its latency is mostly waiting in line (Little's law: clients / capacity);
+* ``--clients`` concurrent clients, each on its own connection, submitting at random (Poisson) times at
+  a total of ``--rate`` submissions/s (default: half the measured capacity): latency under load
+  without a standing queue.
+
+Then ``co2ta worker`` (one process per core) drains the queue, and jobs per minute is measured from the
+first job's start to the last job's end. It is compared with the ideal ``cores × 60 / per-case model
+time``, the model time being the median of warm correlations of the same case here, on one BLAS thread
+like a worker process; the per-job overhead (job wall time in the worker − model time) is printed too.
+With ``--url`` everything happens at once on the given service. Each submission is the shipped CO2MPAS
+TA demo input in its canonical JSON form (no workbook parsing).
 """
 
 from __future__ import annotations
@@ -16,6 +27,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
+import random
 import socket
 import subprocess
 import sys
@@ -24,6 +36,7 @@ import time
 from contextlib import contextmanager
 from datetime import datetime
 from importlib.resources import files
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -32,17 +45,40 @@ DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
 CO2TA = [sys.executable, "-m", "app.cli"]
 
 
-def demo_case_json() -> tuple[bytes, float]:
-    """The demo input's canonical JSON and the time (s) one correlation of it takes here."""
+def demo_case_json(runs: int = 5) -> tuple[bytes, float]:
+    """The demo input's canonical JSON and the median time (s) of ``runs`` warm correlations of it here,
+    on one BLAS thread as in a worker process."""
+    from threadpoolctl import threadpool_limits
+
+    from app.bench import median_seconds
     from app.correlation import run_correlation
     from app.inputs import load_input
 
     validated = load_input(
         files("app.data").joinpath(DEMO_INPUT).read_bytes(), filename=DEMO_INPUT, mode="declaration"
     )
-    started = time.perf_counter()
-    run_correlation(validated)
-    return validated.canonical_json(), time.perf_counter() - started
+    with threadpool_limits(1):
+        model_seconds = median_seconds(lambda: run_correlation(validated), runs)
+    return validated.canonical_json(), model_seconds
+
+
+def model_cpu_seconds_per_case(body: bytes, runs: int = 5) -> float:
+    """Median CPU time (s) of one warm correlation of ``body`` on one BLAS thread: what a job cannot do
+    without, whatever else runs on the machine."""
+    from threadpoolctl import threadpool_limits
+
+    from app.correlation import run_correlation
+    from app.inputs import load_input
+
+    validated = load_input(body, mode="declaration")
+    timings = []
+    with threadpool_limits(1):
+        run_correlation(validated)
+        for _ in range(runs):
+            started = time.process_time()
+            run_correlation(validated)
+            timings.append(time.process_time() - started)
+    return float(np.median(timings))
 
 
 @contextmanager
@@ -66,8 +102,9 @@ def own_service():
         processes = [_quiet([*CO2TA, "serve", "--port", str(port), "--concurrency", "0"], environment)]
         url = f"http://127.0.0.1:{port}"
 
-        def start_workers(concurrency: int) -> None:
+        def start_workers(concurrency: int) -> int:
             processes.append(_quiet([*CO2TA, "worker", "--concurrency", str(concurrency)], environment))
+            return processes[-1].pid
 
         try:
             for _ in range(300):
@@ -87,7 +124,10 @@ def own_service():
 def _bench_key(environment: dict) -> str:
     """A manufacturer key of a benchmark organisation owning the demo's WMI, made with the CLI."""
     subprocess.run(
-        [*CO2TA, "orgs", "create", "bench", "--kind", "manufacturer", "--wmi", "AAA"], env=environment, check=True, capture_output=True
+        [*CO2TA, "orgs", "create", "bench", "--kind", "manufacturer", "--wmi", "AAA"],
+        env=environment,
+        check=True,
+        capture_output=True,
     )
     created = subprocess.run(
         [*CO2TA, "keys", "create", "--org", "bench", "--role", "manufacturer"],
@@ -101,19 +141,25 @@ def _quiet(command: list[str], environment: dict) -> subprocess.Popen:
 
 
 async def submit_all(
-    url: str, body: bytes, clients: int, submissions: int, api_key: str
-) -> tuple[list[float], list[str], int]:
+    url: str, body: bytes, clients: int, submissions: int, api_key: str, rate_per_second: float | None = None
+) -> tuple[list[float], list[str], int, float]:
+    """``submissions`` submissions by ``clients`` concurrent clients: back to back, or when
+    ``rate_per_second`` is given at random (Poisson) times at that total rate. Returns the latencies,
+    the job ids, the refusals and the wall time (s)."""
     latencies_s: list[float] = []
     job_ids: list[str] = []
     failures = 0
     remaining = iter(range(submissions))
     limits = httpx.Limits(max_connections=clients)
     headers = {"Authorization": f"Bearer {api_key}"}
+    randomness = random.Random(1)
     async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits, headers=headers) as client:
 
         async def one_client() -> None:
             nonlocal failures
             for _ in remaining:
+                if rate_per_second is not None:
+                    await asyncio.sleep(randomness.expovariate(rate_per_second / clients))
                 started = time.perf_counter()
                 response = await client.post(
                     "/api/v1/submissions?mode=declaration",
@@ -126,29 +172,70 @@ async def submit_all(
                 else:
                     failures += 1
 
+        started = time.perf_counter()
         await asyncio.gather(*(one_client() for _ in range(clients)))
-    return latencies_s, job_ids, failures
+    return latencies_s, job_ids, failures, time.perf_counter() - started
 
 
-def wait_for_jobs(url: str, job_ids: list[str], timeout_seconds: float, api_key: str) -> list[dict]:
+def _latency_line(what: str, latencies_s: list[float], failures: int, wall_seconds: float) -> str:
+    latencies_ms = np.array(latencies_s) * 1000
+    return (
+        f"{what}: {len(latencies_s)} submissions, {failures} refused, {len(latencies_s) / wall_seconds:.1f}/s; "
+        f"latency p50 {np.percentile(latencies_ms, 50):.1f} ms, p99 {np.percentile(latencies_ms, 99):.1f} ms"
+    )
+
+
+def process_tree_cpu_seconds(pid: int) -> float:
+    """CPU time (user + system, s) of a process and its descendants so far (Linux ``/proc``)."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:  # the process ended
+        return 0.0
+    own = (int(fields[11]) + int(fields[12])) / ticks  # utime, stime
+    return own + sum(process_tree_cpu_seconds(int(child)) for child in children)
+
+
+def wait_for_jobs(
+    url: str,
+    job_ids: list[str],
+    timeout_seconds: float,
+    api_key: str,
+    workers_pid: int | None = None,
+    workers: int = 1,
+) -> tuple[list[dict], float | None]:
     """Waits until the queue is empty (one light request per poll, so that polling does not compete with
-    the workers for the cores), then reads each job once."""
+    the workers for the cores), then reads each job once. With ``workers_pid`` (the worker pool's
+    process) also the workers' CPU seconds per job in steady state: from the poll at which every worker
+    has finished a job (their imports and warm-up are behind them) to the end."""
     deadline = time.monotonic() + timeout_seconds
+    first: tuple[int, float] | None = None
+    cpu_per_job = None
     with httpx.Client(base_url=url, timeout=60, headers={"Authorization": f"Bearer {api_key}"}) as client:
         while time.monotonic() < deadline:
             counts = client.get("/readyz").json()["jobs"]
+            if workers_pid is not None:
+                finished = counts.get("succeeded", 0) + counts.get("failed", 0)
+                if first is None and finished >= 2 * workers:
+                    first = finished, process_tree_cpu_seconds(workers_pid)
+                elif first is not None and finished > first[0]:
+                    cpu_per_job = (process_tree_cpu_seconds(workers_pid) - first[1]) / (finished - first[0])
             if counts["queued"] == counts["running"] == 0:
                 break
             time.sleep(1)
-        return [client.get(f"/api/v1/jobs/{job_id}").json() for job_id in job_ids]
+        return [client.get(f"/api/v1/jobs/{job_id}").json() for job_id in job_ids], cpu_per_job
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--url", help="a running service; default: start one")
-    parser.add_argument("--key", default=os.environ.get("CO2TA_API_KEY"), help="API key for --url [CO2TA_API_KEY]")
+    parser.add_argument(
+        "--key", default=os.environ.get("CO2TA_API_KEY"), help="API key for --url [CO2TA_API_KEY]"
+    )
     parser.add_argument("--clients", type=int, default=50)
-    parser.add_argument("--submissions", type=int, default=300)
+    parser.add_argument("--submissions", type=int, default=300, help="per concurrent phase")
+    parser.add_argument("--rate", type=float, help="submissions/s of the paced phase [half the capacity]")
     parser.add_argument(
         "--concurrency", type=int, default=os.cpu_count() or 1, help="workers of the own service"
     )
@@ -156,25 +243,52 @@ def main(argv: list[str] | None = None) -> None:
     options = parser.parse_args(argv)
 
     body, model_seconds = demo_case_json()
+    model_cpu_seconds = model_cpu_seconds_per_case(body)
     print(
-        f"input: {DEMO_INPUT} as canonical JSON ({len(body)} bytes); one correlation here: {model_seconds:.2f} s"
+        f"input: {DEMO_INPUT} as canonical JSON ({len(body)} bytes); one correlation here "
+        f"(median of warm runs, one BLAS thread): {model_seconds:.3f} s; load average {os.getloadavg()[0]:.2f}"
     )
     if options.url is not None and not options.key:
         parser.error("--url needs an API key (--key or CO2TA_API_KEY)")
     service = own_service() if options.url is None else _existing(options.url, options.key)
     with service as (url, start_workers, api_key):
-        job_ids: list[str] = []
-        for clients in (1, options.clients):
-            count = options.submissions if clients > 1 else min(options.submissions, 50)
-            latencies_s, new_job_ids, failures = asyncio.run(submit_all(url, body, clients, count, api_key))
-            latencies_ms = np.array(latencies_s) * 1000
-            print(
-                f"submissions: {len(latencies_s)} with {clients} concurrent client(s), {failures} refused; latency "
-                f"p50 {np.percentile(latencies_ms, 50):.1f} ms, p99 {np.percentile(latencies_ms, 99):.1f} ms"
+        print(
+            "submission latency = validation + persistence through HTTP"
+            + (" (API alone: no worker runs meanwhile)" if options.url is None else " (workers running)")
+        )
+        phases = [("1 client, back to back", 1, min(options.submissions, 50), None)]
+        phases.append(
+            (
+                f"{options.clients} clients, back to back (saturated)",
+                options.clients,
+                options.submissions,
+                None,
             )
+        )
+        job_ids: list[str] = []
+        capacity = None
+        for what, clients, count, rate in phases:
+            latencies_s, new_job_ids, failures, wall_seconds = asyncio.run(
+                submit_all(url, body, clients, count, api_key, rate)
+            )
+            print(_latency_line(what, latencies_s, failures, wall_seconds))
             job_ids += new_job_ids
-        start_workers(options.concurrency)
-        jobs = wait_for_jobs(url, job_ids, options.timeout, api_key)
+            if capacity is None and clients == options.clients:  # the paced phase runs at a share of this
+                capacity = len(latencies_s) / wall_seconds
+                rate = options.rate or capacity / 2
+                phases.append(
+                    (
+                        f"{options.clients} concurrent clients at {rate:.1f}/s in all ({rate / capacity:.0%} of the "
+                        "saturated rate)",
+                        options.clients,
+                        options.submissions,
+                        rate,
+                    )
+                )
+        workers_pid = start_workers(options.concurrency)
+        jobs, cpu_per_job = wait_for_jobs(
+            url, job_ids, options.timeout, api_key, workers_pid, options.concurrency
+        )
     done = [job for job in jobs if job["status"] == "succeeded"]
     if not done:
         print("no job succeeded")
@@ -183,10 +297,28 @@ def main(argv: list[str] | None = None) -> None:
     last_end = max(datetime.fromisoformat(job["finished_at"]) for job in done)
     minutes = (last_end - first_start).total_seconds() / 60
     ideal = options.concurrency * 60 / model_seconds
+    job_seconds = np.median(
+        [
+            (
+                datetime.fromisoformat(job["finished_at"]) - datetime.fromisoformat(job["started_at"])
+            ).total_seconds()
+            for job in done
+        ]
+    )
     print(
         f"jobs: {len(done)} succeeded, {len(jobs) - len(done)} not; {len(done) / minutes:.1f} jobs/min with "
-        f"{options.concurrency} workers (ideal {ideal:.1f} = {options.concurrency} x 60 / {model_seconds:.2f} s)"
+        f"{options.concurrency} workers = {len(done) / minutes / ideal:.0%} of the ideal {ideal:.1f} "
+        f"({options.concurrency} x 60 / {model_seconds:.3f} s); a job's median wall time in its worker "
+        f"{job_seconds * 1000:.0f} ms (model {model_seconds * 1000:.0f} ms); load average {os.getloadavg()[0]:.2f}"
     )
+
+    if cpu_per_job is not None:
+        print(
+            f"CPU per job in the workers (steady state, load-independent): {cpu_per_job * 1000:.0f} ms for "
+            f"{model_cpu_seconds * 1000:.0f} ms of model CPU: the workers' CPU would give "
+            f"{options.concurrency * 60 / cpu_per_job:.0f} jobs/min on {options.concurrency} free cores = "
+            f"{model_cpu_seconds / cpu_per_job:.0%} of {options.concurrency} x 60 / model CPU"
+        )
 
 
 @contextmanager

@@ -62,7 +62,7 @@ def submit(
             filename=filename,
             content_type=content_type,
             raw_input=data,
-            input_sha256=sha256_hex(data),
+            input_sha256=validated.sha256(),
             canonical_json=canonical,
             canonical_sha256=sha256_hex(canonical),
             warnings=warnings,

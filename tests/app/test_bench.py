@@ -1,6 +1,7 @@
 """``co2ta bench`` as a real process: one JSON object with the figures as numbers."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -15,11 +16,21 @@ CO2TA = Path(sys.executable).with_name("co2ta")
 @pytest.mark.slow
 def test_bench_json_prints_one_object_of_numbers():
     completed = subprocess.run(
-        [str(CO2TA), "bench", "--json", "--repeats", "2"], capture_output=True, text=True, timeout=300, check=True
+        [str(CO2TA), "bench", "--json", "--repeats", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
     )
     figures = json.loads(completed.stdout)
-    for key in ("simulate_wltc_ms", "simulate_nedc_ms", "correlate_case_s", "peak_memory_mb", "read_xlsx_ms",
-                "correlate_traced_peak_mb"):
+    for key in (
+        "simulate_wltc_ms",
+        "simulate_nedc_ms",
+        "correlate_case_s",
+        "peak_memory_mb",
+        "read_xlsx_ms",
+        "correlate_traced_peak_mb",
+    ):
         value = figures[key]
         assert isinstance(value, float) and 0.0 < value < 1e6, key
     # A WLTC is longer than an NEDC (1800 vs 1180 s) and a correlation simulates several cycles.
@@ -37,3 +48,35 @@ def test_median_seconds_times_each_run_after_a_warm_up():
     assert len(calls) == 4
     median_seconds(lambda: calls.append(1), 2, warm_up=False)
     assert len(calls) == 6
+
+
+@pytest.mark.slow
+def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time():
+    """``python -m app.bench_service`` on its own small service: every phase prints its figures."""
+    completed = subprocess.run(
+        [sys.executable, "-m", "app.bench_service", "--clients", "2", "--submissions", "10"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    )
+    lines = completed.stdout.splitlines()
+    assert "API alone: no worker runs meanwhile" in completed.stdout
+    phases = [line for line in lines if "latency p50" in line]
+    assert [line.split(":")[0] for line in phases][:2] == [
+        "1 client, back to back",
+        "2 clients, back to back (saturated)",
+    ]
+    assert phases[2].startswith("2 concurrent clients at ") and len(phases) == 3
+    assert all(", 0 refused," in line for line in phases)
+    assert any(line.startswith("jobs: 30 succeeded, 0 not;") for line in lines), completed.stdout
+    assert any(line.startswith("CPU per job in the workers") for line in lines), completed.stdout
+
+
+def test_process_tree_cpu_seconds_counts_this_process():
+    from app.bench_service import process_tree_cpu_seconds
+
+    before = process_tree_cpu_seconds(os.getpid())
+    sum(range(3_000_000))
+    assert process_tree_cpu_seconds(os.getpid()) > before > 0
+    assert process_tree_cpu_seconds(2**22 + 12345) == 0.0  # no such process
