@@ -1,11 +1,28 @@
-"""Settings shared by the whole suite."""
+"""Settings and fixtures shared by the whole suite: hypothesis profiles, and a fresh migrated database
+per test (SQLite, and PostgreSQL when ``CO2TA_TEST_POSTGRES_URL`` is set) with a session factory on it."""
 
 import os
 
+import pytest
+from helpers.databases import fresh_database
 from hypothesis import settings
+
+from app.db.session import make_engine, make_session_factory
 
 # CI replays a fixed set of examples so that a red run is reproducible (and a new bug is found by the
 # developers' runs, which explore afresh each time).
 settings.register_profile("ci", derandomize=True, print_blob=True)
 settings.register_profile("dev", print_blob=True)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
+
+
+@pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
+def database_url(request, tmp_path):
+    yield from fresh_database(request.param, tmp_path)
+
+
+@pytest.fixture
+def session_factory(database_url):
+    engine = make_engine(database_url)
+    yield make_session_factory(engine)
+    engine.dispose()

@@ -6,9 +6,7 @@ from __future__ import annotations
 import io
 import json
 import os
-import socket
 import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -19,18 +17,12 @@ from pathlib import Path
 import httpx
 import openpyxl
 import pytest
+from helpers.processes import CO2TA, free_port, start_api
 
 from app.services.verification import published_key, verify_document
 
 pytestmark = pytest.mark.slow
 XLSX = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
-CO2TA = [sys.executable, "-m", "app.cli"]
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 class NotificationReceiver(ThreadingHTTPServer):
@@ -80,37 +72,23 @@ def server(tmp_path_factory, receiver):
     )
     assert refused.returncode != 0 and b"co2ta migrate" in refused.stderr
     subprocess.run([*CO2TA, "migrate"], env=environment, check=True, capture_output=True)
-    for organisation in (["TAA", "--kind", "authority"], ["Demo Motors", "--kind", "manufacturer", "--wmi", "AAA"]):
-        subprocess.run([*CO2TA, "orgs", "create", *organisation], env=environment, check=True, capture_output=True)
+    for organisation in (
+        ["TAA", "--kind", "authority"],
+        ["Demo Motors", "--kind", "manufacturer", "--wmi", "AAA"],
+    ):
+        subprocess.run(
+            [*CO2TA, "orgs", "create", *organisation], env=environment, check=True, capture_output=True
+        )
     created = subprocess.run(
         [*CO2TA, "keys", "create", "--org", "Demo Motors", "--role", "manufacturer"],
         env=environment, check=True, capture_output=True, text=True,
     )  # fmt: skip
     api_key = created.stdout.strip()
-    port = free_port()
-    log_path = data_dir / "serve.log"
-    with log_path.open("wb") as log:
-        process = subprocess.Popen(
-            [*CO2TA, "serve", "--port", str(port), "--concurrency", "1"],
-            env=environment,
-            stdout=log,
-            stderr=log,
-        )
-    base_url = f"http://127.0.0.1:{port}"
+    service, base_url = start_api(environment, data_dir / "serve.log", concurrency=1)
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"{base_url}/readyz").status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert process.poll() is None and time.monotonic() < deadline, log_path.read_text()
-            time.sleep(0.2)
         yield Service(base_url, api_key, environment)
     finally:
-        process.terminate()
-        process.wait(60)
+        service.stop()
 
 
 @dataclass(frozen=True)
@@ -120,7 +98,9 @@ class Service:
     environment: dict
 
     def client(self) -> httpx.Client:
-        return httpx.Client(base_url=self.url, timeout=60, headers={"Authorization": f"Bearer {self.api_key}"})
+        return httpx.Client(
+            base_url=self.url, timeout=60, headers={"Authorization": f"Bearer {self.api_key}"}
+        )
 
 
 def submit_workbook(client: httpx.Client, data: bytes, mode: str = "ta") -> httpx.Response:
@@ -194,7 +174,9 @@ def test_a_ta_submission_over_http_gives_result_report_and_a_verifiable_record(s
         assert len(delivered) == len(receiver.received)  # once per idempotency key
         assert delivered[notification["notification_id"]]["signature"] == notification["record"]["signature"]
         assert delivered[second_record["record_id"]] == second_record
-    ledger = subprocess.run([*CO2TA, "audit", "verify"], env=server.environment, capture_output=True, text=True)
+    ledger = subprocess.run(
+        [*CO2TA, "audit", "verify"], env=server.environment, capture_output=True, text=True
+    )
     assert ledger.returncode == 0 and "ledger verified" in ledger.stdout, ledger.stderr
     server_log = (Path(server.environment["CO2TA_DATA_DIR"]) / "serve.log").read_text()
     assert "/api/v1/submissions" in server_log  # uvicorn's access log is there, without the key

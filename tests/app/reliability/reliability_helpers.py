@@ -1,29 +1,27 @@
-"""Real service processes on loopback for the fault tests: `co2ta serve` / `co2ta worker` subprocesses in
-their own process groups (so a test can SIGKILL a whole process tree), a notification receiver that can
+"""Real service processes on loopback for the fault tests: `co2ta serve` / `co2ta worker` subprocesses
+(``helpers.processes``, re-exported here) with fast recovery settings, a notification receiver that can
 be taken down, and the shipped demo case as submissions."""
 
 from __future__ import annotations
 
 import json
 import os
-import signal
-import socket
-import subprocess
-import sys
 import threading
-import time
 from collections import Counter
 from functools import cache
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib.resources import files
 from pathlib import Path
 
-import httpx
+from helpers.processes import CO2TA as CO2TA
+from helpers.processes import ServiceProcess as ServiceProcess
+from helpers.processes import free_port
+from helpers.processes import start_api as start_api
+from helpers.processes import wait_until as wait_until
 from sqlalchemy import select
 
 from app.db.models import Job, NotificationRecord, Result
 
-CO2TA = [sys.executable, "-m", "app.cli"]
 DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
 FAST_RECOVERY = {
     "CO2TA_LEASE_SECONDS": "2",
@@ -74,95 +72,11 @@ def auditor_headers(session_factory) -> dict[str, str]:
     return {"Authorization": f"Bearer {key}"}
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 def service_environment(database_url: str, data_dir: Path, **overrides: str) -> dict[str, str]:
     environment = {**os.environ, **FAST_RECOVERY, "CO2TA_DATABASE_URL": database_url}
     environment["CO2TA_DATA_DIR"] = str(data_dir)
     environment.update(overrides)
     return environment
-
-
-class ServiceProcess:
-    """One `co2ta …` command in its own session; its output goes to a log file that failures show."""
-
-    def __init__(self, arguments: list[str], environment: dict[str, str], log_path: Path):
-        self.log_path = log_path
-        with log_path.open("ab") as log:
-            self.process = subprocess.Popen(
-                [*CO2TA, *arguments], env=environment, stdout=log, stderr=log, start_new_session=True
-            )
-
-    def log(self) -> str:
-        return self.log_path.read_text(errors="replace")[-5000:]
-
-    def worker_processes(self) -> list[int]:
-        """Pids of the pool's worker processes: children started by any thread (replacements come from
-        the pool's monitor thread), without multiprocessing's resource tracker."""
-        pids = []
-        for children in Path(f"/proc/{self.process.pid}/task").glob("*/children"):
-            try:
-                pids += [int(pid) for pid in children.read_text().split()]
-            except FileNotFoundError:
-                continue
-        return [pid for pid in pids if b"spawn_main" in _command_line(pid)]
-
-    def kill_group(self) -> None:
-        """SIGKILL the whole process tree (the machine lost power, as far as the service can tell)."""
-        try:
-            os.killpg(self.process.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        self.process.wait(30)
-
-    def stop(self, timeout_seconds: float = 60) -> None:
-        if self.process.poll() is None:
-            os.killpg(self.process.pid, signal.SIGTERM)
-            try:
-                self.process.wait(timeout_seconds)
-            except subprocess.TimeoutExpired:
-                self.kill_group()
-
-
-def _command_line(pid: int) -> bytes:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes()
-    except (FileNotFoundError, ProcessLookupError):
-        return b""
-
-
-def start_api(
-    environment: dict[str, str], log_path: Path, concurrency: int, port: int | None = None
-) -> tuple[ServiceProcess, str]:
-    port = port or free_port()
-    service = ServiceProcess(
-        ["serve", "--port", str(port), "--concurrency", str(concurrency)], environment, log_path
-    )
-    url = f"http://127.0.0.1:{port}"
-    wait_until(lambda: _ready(url, service), 60, f"the API at {url}", service)
-    return service, url
-
-
-def _ready(url: str, service: ServiceProcess) -> bool:
-    assert service.process.poll() is None, f"the service exited:\n{service.log()}"
-    try:
-        return httpx.get(f"{url}/readyz", timeout=5).status_code == 200
-    except httpx.TransportError:
-        return False
-
-
-def wait_until(condition, timeout_seconds: float, what: str, service: ServiceProcess | None = None):
-    deadline = time.monotonic() + timeout_seconds
-    while time.monotonic() < deadline:
-        if value := condition():
-            return value
-        time.sleep(0.1)
-    log = f"\nservice log:\n{service.log()}" if service else ""
-    raise AssertionError(f"timed out after {timeout_seconds} s waiting for {what}{log}")
 
 
 def jobs_by_status(session_factory, job_ids) -> Counter:

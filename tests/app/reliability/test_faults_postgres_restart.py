@@ -18,7 +18,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from conftest import fresh_database
+from helpers.databases import fresh_database
 from reliability_helpers import (
     assert_each_job_completed_exactly_once,
     demo_case_json,

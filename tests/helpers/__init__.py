@@ -1,0 +1,1 @@
+"""Test helpers shared by several test folders (``tests/`` is on the import path through its conftest)."""
