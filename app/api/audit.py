@@ -22,6 +22,7 @@ from app.services.audit import (
     access_log_page,
     export_csv,
     export_xlsx,
+    filters_detail,
     log_access,
     results_page,
     statistics_view,
@@ -71,14 +72,6 @@ def _utc(moment: datetime | None) -> datetime | None:
     return moment.replace(tzinfo=UTC) if moment is not None and moment.tzinfo is None else moment
 
 
-def _detail(filters: AuditFilters, **extra) -> dict:
-    return {
-        **{name: value.isoformat() if isinstance(value, datetime) else value for name, value in vars(filters).items()
-           if value is not None},
-        **extra,
-    }  # fmt: skip
-
-
 @router.get("/results")
 def list_results(
     context: Context,
@@ -88,21 +81,35 @@ def list_results(
     offset: int = Query(0, ge=0),
 ) -> dict:
     page = results_page(context.session_factory, principal, filters, limit, offset)
-    log_access(context.session_factory, principal, "read", "audit_results", None, _detail(filters, offset=offset))
+    log_access(
+        context.session_factory,
+        principal,
+        "read",
+        "audit_results",
+        None,
+        filters_detail(filters, offset=offset),
+    )
     return page
 
 
 @router.get("/statistics")
 def get_statistics(context: Context, principal: Auditor, filters: Filters) -> dict:
     view = statistics_view(context.session_factory, principal, filters)
-    log_access(context.session_factory, principal, "read", "audit_statistics", None, _detail(filters))
+    log_access(context.session_factory, principal, "read", "audit_statistics", None, filters_detail(filters))
     return view
 
 
 @router.get("/results.csv", response_class=Response, responses={200: {"content": {"text/csv": {}}}})
 def export_results_csv(context: Context, principal: Auditor, filters: Filters) -> Response:
     data, rows = export_csv(context.session_factory, principal, filters)
-    log_access(context.session_factory, principal, "export", "audit_results_csv", None, _detail(filters, rows=rows))
+    log_access(
+        context.session_factory,
+        principal,
+        "export",
+        "audit_results_csv",
+        None,
+        filters_detail(filters, rows=rows),
+    )
     return Response(
         data,
         media_type="text/csv; charset=utf-8",
@@ -113,7 +120,14 @@ def export_results_csv(context: Context, principal: Auditor, filters: Filters) -
 @router.get("/results.xlsx", response_class=Response, responses={200: {"content": {XLSX_MEDIA_TYPE: {}}}})
 def export_results_xlsx(context: Context, principal: Auditor, filters: Filters) -> Response:
     data, rows = export_xlsx(context.session_factory, principal, filters)
-    log_access(context.session_factory, principal, "export", "audit_results_xlsx", None, _detail(filters, rows=rows))
+    log_access(
+        context.session_factory,
+        principal,
+        "export",
+        "audit_results_xlsx",
+        None,
+        filters_detail(filters, rows=rows),
+    )
     return Response(
         data,
         media_type=XLSX_MEDIA_TYPE,

@@ -13,7 +13,8 @@ import hashlib
 import hmac
 import json
 import secrets
-from dataclasses import fields
+from collections.abc import Callable
+from dataclasses import dataclass, fields
 from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
@@ -25,6 +26,7 @@ from fastapi import APIRouter, FastAPI, Request
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
+from sqlalchemy.orm import Session, sessionmaker
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
 from starlette.middleware.sessions import SessionMiddleware
@@ -377,9 +379,39 @@ async def result_page(request: Request, context: Context, result_id: str) -> HTM
                   quality=quality, wltp=wltp)  # fmt: skip
 
 
-def _attachment(content: bytes, media_type: str, filename: str) -> Response:
+@dataclass(frozen=True)
+class Download:
+    """A file the signed-in caller downloads, and what the access log records of it."""
+
+    content: bytes
+    media_type: str
+    filename: str
+    logged_kind: str
+    logged_id: str | None = None
+    detail: dict | None = None
+
+
+async def _download(
+    request: Request,
+    context: ServiceContext,
+    lookup: Callable[[sessionmaker[Session], Principal], Download],
+    roles: tuple[str, ...] | None = None,
+) -> Response:
+    """What every download route does: the signed-in caller (of ``roles``), ``lookup`` in a thread (a
+    404 page for what the caller's organisation may not see), the access log, the attachment."""
+    principal = await require_principal(request, context, roles)
+    try:
+        download = await to_thread.run_sync(lookup, context.session_factory, principal)
+    except NotFound as error:
+        return _not_found(request, principal, error)
+    await to_thread.run_sync(
+        audit.log_access, context.session_factory, principal, "export", download.logged_kind,
+        download.logged_id, download.detail,
+    )  # fmt: skip
     return Response(
-        content, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{filename}"'}
+        download.content,
+        media_type=download.media_type,
+        headers={"Content-Disposition": f'attachment; filename="{download.filename}"'},
     )
 
 
@@ -387,56 +419,38 @@ def _json_bytes(value: dict) -> bytes:
     return json.dumps(value, indent=2, ensure_ascii=False).encode("utf-8")
 
 
+def _report(result_id: str, session_factory: sessionmaker[Session], principal: Principal) -> Download:
+    content = report_xlsx(session_factory, result_id, principal)
+    return Download(content, XLSX_MEDIA_TYPE, f"co2ta-report-{result_id}.xlsx", "report", result_id)
+
+
+def _result(result_id: str, session_factory: sessionmaker[Session], principal: Principal) -> Download:
+    content = _json_bytes(result_view(session_factory, result_id, principal))
+    return Download(content, "application/json", f"co2ta-result-{result_id}.json", "result", result_id)
+
+
+def _ec_record(result_id: str, session_factory: sessionmaker[Session], principal: Principal) -> Download:
+    notification_id = result_view(session_factory, result_id, principal)["notification_id"]
+    if not notification_id:  # only type-approval runs send one
+        raise NotFound("EC record of result", result_id)
+    record = notification_view(session_factory, notification_id, principal)["record"]
+    return Download(_json_bytes(record), "application/json", f"co2ta-ec-record-{result_id}.json",
+                    "notification", notification_id)  # fmt: skip
+
+
 @router.get("/results/{result_id}/report.xlsx")
 async def report_download(request: Request, context: Context, result_id: str) -> Response:
-    principal = await require_principal(request, context)
-    try:
-        content = await to_thread.run_sync(report_xlsx, context.session_factory, result_id, principal)
-    except NotFound as error:
-        return _not_found(request, principal, error)
-    await to_thread.run_sync(
-        audit.log_access, context.session_factory, principal, "export", "report", result_id
-    )
-    return _attachment(content, XLSX_MEDIA_TYPE, f"co2ta-report-{result_id}.xlsx")
+    return await _download(request, context, partial(_report, result_id))
 
 
 @router.get("/results/{result_id}/result.json")
 async def result_download(request: Request, context: Context, result_id: str) -> Response:
-    principal = await require_principal(request, context)
-    try:
-        view = await to_thread.run_sync(result_view, context.session_factory, result_id, principal)
-    except NotFound as error:
-        return _not_found(request, principal, error)
-    await to_thread.run_sync(
-        audit.log_access, context.session_factory, principal, "export", "result", result_id
-    )
-    return _attachment(_json_bytes(view), "application/json", f"co2ta-result-{result_id}.json")
+    return await _download(request, context, partial(_result, result_id))
 
 
 @router.get("/results/{result_id}/ec-record.json")
 async def record_download(request: Request, context: Context, result_id: str) -> Response:
-    principal = await require_principal(request, context)
-    try:
-        view = await to_thread.run_sync(result_view, context.session_factory, result_id, principal)
-        if not view["notification_id"]:
-            return _problem_page(request, principal, 404, "No EC record",
-                                 f"Result {result_id} has no EC record: only type-approval runs send one.")  # fmt: skip
-        notification = await to_thread.run_sync(
-            notification_view, context.session_factory, view["notification_id"], principal
-        )
-    except NotFound as error:
-        return _not_found(request, principal, error)
-    await to_thread.run_sync(
-        audit.log_access,
-        context.session_factory,
-        principal,
-        "export",
-        "notification",
-        view["notification_id"],
-    )
-    return _attachment(
-        _json_bytes(notification["record"]), "application/json", f"co2ta-ec-record-{result_id}.json"
-    )
+    return await _download(request, context, partial(_ec_record, result_id))
 
 
 AUDIT_TEXT_FILTERS = (
@@ -505,6 +519,34 @@ async def audit_results_page(request: Request, context: Context, offset: int = 0
                   query=query, page_rows=AUDIT_PAGE_ROWS)  # fmt: skip
 
 
+AUDIT_EXPORTS = {
+    "csv": (audit.export_csv, "text/csv; charset=utf-8"),
+    "xlsx": (audit.export_xlsx, XLSX_MEDIA_TYPE),
+}
+
+
+@router.get("/audit/results.{extension}")
+async def audit_export(request: Request, context: Context, extension: str) -> Response:
+    """The results the page's filters select, as the audit API's CSV or xlsx export (and logged as it)."""
+    if extension not in AUDIT_EXPORTS:
+        principal = await require_principal(request, context, (AUDITOR,))
+        return _problem_page(request, principal, 404, "No such export",
+                             f"Exports are {' and '.join(AUDIT_EXPORTS)} files, not {extension[:20]}.")  # fmt: skip
+    export, media_type = AUDIT_EXPORTS[extension]
+    filters, _values, errors = audit_filters(dict(request.query_params))
+    if errors:
+        principal = await require_principal(request, context, (AUDITOR,))
+        return _problem_page(request, principal, 422, "Filters to fix", "; ".join(
+            f"{error['loc']} {error['value']!r}: {error['message']}" for error in errors))  # fmt: skip
+
+    def exported(session_factory: sessionmaker[Session], principal: Principal) -> Download:
+        content, rows = export(session_factory, principal, filters)
+        return Download(content, media_type, f"co2ta-audit-results.{extension}", f"audit_results_{extension}",
+                        detail=audit.filters_detail(filters, rows=rows, page="portal"))  # fmt: skip
+
+    return await _download(request, context, exported, (AUDITOR,))
+
+
 def _all_deviations(
     context: ServiceContext, principal: Principal, filters: audit.AuditFilters
 ) -> dict[str, list[float]]:
@@ -550,5 +592,6 @@ async def audit_statistics_page(request: Request, context: Context) -> HTMLRespo
         )
         for cycle, values_pct in deviations.items()
     }
+    query = {name: value for name, value in values.items() if value}
     return render(request, "audit_statistics.html", principal, statistics=statistics, histograms=histograms, bin_pct=DEVIATION_BIN_PCT,
-                  values=values, errors=errors)  # fmt: skip
+                  values=values, errors=errors, query=query)  # fmt: skip

@@ -84,6 +84,12 @@ class AuditFilters:
     model_version: str | None = None
 
 
+def filters_detail(filters: AuditFilters, **extra) -> dict:
+    """What the access log records of a filtered read or export: the filters set, and ``extra``."""
+    chosen = {name: _plain(value) for name, value in vars(filters).items() if value is not None}
+    return {**chosen, **extra}
+
+
 def _deviation_in_range(cycle: str, filters: AuditFilters):
     column = getattr(AuditFact, f"{cycle}_deviation_pct")
     conditions = [column.is_not(None)]
@@ -97,7 +103,9 @@ def _deviation_in_range(cycle: str, filters: AuditFilters):
 def _query(principal: Principal, filters: AuditFilters) -> Select:
     manufacturer = Organisation.__table__.alias("manufacturer")
     query = (
-        select(AuditFact, Submission.manufacturer.label("wmi"), manufacturer.c.name.label("manufacturer_name"))
+        select(
+            AuditFact, Submission.manufacturer.label("wmi"), manufacturer.c.name.label("manufacturer_name")
+        )
         .join(Result, Result.id == AuditFact.result_id)
         .join(Submission, Submission.id == Result.submission_id)
         .outerjoin(manufacturer, manufacturer.c.id == AuditFact.manufacturer_org_id)
@@ -153,13 +161,19 @@ def _item(facts: AuditFact, wmi: str | None, manufacturer_name: str | None) -> d
 
 
 def results_page(
-    session_factory: sessionmaker[Session], principal: Principal, filters: AuditFilters, limit: int, offset: int
+    session_factory: sessionmaker[Session],
+    principal: Principal,
+    filters: AuditFilters,
+    limit: int,
+    offset: int,
 ) -> dict:
     query = _query(principal, filters)
     with session_factory() as session:
         total = session.scalar(select(func.count()).select_from(query.subquery()))
         rows = session.execute(
-            query.order_by(AuditFact.created_at, AuditFact.result_id).limit(min(limit, MAX_PAGE)).offset(offset)
+            query.order_by(AuditFact.created_at, AuditFact.result_id)
+            .limit(min(limit, MAX_PAGE))
+            .offset(offset)
         ).all()
     return {
         "total": total,
@@ -177,7 +191,9 @@ def _plain(value):
 def _all_rows(session_factory, principal, filters) -> list[tuple]:
     with session_factory() as session:
         return session.execute(
-            _query(principal, filters).order_by(AuditFact.created_at, AuditFact.result_id).limit(MAX_EXPORT_ROWS)
+            _query(principal, filters)
+            .order_by(AuditFact.created_at, AuditFact.result_id)
+            .limit(MAX_EXPORT_ROWS)
         ).all()
 
 
@@ -199,7 +215,9 @@ def deviation_statistics(values: list[float]) -> dict:
     }
 
 
-def statistics_view(session_factory: sessionmaker[Session], principal: Principal, filters: AuditFilters) -> dict:
+def statistics_view(
+    session_factory: sessionmaker[Session], principal: Principal, filters: AuditFilters
+) -> dict:
     rows = [facts for facts, _wmi, _name in _all_rows(session_factory, principal, filters)]
     cycles = {}
     for cycle in NEDC_CYCLES:
@@ -213,7 +231,9 @@ def statistics_view(session_factory: sessionmaker[Session], principal: Principal
             return {label: deviation_statistics(values) for label, values in sorted(groups.items())}
 
         cycles[cycle] = {
-            "all": deviation_statistics([getattr(facts, f"{cycle}_deviation_pct") for facts in with_deviation]),
+            "all": deviation_statistics(
+                [getattr(facts, f"{cycle}_deviation_pct") for facts in with_deviation]
+            ),
             "by_fuel_type": grouped("fuel_type"),
             "by_gearbox_type": grouped("gearbox_type"),
         }
@@ -245,7 +265,9 @@ def _export_rows(session_factory, principal, filters) -> list[list]:
     return rows
 
 
-def export_csv(session_factory: sessionmaker[Session], principal: Principal, filters: AuditFilters) -> tuple[bytes, int]:
+def export_csv(
+    session_factory: sessionmaker[Session], principal: Principal, filters: AuditFilters
+) -> tuple[bytes, int]:
     rows = _export_rows(session_factory, principal, filters)
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
@@ -254,7 +276,9 @@ def export_csv(session_factory: sessionmaker[Session], principal: Principal, fil
     return buffer.getvalue().encode("utf-8"), len(rows)
 
 
-def export_xlsx(session_factory: sessionmaker[Session], principal: Principal, filters: AuditFilters) -> tuple[bytes, int]:
+def export_xlsx(
+    session_factory: sessionmaker[Session], principal: Principal, filters: AuditFilters
+) -> tuple[bytes, int]:
     from openpyxl import Workbook
 
     rows = _export_rows(session_factory, principal, filters)
@@ -318,4 +342,3 @@ def access_log_page(session_factory: sessionmaker[Session], limit: int, offset: 
             for entry, name in rows
         ],
     }
-

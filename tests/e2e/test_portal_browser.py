@@ -5,19 +5,17 @@ own SQLite data directory. A screenshot of every page goes to test-artifacts/por
 from __future__ import annotations
 
 import base64
+import csv
 import io
 import json
 import os
-import socket
 import subprocess
-import sys
-import time
 from importlib.resources import files
 from pathlib import Path
 
-import httpx
 import openpyxl
 import pytest
+from helpers.processes import CO2TA, start_api
 
 from app.db.session import make_engine, make_session_factory
 from app.services.access import create_key, create_organisation
@@ -30,14 +28,7 @@ CHROMIUM_ARGS = [
 ]  # fmt: skip
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "portal"
 DEMO = files("app") / "data" / "co2mpas_conventional_ta.xlsx"
-CO2TA = [sys.executable, "-m", "app.cli"]
 RESULT_TIMEOUT_MS = 120_000
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 def broken_workbook() -> bytes:
@@ -70,30 +61,11 @@ def service(tmp_path_factory):
         "auditor": create_key(session_factory, "European Commission", "auditor").key,
     }
     engine.dispose()
-    port = free_port()
-    log_path = data_dir / "serve.log"
-    with log_path.open("wb") as log:
-        process = subprocess.Popen(
-            [*CO2TA, "serve", "--port", str(port), "--concurrency", "1"],
-            env=environment,
-            stdout=log,
-            stderr=log,
-        )
-    base_url = f"http://127.0.0.1:{port}"
+    service, base_url = start_api(environment, data_dir / "serve.log", concurrency=1)
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"{base_url}/readyz").status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert process.poll() is None and time.monotonic() < deadline, log_path.read_text()
-            time.sleep(0.2)
         yield base_url, keys
     finally:
-        process.terminate()
-        process.wait(60)
+        service.stop()
 
 
 @pytest.fixture(scope="module")
@@ -222,7 +194,7 @@ def test_authority_uploads_follows_the_job_reads_the_result_downloads_and_signs_
     assert "/portal/sign-in" in page.url
 
 
-def test_auditor_sees_the_statistics_with_a_histogram_and_filters_results(page, service):
+def test_auditor_sees_the_statistics_with_a_histogram_filters_results_and_exports_them(page, service):
     _base_url, keys = service
     sign_in_by_keyboard(page, keys["auditor"])
     assert page.url.endswith("/portal/audit/statistics")
@@ -245,6 +217,17 @@ def test_auditor_sees_the_statistics_with_a_histogram_and_filters_results(page, 
     page.get_by_role("button", name="Apply").click()
     assert page.locator("#result-count").inner_text().startswith("1 result")
     screenshot(page, "09-audit-results")
+    with page.expect_download() as csv_download:
+        page.locator("#export-csv").click()
+    assert csv_download.value.suggested_filename == "co2ta-audit-results.csv"
+    header, row = csv.reader(io.StringIO(Path(csv_download.value.path()).read_text()))
+    assert "IP-10-AAA-2017-0000" in row and len(header) == len(row)
+    with page.expect_download() as xlsx_download:
+        page.locator("#export-xlsx").click()
+    exported = openpyxl.load_workbook(
+        io.BytesIO(Path(xlsx_download.value.path()).read_bytes()), read_only=True
+    )
+    assert any("IP-10-AAA-2017-0000" in values for values in exported.active.iter_rows(values_only=True))
 
 
 def test_without_javascript_sign_in_and_upload_still_work(browser, service):
@@ -264,3 +247,16 @@ def test_without_javascript_sign_in_and_upload_still_work(browser, service):
         screenshot(page, "10-upload-errors-without-javascript")
     finally:
         context.close()
+
+
+def test_a_signed_in_user_reads_the_api_documentation(page, service):
+    _base_url, keys = service
+    assert page.goto("/docs", wait_until="domcontentloaded").status == 401
+    page.get_by_role("link", name="Sign in to the portal").click()
+    page.get_by_label("API key").fill(keys["authority"])
+    page.get_by_role("button", name="Sign in").click()
+    page.wait_for_url("**/docs")
+    # what the Swagger UI's own script does: fetch the schema with the page's cookies
+    schema = page.evaluate("fetch('/openapi.json').then(async (r) => [r.status, await r.json()])")
+    assert schema[0] == 200 and "/api/v1/submissions" in schema[1]["paths"]
+    assert page.evaluate("fetch('/metrics').then((r) => r.status)") == 401  # the session is no API key

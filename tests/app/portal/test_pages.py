@@ -4,12 +4,18 @@
 from __future__ import annotations
 
 import base64
+import csv
+import io
 from importlib.resources import files
 
+import openpyxl
+import pytest
 from conftest import csrf_of, sign_in
 from fastapi.testclient import TestClient
 
 from app.db.session import make_engine, make_session_factory
+from app.jobs import queue
+from app.jobs.worker import Worker
 from app.main import create_app
 from app.services.access import revoke_key
 
@@ -191,3 +197,89 @@ def test_a_form_that_cannot_be_parsed_is_named_not_a_crash(client, keys):
     fields = {f"field{number}": "x" for number in range(8)}
     answer = client.post("/portal/upload", data=fields, files={"file": ("a.xlsx", b"x", XLSX)})
     assert answer.status_code == 422 and "the upload could not be read" in answer.text
+
+
+def run_queued_job(settings) -> None:
+    """The next queued job, correlated by the real worker code in this process."""
+    worker = Worker(settings, "portal-test-worker")
+    try:
+        worker.run_job(queue.claim(make_session_factory(worker.engine), worker.name, 60))
+    finally:
+        worker.engine.dispose()
+
+
+def access_log(client: TestClient, auditor_key: str) -> list[dict]:
+    return client.get("/api/v1/audit/access-log", headers={"X-API-Key": auditor_key}).json()["items"]
+
+
+@pytest.fixture
+def result_id(client, keys, settings) -> str:
+    """A real TA result of the demo, uploaded by the authority; the client is left signed out."""
+    sign_in(client, keys["authority"])
+    job_id = upload(client, DEMO.read_bytes(), filename="demo.xlsx").headers["location"].rsplit("/", 1)[1]
+    run_queued_job(settings)
+    (job,) = client.get(f"/portal/jobs/status.json?job_id={job_id}").json()["jobs"]
+    assert job["status"] == "succeeded", job
+    client.post("/portal/sign-out", data={"csrf_token": csrf_of(client.get("/portal/jobs").text)})
+    return job["result_url"].rsplit("/", 1)[1]
+
+
+def test_downloads_of_a_result_are_for_its_tenants_and_logged(client, keys, result_id):
+    sign_in(client, keys["manufacturer"])
+    downloads = {
+        "report.xlsx": (XLSX, "report", result_id),
+        "result.json": ("application/json", "result", result_id),
+        "ec-record.json": ("application/json", "notification", None),
+    }
+    for name, (media_type, _kind, _object_id) in downloads.items():
+        answer = client.get(f"/portal/results/{result_id}/{name}")
+        assert answer.status_code == 200 and answer.headers["content-type"].startswith(media_type), name
+        assert f'filename="co2ta-{name.split(".")[0]}-{result_id}.' in answer.headers["content-disposition"]
+    assert openpyxl.load_workbook(io.BytesIO(client.get(f"/portal/results/{result_id}/report.xlsx").content))
+    record = client.get(f"/portal/results/{result_id}/ec-record.json").json()
+    assert record["family_id"] == "IP-10-AAA-2017-0000" and record["signature"]
+    exports = [entry for entry in access_log(client, keys["auditor"]) if entry["action"] == "export"]
+    assert {(entry["object_kind"], entry["role"]) for entry in exports} == {
+        (kind, "manufacturer") for _media, kind, _id in downloads.values()
+    }
+    assert all(entry["object_id"] for entry in exports)
+
+    client.post("/portal/sign-out", data={"csrf_token": csrf_of(client.get("/portal/jobs").text)})
+    sign_in(client, keys["other_manufacturer"])
+    for name in downloads:
+        answer = client.get(f"/portal/results/{result_id}/{name}")
+        assert answer.status_code == 404 and "text/html" in answer.headers["content-type"], name
+
+
+def test_auditor_exports_the_filtered_results_as_csv_and_xlsx(client, keys, result_id):
+    sign_in(client, keys["auditor"])
+    for page in ("/portal/audit/results?fuel_type=diesel", "/portal/audit/statistics?fuel_type=diesel"):
+        html = client.get(page).text
+        for extension in ("csv", "xlsx"):
+            assert (
+                f'id="export-{extension}" href="/portal/audit/results.{extension}?fuel_type=diesel"' in html
+            ), page
+    rows = list(csv.reader(io.StringIO(client.get("/portal/audit/results.csv").text)))
+    assert len(rows) == 2 and "IP-10-AAA-2017-0000" in rows[1]
+    assert (
+        len(list(csv.reader(io.StringIO(client.get("/portal/audit/results.csv?deviation_min_pct=50").text))))
+        == 1
+    )
+    workbook = openpyxl.load_workbook(io.BytesIO(client.get("/portal/audit/results.xlsx").content))
+    assert any("IP-10-AAA-2017-0000" in row for row in workbook.active.iter_rows(values_only=True))
+    broken = client.get("/portal/audit/results.csv?deviation_min_pct=abc")
+    assert (
+        broken.status_code == 422 and "deviation_min_pct" in broken.text and "must be a number" in broken.text
+    )
+    assert 'id="export-csv"' not in client.get("/portal/audit/results?deviation_min_pct=abc").text
+    assert client.get("/portal/audit/results.pdf").status_code == 404
+    logged = [entry for entry in access_log(client, keys["auditor"]) if entry["action"] == "export"]
+    assert [(entry["object_kind"], entry["detail"]) for entry in reversed(logged)] == [
+        ("audit_results_csv", {"rows": 1, "page": "portal"}),
+        ("audit_results_csv", {"deviation_min_pct": 50.0, "rows": 0, "page": "portal"}),
+        ("audit_results_xlsx", {"rows": 1, "page": "portal"}),
+    ]
+
+    client.post("/portal/sign-out", data={"csrf_token": csrf_of(client.get("/portal/jobs").text)})
+    sign_in(client, keys["manufacturer"])
+    assert client.get("/portal/audit/results.csv").status_code == 403
