@@ -12,12 +12,19 @@ from __future__ import annotations
 import io
 
 from openpyxl import Workbook
+from openpyxl.cell import WriteOnlyCell
 from openpyxl.chart import Reference, ScatterChart, Series
 from openpyxl.styles import Font
 from openpyxl.utils import get_column_letter
 
 BOLD = Font(bold=True)
-CYCLE_LABELS = {"nedc_h": "NEDC-H", "nedc_l": "NEDC-L", "wltp_h": "WLTP-H", "wltp_l": "WLTP-L", "wltp_m": "WLTP-M"}
+CYCLE_LABELS = {
+    "nedc_h": "NEDC-H",
+    "nedc_l": "NEDC-L",
+    "wltp_h": "WLTP-H",
+    "wltp_l": "WLTP-L",
+    "wltp_m": "WLTP-M",
+}
 WLTP_CHARTS = (
     ("Engine speed [rpm]", ("engine_speed_measured_rpm", "engine_speed_simulated_rpm")),
     ("Coolant temperature [°C]", ("coolant_measured_c", "coolant_simulated_c")),
@@ -32,9 +39,26 @@ def _text(value) -> object:
     return value
 
 
+def _bold(sheet, value) -> WriteOnlyCell:
+    cell = WriteOnlyCell(sheet, value)
+    cell.font = BOLD
+    return cell
+
+
+def _number(sheet, value) -> object:
+    if not isinstance(value, float):
+        return value
+    cell = WriteOnlyCell(sheet, value)
+    cell.number_format = "0.00"
+    return cell
+
+
 def _summary(workbook: Workbook, document: dict) -> None:
-    sheet = workbook.active
-    sheet.title = "Summary"
+    sheet = workbook.create_sheet("Summary")
+    sheet.column_dimensions["A"].width = 22
+    sheet.column_dimensions["B"].width = 40
+    for letter in "CDEF":
+        sheet.column_dimensions[letter].width = 18
     verdict = document.get("verdict")
     sampling = document.get("sampling")
     header = [
@@ -47,81 +71,68 @@ def _summary(workbook: Workbook, document: dict) -> None:
         ("Verdict message", verdict.get("message") if isinstance(verdict, dict) else None),
         ("Sampling", sampling.get("message") if isinstance(sampling, dict) else sampling),
     ]
-    for row, (label, value) in enumerate(header, start=1):
-        sheet.cell(row, 1, label).font = BOLD
-        sheet.cell(row, 2, _text(value))
-    row = len(header) + 2
+    for label, value in header:
+        sheet.append([_bold(sheet, label), _text(value)])
+    sheet.append([])
     columns = ["Cycle", "Declared [g/km]", "Predicted [g/km]", "Deviation [%]", "Outcome", "Phases [g/km]"]
-    for column, title in enumerate(columns, start=1):
-        sheet.cell(row, column, title).font = BOLD
+    sheet.append([_bold(sheet, title) for title in columns])
     cycle_verdicts = verdict.get("cycles", {}) if isinstance(verdict, dict) else {}
     for name in ("nedc_h", "nedc_l", "wltp_h", "wltp_l", "wltp_m"):
         values = document.get(name)
         if not values:
             continue
-        row += 1
         declared = values.get("declared_g_km")
         deviation = (document.get("deviation_pct") or {}).get(name)
         if deviation is None and name.startswith("wltp"):
             deviation = values.get("self_check_deviation_pct")
             declared = values.get("measured_g_km")
-        phases = ", ".join(f"{phase} {value:.2f}" for phase, value in (values.get("phases_g_km") or {}).items()
-                           if value is not None)
-        outcome = (cycle_verdicts.get(name) or {}).get("outcome") or ("WLTP self-check vs bags" if
-                                                                      name.startswith("wltp") else None)
-        for column, value in enumerate(
-            [CYCLE_LABELS[name], declared, values.get("co2_g_km"), deviation, outcome, phases], start=1
-        ):
-            cell = sheet.cell(row, column, value)
-            if isinstance(value, float):
-                cell.number_format = "0.00"
-    row += 2
-    for title, items in (("Failures", document.get("failures") or []),
-                         ("Warnings", [w.get("message") if isinstance(w, dict) else w
-                                       for w in document.get("warnings") or []])):
-        sheet.cell(row, 1, title).font = BOLD
-        for item in items or ["none"]:
-            sheet.cell(row, 2, _text(item))
-            row += 1
-        row += 1
-    sheet.column_dimensions["A"].width = 22
-    sheet.column_dimensions["B"].width = 40
-    for letter in "CDEF":
-        sheet.column_dimensions[letter].width = 18
+        phases = ", ".join(
+            f"{phase} {value:.2f}"
+            for phase, value in (values.get("phases_g_km") or {}).items()
+            if value is not None
+        )
+        outcome = (cycle_verdicts.get(name) or {}).get("outcome") or (
+            "WLTP self-check vs bags" if name.startswith("wltp") else None
+        )
+        row = [CYCLE_LABELS[name], declared, values.get("co2_g_km"), deviation, outcome, phases]
+        sheet.append([_number(sheet, value) for value in row])
+    sheet.append([])
+    for title, items in (
+        ("Failures", document.get("failures") or []),
+        (
+            "Warnings",
+            [w.get("message") if isinstance(w, dict) else w for w in document.get("warnings") or []],
+        ),
+    ):
+        for index, item in enumerate(items or ["none"]):
+            sheet.append([_bold(sheet, title) if index == 0 else None, _text(item)])
+        sheet.append([])
 
 
 def _calibration(workbook: Workbook, document: dict) -> None:
     sheet = workbook.create_sheet("Calibration")
-    row = 1
-    for name, calibration in (document.get("calibration") or {}).items():
-        sheet.cell(row, 1, CYCLE_LABELS.get(name, name)).font = BOLD
-        row += 1
-        for column, title in enumerate(["Submodel", "Metric", "Value", "Limit", "Passed", "Detail"], start=1):
-            sheet.cell(row, column, title).font = BOLD
-        for quality in calibration.get("quality", []):
-            row += 1
-            for column, key in enumerate(["submodel", "metric", "value", "limit", "passed", "detail"], start=1):
-                sheet.cell(row, column, _text(quality.get(key)))
-        row += 2
-        sheet.cell(row, 1, "Parameter").font = BOLD
-        sheet.cell(row, 2, "Value").font = BOLD
-        for parameter, value in calibration.get("parameters", {}).items():
-            row += 1
-            sheet.cell(row, 1, parameter)
-            sheet.cell(row, 2, value)
-        row += 2
     sheet.column_dimensions["A"].width = 34
     sheet.column_dimensions["B"].width = 40
+    quality_keys = ["submodel", "metric", "value", "limit", "passed", "detail"]
+    for name, calibration in (document.get("calibration") or {}).items():
+        sheet.append([_bold(sheet, CYCLE_LABELS.get(name, name))])
+        sheet.append([_bold(sheet, key.capitalize()) for key in quality_keys])
+        for quality in calibration.get("quality", []):
+            sheet.append([_text(quality.get(key)) for key in quality_keys])
+        sheet.append([])
+        sheet.append([_bold(sheet, "Parameter"), _bold(sheet, "Value")])
+        for parameter, value in calibration.get("parameters", {}).items():
+            sheet.append([parameter, value])
+        sheet.append([])
 
 
 def _series_sheet(workbook: Workbook, title: str, series: dict, charts) -> None:
     sheet = workbook.create_sheet(title[:31])
     names = ["times_s"] + [name for name in series if name != "times_s"]
     length = len(series.get("times_s") or [])
-    for column, name in enumerate(names, start=1):
-        sheet.cell(1, column, name).font = BOLD
+    sheet.append([_bold(sheet, name) for name in names])
     for row_values in zip(*(series[name] for name in names), strict=False):
-        sheet.append(list(row_values))
+        sheet.append(row_values)
     if length < 2:
         return
     x_values = Reference(sheet, min_col=1, min_row=2, max_row=length + 1)
@@ -149,7 +160,10 @@ def _series_sheet(workbook: Workbook, title: str, series: dict, charts) -> None:
 
 def write_report(document: dict) -> bytes:
     """The xlsx report of a result document (as produced by ``result_document``)."""
-    workbook = Workbook()
+    # Write-only: rows stream to the file as they are appended instead of being kept as cell objects of
+    # the whole workbook (the series sheets hold some 50 000 values); what time is left is openpyxl
+    # serialising each cell, which lxml (when installed) cuts by about a quarter.
+    workbook = Workbook(write_only=True)
     _summary(workbook, document)
     _calibration(workbook, document)
     series = document.get("series") or {}

@@ -15,9 +15,15 @@ from app.reports.excel import write_report
 @pytest.fixture(scope="module")
 def document() -> dict:
     document = run_correlation(load_input_path(demo_path(ta=True), mode="ta"))
-    return {**document, "verdict": {"overall": "confirmed", "message": "declared values confirmed",
-                                    "cycles": {"nedc_h": {"outcome": "confirmed"}}},
-            "sampling": {"message": "draw 42: not sampled"}}
+    return {
+        **document,
+        "verdict": {
+            "overall": "confirmed",
+            "message": "declared values confirmed",
+            "cycles": {"nedc_h": {"outcome": "confirmed"}},
+        },
+        "sampling": {"message": "draw 42: not sampled"},
+    }
 
 
 @pytest.fixture(scope="module")
@@ -45,8 +51,14 @@ def test_report_has_the_summary_with_verdict_and_sampling(report, document):
 
 
 def test_report_has_calibration_and_series_sheets(report, document):
-    assert {"Summary", "Calibration", "WLTP-H calibration", "WLTP-L calibration", "NEDC-H prediction",
-            "NEDC-L prediction"} <= set(report.sheetnames)
+    assert {
+        "Summary",
+        "Calibration",
+        "WLTP-H calibration",
+        "WLTP-L calibration",
+        "NEDC-H prediction",
+        "NEDC-L prediction",
+    } <= set(report.sheetnames)
     calibration = report["Calibration"]
     values = [cell.value for row in calibration.iter_rows() for cell in row]
     assert "co2_params" in values and "Passed" in values
@@ -55,14 +67,18 @@ def test_report_has_calibration_and_series_sheets(report, document):
     assert header[0] == "times_s" and "engine_speed_simulated_rpm" in header
     assert wltp.max_row == 1802
     column = header.index("coolant_measured_c") + 1
-    assert wltp.cell(1802, column).value == pytest.approx(document["series"]["wltp_h"]["coolant_measured_c"][-1])
+    assert wltp.cell(1802, column).value == pytest.approx(
+        document["series"]["wltp_h"]["coolant_measured_c"][-1]
+    )
 
 
 def test_report_has_native_charts(report):
     titles = []
     for name in ("WLTP-H calibration", "NEDC-H prediction"):
         for chart in report[name]._charts:
-            titles.append("".join(run.t for paragraph in chart.title.tx.rich.p for run in (paragraph.r or [])))
+            titles.append(
+                "".join(run.t for paragraph in chart.title.tx.rich.p for run in (paragraph.r or []))
+            )
     assert any("Engine speed" in title for title in titles)
     assert any("Coolant temperature" in title for title in titles)
     assert sum("Cumulative CO2" in title for title in titles) == 2
@@ -73,3 +89,24 @@ def test_report_has_native_charts(report):
 def test_report_of_a_minimal_document():
     workbook = openpyxl.load_workbook(io.BytesIO(write_report({"mode": "declaration", "model_version": "x"})))
     assert workbook.sheetnames == ["Summary", "Calibration"]
+
+
+def test_report_keeps_its_formats_bold_headers_and_column_widths(report):
+    summary = report["Summary"]
+    assert summary["A1"].font.bold and not summary["B1"].font.bold
+    nedc_h = _find_row(summary, "NEDC-H")
+    assert [cell.number_format for cell in nedc_h[1:4]] == ["0.00"] * 3
+    assert (
+        summary.column_dimensions["B"].width == 40
+        and report["Calibration"].column_dimensions["A"].width == 34
+    )
+    assert all(cell.font.bold for cell in report["WLTP-H calibration"][1])
+
+
+def test_report_charts_plot_the_whole_series_against_time(report):
+    (speed, *_rest) = report["WLTP-H calibration"]._charts
+    references = [(line.xVal.numRef.f, line.yVal.numRef.f) for line in speed.series]
+    assert references == [
+        ("'WLTP-H calibration'!$A$2:$A$1802", "'WLTP-H calibration'!$B$2:$B$1802"),
+        ("'WLTP-H calibration'!$A$2:$A$1802", "'WLTP-H calibration'!$C$2:$C$1802"),
+    ]
