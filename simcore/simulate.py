@@ -2,7 +2,7 @@
 
 Everything that does not depend on the engine's thermal and electrical state is computed once,
 vectorised, over the whole trace. The coupled per-second state — coolant temperature, start-stop and
-battery state of charge — is one tight loop over plain floats. The waste heat that drives the coolant
+battery state of charge — is one tight loop over plain floats. The heat that drives the coolant
 depends on the fuel flow, which depends on the coolant temperature through friction: the loop evaluates
 each second's fuel at that second's temperature (see ``_engine_state_loop``), so one pass suffices.
 """
@@ -152,7 +152,7 @@ def _engine_state_loop(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The coupled per-second state: coolant [°C], engine on, alternator current [A], SOC [%].
 
-    Each second's waste heat is evaluated at that second's own coolant temperature. At a fixed operating
+    Each second's heat input is evaluated at that second's own coolant temperature. At a fixed operating
     point fuel is linear in the friction factor f = θ^(−t) (exactly so for a2 = 0) and, at idle, close to
     linear in the cold-idle raise Δn, so three precomputed series give it:
     fuel = fuel_warm + (f − 1) · fuel_per_friction + Δn · fuel_per_idle_rpm.
@@ -167,6 +167,7 @@ def _engine_state_loop(
     still = standstill_s.tolist()
     leaving = leaving_standstill.tolist()
     ss, thermal, electrics = model.start_stop, model.thermal, model.electrics
+    brake_weight = thermal.brake_power_weight
     cold_limit, cold_raise = model.idle.cold_limit_c, model.idle.cold_raise_rpm_per_k
     heating_value_mj_kg = model.engine_map.lower_heating_value_kj_kg / 1000.0
     warm_k = model.co2.trg_c + 273.0
@@ -199,7 +200,7 @@ def _engine_state_loop(
                 fuel += (ratio**exponent - 1.0) * fuel_slope[i]
             if temperature < cold_limit:
                 fuel += cold_raise * (cold_limit - temperature) * idle_slope[i]
-            heat = fuel * heating_value_mj_kg - brake[i]
+            heat = fuel * heating_value_mj_kg - brake_weight * brake[i]
             if heat < 0.0:
                 heat = 0.0
         temperature = coolant_step_c(temperature, heat, cell, thermal)
@@ -235,7 +236,7 @@ def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged
 
     # The state loop's fuel series: warm idle, engine on, the alternator delivering what it will while the
     # engine runs (its recuperation current while braking). The loop then switches the engine off at stops
-    # and limits a full battery's charge; those change the waste heat only a little. The recuperation does
+    # and limits a full battery's charge; those change the heat input only a little. The recuperation does
     # not: its load decides whether the engine is fired or cut off while braking.
     warm = np.full(times.size, model.co2.trg_c)
     on = np.ones(times.size, dtype=bool)

@@ -48,7 +48,6 @@ from simcore.gearbox import (
 )
 from simcore.gearshift.cvt import fit_cvt
 from simcore.simulate import MIN_DRIVING_SPEED_IDLE_RATIO, VehicleModel, simulate
-from simcore.thermal import waste_heat_kw
 from simcore.types import (
     WLTP_PHASES,
     CalibrationReport,
@@ -215,8 +214,10 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     bags = np.array([test.bag_co2_g_km[p] for p in WLTP_PHASES])
     co2_fit = calibrate_co2(series, bags, WLTC_PHASE_BOUNDS_S, ctx, initial, idle_point)
     fuel = fuel_rate_g_s(engine_power, running_speed, coolant, co2_fit.parameters, ctx)
-    heat = waste_heat_kw(fuel * spec.fuel.lower_heating_value_kj_kg / 1000.0, engine_power)
-    thermal = calibrate_thermal(heat, coolant, test.initial_temperature_c, thermostat)
+    thermal = calibrate_thermal(
+        fuel * spec.fuel.lower_heating_value_kj_kg / 1000.0, engine_power, co2_fit.parameters.a,
+        coolant, test.initial_temperature_c, thermostat,
+    )
     start_stop, start_stop_accuracy = calibrate_start_stop(
         spec.technologies.has_start_stop, spec.technologies.start_stop_activation_time_s,
         times, velocity, engine_on, coolant,
@@ -293,6 +294,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         "thermostat_c": thermostat,
         "thermal_k_heat_k_per_kj": thermal.k_heat_k_per_kj,
         "thermal_k_loss_per_s": thermal.k_loss_per_s,
+        "thermal_brake_power_weight": thermal.brake_power_weight,
         "electric_load_a": electrics.load_current_a,
         "alternator_running_current_a": electrics.running_current_a,
         "recuperation_current_a": electrics.recuperation_current_a,

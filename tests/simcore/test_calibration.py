@@ -117,6 +117,33 @@ def test_calibration_recovers_the_nedc_co2_of_a_known_vehicle(gearbox_type, know
     assert co2_quality.passed
 
 
+@pytest.mark.parametrize("brake_power_weight", [1.0, 1.6])
+def test_the_coolant_heat_share_of_a_known_vehicle_is_recovered_and_carried_to_the_nedc(
+    brake_power_weight, known_vehicle, road_loads
+):
+    """An engine whose coolant gets more of the fuel power at light load (r > 1: the friction heat reaches
+    it, much of the gas heat leaves with the exhaust) warms faster on the light NEDC than a single-share
+    balance fitted on the same WLTP says; the calibration must find r from the WLTP warm-up, and so the
+    NEDC warm-up and CO2."""
+    wltp, nedc = road_loads
+    base = known_vehicle()
+    known = replace(base, thermal=replace(base.thermal, brake_power_weight=brake_power_weight))
+    recovered, report = calibrate_vehicle(known.spec, measured_wltp(known, wltp), "wltp_h")
+    assert recovered.thermal.brake_power_weight == pytest.approx(brake_power_weight, abs=0.1)
+    assert report.parameters["thermal_brake_power_weight"] == recovered.thermal.brake_power_weight
+
+    def nedc_run(model):
+        conditions, cycle = nedc_conditions(model, nedc, "nedc_h", None)
+        return simulate(model, conditions, cycle.clutch_disengaged)
+
+    truth, predicted = nedc_run(known), nedc_run(recovered)
+    coolant_error = predicted.series["coolant_temperature_c"] - truth.series["coolant_temperature_c"]
+    assert np.max(np.abs(coolant_error)) <= 1.0
+    tolerance = NEDC_TOLERANCE_PCT / 100.0
+    assert predicted.phases_g_km["udc"] == pytest.approx(truth.phases_g_km["udc"], rel=tolerance)
+    assert predicted.co2_g_km == pytest.approx(truth.co2_g_km, rel=tolerance)
+
+
 def test_the_converter_slip_of_a_known_automatic_is_recovered(known_vehicle, road_loads):
     """Strong launch slip: at low speed the engine sits on its idle floor, which the fit must leave out."""
     wltp, _ = road_loads

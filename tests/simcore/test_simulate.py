@@ -9,7 +9,7 @@ from simcore.clutch_tc import LOCKUP_VELOCITY_KMH, SlipModel
 from simcore.correlate import correlate
 from simcore.cycles import nedc
 from simcore.simulate import simulate
-from simcore.thermal import coolant_temperature_open_loop_c, waste_heat_kw
+from simcore.thermal import coolant_temperature_open_loop_c, heat_input_kw
 from simcore.types import CorrelationCase, WltpMeasurement
 from simcore.vehicle import acceleration_ms2
 
@@ -244,7 +244,11 @@ def test_the_state_loop_warms_the_coolant_with_the_waste_heat_of_its_own_fuel(di
     model = replace(diesel_model, electrics=electrics)
     series = simulate(model, wltc_conditions).series
     fuel_power_kw = series["fuel_g_s"] * model.engine_map.lower_heating_value_kj_kg / 1000.0
-    heat = np.where(series["engine_on"], waste_heat_kw(fuel_power_kw, series["engine_power_kw"]), 0.0)
+    heat = np.where(
+        series["engine_on"],
+        heat_input_kw(fuel_power_kw, series["engine_power_kw"], model.thermal.brake_power_weight),
+        0.0,
+    )
     balance = coolant_temperature_open_loop_c(
         heat, wltc_conditions.initial_temperature_c, wltc_conditions.initial_temperature_c, model.thermal
     )

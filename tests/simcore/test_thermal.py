@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from simcore.thermal import ThermalModel, coolant_step_c, coolant_temperature_open_loop_c, waste_heat_kw
+from simcore.thermal import ThermalModel, coolant_step_c, coolant_temperature_open_loop_c, heat_input_kw
 
 MODEL = ThermalModel(k_heat_k_per_kj=0.005, k_loss_per_s=0.001, thermostat_c=90.0)
 
@@ -20,8 +20,12 @@ def coolant_by_loop(heat_kw, initial_c, cell_c, model, cap=True):
     return np.array(series)
 
 
-def test_waste_heat_is_fuel_power_minus_brake_power():
-    np.testing.assert_allclose(waste_heat_kw(np.array([30.0, 10.0, 5.0]), np.array([10.0, -4.0, 8.0])), [20.0, 10.0, 0.0])
+def test_heat_input_is_fuel_power_minus_the_weighted_brake_power():
+    fuel, brake = np.array([30.0, 10.0, 5.0]), np.array([10.0, -4.0, 8.0])
+    # Weight 1: the plain waste heat; motoring (negative brake power) delivers none.
+    np.testing.assert_allclose(heat_input_kw(fuel, brake), [20.0, 10.0, 0.0])
+    # Weight 1.5: the coolant gets less of a heavily loaded engine's fuel power, all of an idling one's.
+    np.testing.assert_allclose(heat_input_kw(fuel, brake, 1.5), [15.0, 10.0, 0.0])
 
 
 def test_open_loop_closed_form_equals_an_explicit_loop_below_the_thermostat():
