@@ -7,7 +7,7 @@ temperature, identified vs simulated cumulative CO2; per NEDC: velocity, gear, e
 CO2 rate and cumulative CO2), each rounded to what a plot or a reader can use (``SERIES_RESOLUTION``:
 1 rpm, 0.01 °C, 0.001 g/s, 0.01 g…); values that are whole numbers (times at 1 Hz, gears, engine
 speeds) are JSON integers. The document is stored, hashed into the ledger and served with every
-result, so its size is paid on every job (about 250 kB). The WLTP self-check on the theoretical WLTC
+result, so its size is paid on every job (about 330 kB). The WLTP self-check on the theoretical WLTC
 is summarised by its figures only.
 Engineering-mode results carry ``"engineering": true``.
 """
