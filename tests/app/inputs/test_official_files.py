@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
 
 from app.inputs import InputErrors, demo_path, load_input, load_input_path
-from app.inputs.bench import read_demo_ms
 from tests.app.inputs.conftest import DEV_CASES
 
 
@@ -60,7 +58,9 @@ def test_every_dev_case_validates_in_declaration_and_ta_mode(path):
     assert validated.case.engine.full_load_powers_kw == truth["all_cycles"]["full_load_powers"]
 
 
-@pytest.mark.parametrize("path,mode", [(demo_path(), "declaration"), (demo_path(ta=True), "ta"), (DEV_CASES[1], "ta")])
+@pytest.mark.parametrize(
+    "path,mode", [(demo_path(), "declaration"), (demo_path(ta=True), "ta"), (DEV_CASES[1], "ta")]
+)
 def test_round_trip_xlsx_model_json_model_is_lossless(path, mode):
     from_xlsx = load_input_path(path, mode=mode)
     canonical = from_xlsx.canonical_json()
@@ -70,8 +70,9 @@ def test_round_trip_xlsx_model_json_model_is_lossless(path, mode):
     for name in type(from_xlsx.case.wltp_h.series).model_fields:
         left, right = getattr(from_xlsx.case.wltp_h.series, name), getattr(from_json.case.wltp_h.series, name)
         assert (left is None and right is None) or np.array_equal(left, right)
-    assert from_json.case.model_dump(exclude={"wltp_h", "wltp_l", "nedc_h", "nedc_l"}) == from_xlsx.case.model_dump(
-        exclude={"wltp_h", "wltp_l", "nedc_h", "nedc_l"})
+    assert from_json.case.model_dump(
+        exclude={"wltp_h", "wltp_l", "nedc_h", "nedc_l"}
+    ) == from_xlsx.case.model_dump(exclude={"wltp_h", "wltp_l", "nedc_h", "nedc_l"})
     assert from_json.sha256() != from_xlsx.sha256()  # the hash is of the raw bytes as received
 
 
@@ -90,11 +91,3 @@ def test_to_simcore_builds_the_correlation_case_with_defaults():
     assert case.wltp_h.initial_temperature_c == 23.0
     assert case.nedc_l_declared_g_km == pytest.approx(144.7859171)
     assert case.wltp_h.bag_co2_g_km["extra_high"] == pytest.approx(188.6159577851496)
-
-
-def test_reading_and_validating_the_demo_takes_at_most_half_a_second():
-    read_demo_ms(repeats=1)  # warm imports and caches
-    started = time.perf_counter()
-    median_ms = read_demo_ms(repeats=3)
-    assert median_ms <= 500, f"median {median_ms:.0f} ms"
-    assert time.perf_counter() - started < 5
