@@ -175,7 +175,7 @@ def validate(folder: Path, workers: int | None, as_json: bool) -> None:
     """Correlate every case folder under FOLDER and print the accuracy table against truth.json."""
     import json
 
-    from app.validation import case_folders, summary
+    from app.validation import CYCLES, PHASES, case_folders, phase_summary, summary
     from app.validation import validate as validate_cases
 
     total = len(case_folders(folder))
@@ -183,24 +183,30 @@ def validate(folder: Path, workers: int | None, as_json: bool) -> None:
         raise click.ClickException(f"no case folder (with a case.xlsx) under {folder}")
     with click.progressbar(length=total, label="cases", file=click.get_text_stream("stderr")) as bar:
         outcomes = validate_cases(folder, workers, on_done=lambda _: bar.update(1))
-    table = summary(outcomes)
+    table, phase_table = summary(outcomes), phase_summary(outcomes)
     if as_json:
         cases = [
-            {"case": o.case, "predicted_g_km": o.predicted_g_km, "truth_g_km": o.truth_g_km,
-             "error_pct": {c: o.error_pct(c) for c in ("nedc_h", "nedc_l")}, "error": o.error}
+            {
+                "case": o.case,
+                "predicted_g_km": o.predicted_g_km,
+                "truth_g_km": o.truth_g_km,
+                "error_pct": {c: o.error_pct(c) for c in CYCLES},
+                "phase_error_pct": {c: {p: o.phase_error_pct(c, p) for p in PHASES} for c in CYCLES},
+                "error": o.error,
+            }
             for o in outcomes
         ]
-        click.echo(json.dumps({"summary": table, "cases": cases}, indent=1))
+        click.echo(json.dumps({"summary": table, "phase_summary": phase_table, "cases": cases}, indent=1))
         return
     for o in outcomes:
         errors = "  ".join(
-            f"{c} {e:+6.2f} %" if (e := o.error_pct(c)) is not None else f"{c}    n/a" for c in ("nedc_h", "nedc_l")
+            f"{c} {e:+6.2f} %" if (e := o.error_pct(c)) is not None else f"{c}    n/a" for c in CYCLES
         )
         click.echo(f"{o.case:<16} {errors}" + (f"  ERROR {o.error}" if o.error else ""))
-    click.echo(f"\n{'':8}{'n':>4}{'mean':>8}{'std':>8}{'min':>8}{'max':>8}{'±2.5%':>8}{'±4%':>8}{'IQR':>8}")
-    for cycle, row in table.items():
+    click.echo(f"\n{'':12}{'n':>4}{'mean':>8}{'std':>8}{'min':>8}{'max':>8}{'±2.5%':>8}{'±4%':>8}{'IQR':>8}")
+    for cycle, row in (table | phase_table).items():
         click.echo(
-            f"{cycle:<8}{row['count']:>4}{row['mean_pct']:>8.2f}{row['std_pct']:>8.2f}{row['min_pct']:>8.2f}"
+            f"{cycle:<12}{row['count']:>4}{row['mean_pct']:>8.2f}{row['std_pct']:>8.2f}{row['min_pct']:>8.2f}"
             f"{row['max_pct']:>8.2f}{row['within_2_5_pct']:>7.0f}%{row['within_4_pct']:>7.0f}%{row['iqr_pct']:>8.2f}"
         )
 

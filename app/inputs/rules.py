@@ -34,8 +34,7 @@ from simcore import cycles
 
 Locate = Callable[..., str]
 COMPRESSION_FUELS = {"diesel", "biodiesel"}
-WLTC_MAX_VELOCITY_FOR_3A_KMH = 120.0
-DRIVER_MASS_KG = 75.0
+UNBOUNDED_VELOCITY_KMH = 200.0  # stands for ">150" or not given: above every class limit
 NEDC_TRACE_TOLERANCE_KMH = 2.0
 NEDC_SAMPLES = int(cycles.NEDC_PHASE_BOUNDS_S[-1]) + 1
 
@@ -184,10 +183,14 @@ def expected_wltc_class(case: CaseInput, test: WltpTest) -> str:
     """The WLTC class of the vehicle (GTR 15 Annex 1 §2) from the rated power and the mass in running
     order (the test mass when that is missing) and the declared maximum velocity range."""
     mass = test.road_load.mass_running_order_kg or test.road_load.test_mass_kg
-    power_to_mass = case.engine.max_power_kw * 1000.0 / max(mass - DRIVER_MASS_KG, 1.0)
+    power_to_mass = cycles.power_to_mass_ratio_w_per_kg(case.engine.max_power_kw, mass)
+    return cycles.wltc_class(power_to_mass, maximum_velocity_kmh(test) or UNBOUNDED_VELOCITY_KMH)
+
+
+def maximum_velocity_kmh(test: WltpTest) -> float | None:
+    """The declared maximum speed, where the input gives one below the open-ended ">150" range."""
     velocity_range = test.maximum_velocity_range
-    max_velocity = 200.0 if velocity_range in (None, ">150") else float(velocity_range)
-    return cycles.wltc_class(power_to_mass, max_velocity)
+    return None if velocity_range in (None, ">150") else float(velocity_range)
 
 
 def check_series(case: CaseInput, findings: Findings) -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.inputs.rules import ignition_type
+from app.inputs.rules import ignition_type, maximum_velocity_kmh
 from app.inputs.schema import CaseInput, ExtraCycle, RoadLoadInput, WltpTest
 from simcore import types
 from simcore.fuels import fuel_properties
@@ -124,6 +124,7 @@ def _measurement(test: WltpTest, n_wheel_drive: int) -> types.WltpMeasurement:
         battery_current_a=series.battery_current_a,
         engine_load_pct=series.engine_load_pct,
         declared_co2_g_km=test.targets.declared_co2_emission_value_g_km,
+        maximum_velocity_kmh=maximum_velocity_kmh(test),
     )
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from app.inputs import InputErrors, demo_path, load_input, load_input_path
+from app.inputs.jsonform import example_case
 from tests.app.inputs.conftest import DEV_CASES
 
 
@@ -91,3 +92,12 @@ def test_to_simcore_builds_the_correlation_case_with_defaults():
     assert case.wltp_h.initial_temperature_c == 23.0
     assert case.nedc_l_declared_g_km == pytest.approx(144.7859171)
     assert case.wltp_h.bag_co2_g_km["extra_high"] == pytest.approx(188.6159577851496)
+
+
+@pytest.mark.parametrize("velocity_range,expected_kmh", [("110", 110.0), (">150", None), (None, None)])
+def test_the_declared_maximum_speed_reaches_the_model(velocity_range, expected_kmh):
+    """It picks the self-check's WLTC class (3a below 120 km/h); the open-ended range means 3b."""
+    case = example_case()
+    case["wltp_h"]["maximum_velocity_range"] = velocity_range
+    measurement = load_input(json.dumps(case).encode(), mode="declaration").to_simcore().wltp_h
+    assert measurement.maximum_velocity_kmh == expected_kmh
