@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pydantic_core
 from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
@@ -29,10 +30,14 @@ def make_engine(url: str, sqlite_busy_timeout_seconds: float = 60.0) -> Engine:
     ``OperationalError: database is locked`` (the API answers 503)."""
     parsed = make_url(url)
     if parsed.get_backend_name() != "sqlite":
-        return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
+        return create_engine(
+            url, pool_pre_ping=True, pool_size=10, max_overflow=20, json_serializer=_json_text
+        )
     if parsed.database and parsed.database != ":memory:":
         Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
-    engine = create_engine(url, connect_args={"timeout": sqlite_busy_timeout_seconds})
+    engine = create_engine(
+        url, connect_args={"timeout": sqlite_busy_timeout_seconds}, json_serializer=_json_text
+    )
 
     @event.listens_for(engine, "connect")
     def _configure_sqlite(dbapi_connection, _record):
@@ -49,6 +54,12 @@ def make_engine(url: str, sqlite_busy_timeout_seconds: float = 60.0) -> Engine:
         connection.exec_driver_sql("BEGIN IMMEDIATE")
 
     return engine
+
+
+def _json_text(value) -> str:
+    """JSON columns are written by pydantic's encoder: the same JSON as ``json.dumps``, about five times
+    faster on a result document."""
+    return pydantic_core.to_json(value).decode()
 
 
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:

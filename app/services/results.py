@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import pydantic_core
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -148,10 +149,11 @@ def _append_record(
 def plain_json(document: dict) -> dict:
     """The document as plain JSON values (numpy scalars become numbers; NaN and infinities become null)."""
     try:
-        json.dumps(document, allow_nan=False)
+        encoded = pydantic_core.to_json(document, inf_nan_mode="constants")
+    except pydantic_core.PydanticSerializationError:
+        encoded = b"NaN"  # a value JSON cannot hold as it is (a numpy integer, an array): convert below
+    if b"NaN" not in encoded and b"Infinity" not in encoded:
         return document  # already plain: the usual case, and a walk over its series is costly
-    except (TypeError, ValueError):
-        pass
 
     def finite(value):
         if isinstance(value, float) and not math.isfinite(value):
