@@ -7,6 +7,8 @@ with the complete model, which gives each submodel's fit quality against its sta
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from simcore.calibrate.co2 import IdlePoint, OperatingSeries, calibrate_co2
@@ -52,6 +54,7 @@ from simcore.types import (
     WLTP_PHASES,
     CalibrationReport,
     CycleConditions,
+    CycleResult,
     FitQuality,
     VehicleSpec,
     WltpMeasurement,
@@ -240,17 +243,22 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         cvt=cvt,
     )
     # Re-simulate the measured test with the complete model: the end-to-end check of the calibration.
-    resimulated = simulate(
-        model,
-        CycleConditions(
-            name=name, road_load=test.road_load, times_s=times, velocity_kmh=velocity,
-            phase_names=WLTP_PHASES, phase_bounds_s=WLTC_PHASE_BOUNDS_S,
-            initial_temperature_c=test.initial_temperature_c, initial_state_of_charge_pct=90.0,
-            gears=gears if spec.drivetrain.gearbox_type == "manual" else None,
-        ),
+    measured_test = CycleConditions(
+        name=name, road_load=test.road_load, times_s=times, velocity_kmh=velocity,
+        phase_names=WLTP_PHASES, phase_bounds_s=WLTC_PHASE_BOUNDS_S,
+        initial_temperature_c=test.initial_temperature_c, initial_state_of_charge_pct=90.0,
+        gears=gears if spec.drivetrain.gearbox_type == "manual" else None,
     )
-    moving = (velocity > 0.0) & engine_on & (resimulated.series["engine_speed_rpm"] > 0.0)
-    speed_mae = float(np.mean(np.abs(resimulated.series["engine_speed_rpm"][moving] - engine_speed[moving])))
+    resimulated = simulate(model, measured_test)
+    speed_mae = _engine_speed_mae_rpm(resimulated, velocity, engine_speed, engine_on)
+    # The engine-speed model (ratios, radius, slip, idle) is judged on the gears identified from the test,
+    # as the official tool's engine_speed_model is; an automatic's shift model is judged by what its
+    # predicted gears do to the CO2 (the re-simulation check above) and its engine speed is reported.
+    shifting_speed_mae = None
+    if shifting is not None:
+        shifting_speed_mae = speed_mae
+        on_identified_gears = simulate(model, replace(measured_test, gears=gears))
+        speed_mae = _engine_speed_mae_rpm(on_identified_gears, velocity, engine_speed, engine_on)
     coolant_rms = float(np.sqrt(np.mean((resimulated.series["coolant_temperature_c"] - coolant) ** 2)))
     if test.alternator_current_a is not None:
         alternator_mae = float(np.mean(np.abs(resimulated.series["alternator_current_a"] - test.alternator_current_a)))
@@ -265,8 +273,8 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
                    CO2_PHASE_ERROR_LIMIT_PCT,
                    max(abs(e) for e in co2_fit.phase_errors_pct) <= CO2_PHASE_ERROR_LIMIT_PCT and not co2_fit.at_bounds,
                    f"parameters at bounds: {', '.join(co2_fit.at_bounds)}" if co2_fit.at_bounds else ""),
-        FitQuality("engine_speed_model", "MAE on the measured trace [rpm]", speed_mae, ENGINE_SPEED_MAE_LIMIT_RPM,
-                   speed_mae <= ENGINE_SPEED_MAE_LIMIT_RPM),
+        FitQuality("engine_speed_model", "MAE on the measured trace, identified gears [rpm]", speed_mae,
+                   ENGINE_SPEED_MAE_LIMIT_RPM, speed_mae <= ENGINE_SPEED_MAE_LIMIT_RPM),
         FitQuality("engine_coolant_temperature_model", "RMS error of the re-simulated test [K]", coolant_rms, COOLANT_RMS_LIMIT_K,
                    coolant_rms <= COOLANT_RMS_LIMIT_K),
         *quality_electrics,
@@ -302,6 +310,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         "start_stop_min_coolant_c": start_stop.min_coolant_c,
         **{f"gear_ratio_{i + 1}": r for i, r in enumerate(gear_ratios)},
         **{f"shifting_mae_{k}_rpm": v for k, v in shifting_scores.items()},
+        **({} if shifting_speed_mae is None else {"engine_speed_mae_predicted_gears_rpm": shifting_speed_mae}),
     }
     co2_identified = co2_rate_g_s(fuel, ctx)
     report = CalibrationReport(
@@ -327,3 +336,12 @@ def measured_combined_g_km(test: WltpMeasurement) -> float:
     distances = phase_distances_km(test.times_s, test.velocity_kmh, WLTC_PHASE_BOUNDS_S)
     bags = np.array([test.bag_co2_g_km[p] for p in WLTP_PHASES])
     return float(np.sum(bags * distances) / np.sum(distances))
+
+
+def _engine_speed_mae_rpm(
+    simulated: CycleResult, velocity_kmh: np.ndarray, engine_speed_rpm: np.ndarray, engine_on: np.ndarray
+) -> float:
+    """Mean absolute engine-speed error while driving with the engine running, on the measured trace."""
+    simulated_speed = simulated.series["engine_speed_rpm"]
+    moving = (velocity_kmh > 0.0) & engine_on & (simulated_speed > 0.0)
+    return float(np.mean(np.abs(simulated_speed[moving] - engine_speed_rpm[moving])))

@@ -67,11 +67,16 @@ def _wltc_conditions(road_load: RoadLoad) -> CycleConditions:
 
 
 def measured_wltp(
-    model: VehicleModel, road_load: RoadLoad, rng: np.random.Generator | None = None, with_currents: bool = True
+    model: VehicleModel,
+    road_load: RoadLoad,
+    rng: np.random.Generator | None = None,
+    with_currents: bool = True,
+    gears: np.ndarray | None = None,
 ) -> WltpMeasurement:
-    """The model's WLTC 3b run, as a measurement (optionally with sensor-like noise)."""
+    """The model's WLTC 3b run, as a measurement (optionally with sensor-like noise, or driven in the
+    given gears instead of the model's own shifting)."""
     cycle = cycles.wltc("3b")
-    result = simulate(model, _wltc_conditions(road_load))
+    result = simulate(model, replace(_wltc_conditions(road_load), gears=gears))
     series = result.series
     speed = series["engine_speed_rpm"].copy()
     coolant = series["coolant_temperature_c"].copy()
@@ -152,6 +157,21 @@ def test_the_converter_slip_of_a_known_automatic_is_recovered(known_vehicle, roa
     assert recovered.slip.c0_rpm == pytest.approx(20.0, rel=0.02)
     assert recovered.slip.c_power_rpm_per_kw == pytest.approx(3.0, rel=0.02)
     assert recovered.slip.c_accel_rpm_per_ms2 == pytest.approx(250.0, rel=0.02)
+
+
+def test_an_automatic_is_judged_on_its_engine_speed_model_apart_from_its_shift_model(known_vehicle, road_loads):
+    """A gearbox that shifts in a way no velocity/power limits reproduce (every other minute it holds one
+    gear lower) makes the predicted gears miss; the engine-speed model (ratios, radius, slip, idle) is
+    still right and is judged on the identified gears, while the predicted gears' error is reported."""
+    wltp, _ = road_loads
+    known = known_vehicle("automatic")
+    regular = simulate(known, _wltc_conditions(wltp)).series["gear"]
+    odd_minute = (np.arange(regular.size) // 60) % 2 == 1
+    erratic = np.where(odd_minute & (regular > 1), regular - 1, regular)
+    _, report = calibrate_vehicle(known.spec, measured_wltp(known, wltp, gears=erratic), "wltp_h")
+    engine_speed = next(q for q in report.quality if q.submodel == "engine_speed_model")
+    assert engine_speed.passed and engine_speed.value < 50.0
+    assert report.parameters["engine_speed_mae_predicted_gears_rpm"] > 2.0 * engine_speed.value
 
 
 def test_launch_slip_is_data_not_outliers():
