@@ -13,6 +13,7 @@ starts a replacement for any that dies unexpectedly.
 from __future__ import annotations
 
 import contextvars
+import importlib
 import logging
 import multiprocessing
 import os
@@ -67,6 +68,9 @@ class Worker:
         signal.signal(signal.SIGTERM, self._on_stop_signal)
         signal.signal(signal.SIGINT, self._on_stop_signal)
         signal.signal(signal.SIGALRM, self._on_alarm)
+        # The model's modules (numpy, scipy, scikit-learn) take a second or two to import: load them before
+        # the first claim, so that a job's lease and time limit are spent on the job.
+        importlib.import_module("app.correlation")
         log.info("worker %s started (pid %d)", self.name, os.getpid())
         with httpx.Client() as client:
             while not self.stopping:
