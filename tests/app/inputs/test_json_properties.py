@@ -30,6 +30,26 @@ def _paths(value, prefix=()):
             yield (*prefix, index)
 
 
+def mutated(document: dict, data: st.DataObject, may_remove: bool) -> dict:
+    """A copy of ``document`` with one to three entries replaced by arbitrary JSON values (or, when
+    ``may_remove``, sometimes removed)."""
+    document = copy.deepcopy(document)
+    paths = list(_paths(document))
+    for _ in range(data.draw(st.integers(1, 3))):
+        *parents, leaf = data.draw(st.sampled_from(paths))
+        target = document
+        try:
+            for part in parents:
+                target = target[part]
+            if may_remove and data.draw(st.booleans()) and isinstance(target, dict):
+                target.pop(leaf, None)
+            else:
+                target[leaf] = data.draw(JSON_VALUES)
+        except (KeyError, IndexError, TypeError):
+            continue  # an earlier change removed or replaced the parent
+    return document
+
+
 def _answer(data: bytes) -> None:
     try:
         validated = load_input(data, mode="declaration")
@@ -45,20 +65,7 @@ def _answer(data: bytes) -> None:
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_any_change_to_one_field_gives_a_case_or_input_errors(data, demo_case_json):
-    document = copy.deepcopy(demo_case_json)
-    paths = list(_paths(document))
-    for _ in range(data.draw(st.integers(1, 3))):
-        *parents, leaf = data.draw(st.sampled_from(paths))
-        target = document
-        try:
-            for part in parents:
-                target = target[part]
-            if data.draw(st.booleans()) and isinstance(target, dict):
-                target.pop(leaf, None)
-            else:
-                target[leaf] = data.draw(JSON_VALUES)
-        except (KeyError, IndexError, TypeError):
-            continue  # an earlier change removed or replaced the parent
+    document = mutated(demo_case_json, data, may_remove=True)
     _answer(json.dumps(document).encode())
 
 

@@ -3,7 +3,6 @@ JSON reading (``parse_valid_case``) that must accept exactly the cases the step-
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 
@@ -16,7 +15,7 @@ from app.inputs import InputErrors, ValidatedInput, demo_path, load_input, load_
 from app.inputs.errors import Locator
 from app.inputs.jsonform import build_case, parse_json, parse_valid_case
 from tests.app.inputs.conftest import DEV_CASES
-from tests.app.inputs.test_json_properties import JSON_VALUES, _paths
+from tests.app.inputs.test_json_properties import mutated
 
 
 def _stored(validated: ValidatedInput) -> dict:
@@ -85,17 +84,7 @@ def _step_by_step(data: bytes):
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_the_one_step_reading_accepts_what_the_step_by_step_reading_accepts(data, demo_case_json):
-    document = copy.deepcopy(demo_case_json)
-    paths = list(_paths(document))
-    for _ in range(data.draw(st.integers(1, 3))):
-        *parents, leaf = data.draw(st.sampled_from(paths))
-        target = document
-        try:
-            for part in parents:
-                target = target[part]
-            target[leaf] = data.draw(JSON_VALUES)
-        except (KeyError, IndexError, TypeError):
-            continue
+    document = mutated(demo_case_json, data, may_remove=False)
     raw = json.dumps(document).encode()
     one_step, step_by_step = parse_valid_case(raw), _step_by_step(raw)
     if one_step is not None:

@@ -64,6 +64,17 @@ def job(session_factory, job_id) -> Job:
         return session.get(Job, job_id)
 
 
+def run_until_failed(session_factory, settings, job_id: str, worker_name: str) -> Job:
+    """Runs one worker until the job has failed; returns the failed job."""
+    worker = start_worker(settings, worker_name)
+    try:
+        return wait_until(
+            lambda: (j := job(session_factory, job_id)).status == "failed" and j, 60, "the failure"
+        )
+    finally:
+        stop([worker])
+
+
 def stop(processes) -> None:
     for process in processes:
         if process.is_alive():
@@ -121,13 +132,7 @@ def test_a_stored_input_changed_after_acceptance_fails_its_job_permanently(
         submission.canonical_json = submission.canonical_json.replace(
             b'"capacity_cc":', b'"capacity_cc": ', 1
         )
-    worker = start_worker(settings, "worker-tampered")
-    try:
-        failed = wait_until(
-            lambda: (j := job(session_factory, job_id)).status == "failed" and j, 60, "the failure"
-        )
-    finally:
-        stop([worker])
+    failed = run_until_failed(session_factory, settings, job_id, "worker-tampered")
     assert (
         failed.attempts == 1 and "not the" in failed.error and "recorded when it was accepted" in failed.error
     )
@@ -229,13 +234,7 @@ def test_sigterm_without_grace_releases_a_running_job_without_using_an_attempt(
 def test_a_job_past_its_time_limit_fails_permanently(session_factory, settings, demo_workbook):
     settings = settings.model_copy(update={"job_time_limit_seconds": 0.05})
     job_id = submit_demo(session_factory, settings, demo_workbook)
-    worker = start_worker(settings, "worker-limited")
-    try:
-        failed = wait_until(
-            lambda: (j := job(session_factory, job_id)).status == "failed" and j, 60, "the failure"
-        )
-    finally:
-        stop([worker])
+    failed = run_until_failed(session_factory, settings, job_id, "worker-limited")
     assert failed.attempts == 1 and "time limit of 0.05 s exceeded" in failed.error
 
 
