@@ -67,9 +67,11 @@ class Submission(Base):
     source_format: Mapped[str] = mapped_column(String(32))
     filename: Mapped[str | None] = mapped_column(String(255))
     content_type: Mapped[str | None] = mapped_column(String(255))
-    raw_input: Mapped[bytes] = mapped_column(LargeBinary)
+    # The two copies of the input (~450 kB each) are loaded only when read: looking a submission up (as
+    # every result write and result view does) needs neither.
+    raw_input: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
     input_sha256: Mapped[str] = mapped_column(String(64), index=True)  # of raw_input, as received
-    canonical_json: Mapped[bytes] = mapped_column(LargeBinary)
+    canonical_json: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
     canonical_sha256: Mapped[str] = mapped_column(String(64))
     warnings: Mapped[list] = mapped_column(JSON, default=list)
     # Tenancy (app.security): the manufacturer organisation the input is for, who submitted it, with which key.
