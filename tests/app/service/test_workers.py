@@ -76,11 +76,18 @@ def run_until_failed(session_factory, settings, job_id: str, worker_name: str) -
 
 
 def stop(processes) -> None:
+    """SIGTERM, and SIGKILL for what has not stopped 30 s later. A worker a failed test left frozen
+    (``freeze_mid_job``) is resumed first: a stopped process never acts on SIGTERM, and pytest would wait
+    for it at exit."""
     for process in processes:
         if process.is_alive():
+            os.kill(process.pid, signal.SIGCONT)
             process.terminate()
     for process in processes:
         process.join(30)
+        if process.is_alive():
+            process.kill()
+            process.join()
 
 
 def test_two_workers_share_the_queue_and_never_run_one_job(session_factory, settings, demo_workbook):
