@@ -239,6 +239,7 @@ class LedgerEntry(Base):
     kind: Mapped[str] = mapped_column(String(16))  # result | draw | record
     object_id: Mapped[str] = mapped_column(String(36), index=True)
     content_sha256: Mapped[str] = mapped_column(String(64))
+    content_form: Mapped[int] = mapped_column(Integer, server_default="1")  # app.ta.ledger.CONTENT_FORMS
     corrects_entry_id: Mapped[str | None] = mapped_column(String(36))
     reason: Mapped[str | None] = mapped_column(Text)
     previous_entry_sha256: Mapped[str | None] = mapped_column(String(64), unique=True)

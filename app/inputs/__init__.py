@@ -13,8 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal, get_args
 
-import pydantic_core
-
+from app.canonical import large_canonical_json
 from app.inputs.errors import InputError, InputErrors, InputWarning, Locator
 from app.inputs.excel import read_workbook
 from app.inputs.jsonform import build_case, parse_json, parse_valid_case
@@ -96,9 +95,9 @@ class ValidatedInput:
         )
 
     def canonical_json(self) -> bytes:
-        """Deterministic JSON of ``case``: sorted keys, no whitespace, UTF-8. pydantic's encoder writes it
-        (the ~40 000 numbers of a case take it a tenth of ``json.dumps``'s time, on every submission)."""
-        return pydantic_core.to_json(_sorted_keys(self.case.model_dump(mode="json")))
+        """Deterministic JSON of ``case`` (``app.canonical.large_canonical_json``: sorted keys, no
+        whitespace, UTF-8)."""
+        return large_canonical_json(self.case.model_dump(mode="json"))
 
     def sha256(self) -> str:
         """SHA-256 (hex) of the raw bytes as received."""
@@ -108,15 +107,6 @@ class ValidatedInput:
         from app.inputs.to_simcore import correlation_case
 
         return correlation_case(self.case)
-
-
-def _sorted_keys(value):
-    """``value`` with every object's keys in sorted order; lists of plain values (the series) as they are."""
-    if isinstance(value, dict):
-        return {key: _sorted_keys(value[key]) for key in sorted(value)}
-    if isinstance(value, list) and not set(map(type, value)).isdisjoint((dict, list)):
-        return [_sorted_keys(item) for item in value]
-    return value
 
 
 def _format_of(data: bytes, filename: str | None, content_type: str | None) -> SourceFormat:

@@ -11,8 +11,12 @@ entry that names it.
 
 Entry fields signed (canonical JSON): ``sequence`` (1, 2, …), ``kind`` (result | draw | record),
 ``object_id``, ``content_sha256``, ``corrects_entry_id``, ``reason``, ``previous_entry_sha256``
-(``null`` for the first), ``created_at`` (ISO 8601 UTC) and ``key_id``; ``entry_sha256`` is the SHA-256
-of the canonical JSON of those fields plus ``signature``.
+(``null`` for the first), ``created_at`` (ISO 8601 UTC), ``key_id`` and, from form 2 on,
+``content_form``; ``entry_sha256`` is the SHA-256 of the canonical JSON of those fields plus
+``signature``. ``content_form`` says how the content was written before hashing (``CONTENT_FORMS``):
+1 with ``app.canonical.canonical_json`` (entries written before migration 0004, which verify as they
+were), 2 with ``app.canonical.large_canonical_json`` (every new entry: a result's ~300 kB document is
+hashed in a third of the time).
 """
 
 from __future__ import annotations
@@ -24,8 +28,9 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
+from app.canonical import canonical_json, large_canonical_json
 from app.db.models import AuditFact, FamilyDraw, LedgerEntry, NotificationRecord, Result, new_id, utc_now
-from app.ta.signing import ServiceKey, canonical_json, sha256_hex, verify_signature
+from app.ta.signing import ServiceKey, sha256_hex, verify_signature
 
 # PostgreSQL advisory lock id serialising appends to the chain across processes (SQLite: BEGIN IMMEDIATE).
 _CHAIN_LOCK_ID = 0x0C02_7B
@@ -90,12 +95,17 @@ CONTENT: dict[str, tuple[type, Callable[[Session, object], dict]]] = {
 }
 
 
-def content_sha256(session: Session, kind: str, row: object) -> str:
-    return sha256_hex(canonical_json(CONTENT[kind][1](session, row)))
+CONTENT_FORMS: dict[int, Callable[[object], bytes]] = {1: canonical_json, 2: large_canonical_json}
+CONTENT_FORM = 2  # of new entries
+
+
+def content_sha256(session: Session, kind: str, row: object, form: int = CONTENT_FORM) -> str:
+    return sha256_hex(CONTENT_FORMS[form](CONTENT[kind][1](session, row)))
 
 
 def _signed_fields(entry: LedgerEntry) -> dict:
-    return {
+    form = {} if entry.content_form == 1 else {"content_form": entry.content_form}
+    return form | {
         "sequence": entry.sequence,
         "kind": entry.kind,
         "object_id": entry.object_id,
@@ -131,6 +141,7 @@ def append(
         created_at=utc_now(),
         kind=kind,
         object_id=row.id,
+        content_form=CONTENT_FORM,
         content_sha256=content_sha256(session, kind, row),
         corrects_entry_id=corrects.id if corrects else None,
         reason=reason,
@@ -226,6 +237,8 @@ def verify(session: Session, public_key: Ed25519PublicKey, key_id: str) -> Verif
             problem(f"the signature does not verify with key {key_id}")
         if entry.kind not in CONTENT:
             problem(f"unknown kind {entry.kind!r}")
+        elif entry.content_form not in CONTENT_FORMS:
+            problem(f"unknown content form {entry.content_form!r}")
         else:
             newest_by_object[(entry.kind, entry.object_id)] = entry
         previous = entry
@@ -234,7 +247,7 @@ def verify(session: Session, public_key: Ed25519PublicKey, key_id: str) -> Verif
         row = session.get(model, object_id)
         if row is None:
             problems.append(Problem(entry.id, entry.sequence, kind, object_id, "the stored row is missing"))
-        elif content_sha256(session, kind, row) != entry.content_sha256:
+        elif content_sha256(session, kind, row, entry.content_form) != entry.content_sha256:
             problems.append(
                 Problem(entry.id, entry.sequence, kind, object_id, "the stored row differs from the ledger")
             )

@@ -17,8 +17,9 @@ from datetime import datetime
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
+from app.canonical import canonical_json
 from app.ta.sampling import SignedDraw, verify_draw
-from app.ta.signing import ServiceKey, canonical_json, sha256_hex, verify_signature
+from app.ta.signing import ServiceKey, sha256_hex, verify_signature
 
 RECORD_SCHEMA = "co2ta.ec-notification/1"
 

@@ -18,7 +18,8 @@ from datetime import datetime
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
-from app.ta.signing import ServiceKey, canonical_json, verify_signature
+from app.canonical import canonical_json
+from app.ta.signing import ServiceKey, verify_signature
 
 DRAW_RECORD_SCHEMA = "co2ta.family-draw/1"
 _ACCEPTED_BYTE_LIMIT = 200  # the largest multiple of 100 not above 256

@@ -1,15 +1,14 @@
-"""The service's Ed25519 key, canonical JSON and signatures: the basis of every verifiable record.
+"""The service's Ed25519 key and signatures: the basis of every verifiable record.
 
-Canonical JSON is ``json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
-allow_nan=False)`` encoded as UTF-8. Signatures and public keys travel as standard base64; a key's id
-is the first 16 hex digits of the SHA-256 of its 32 raw public bytes.
+What is signed is a record's canonical JSON (``app.canonical.canonical_json``). Signatures and public
+keys travel as standard base64; a key's id is the first 16 hex digits of the SHA-256 of its 32 raw
+public bytes.
 """
 
 from __future__ import annotations
 
 import base64
 import hashlib
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,12 +16,6 @@ from pathlib import Path
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
-
-
-def canonical_json(value: object) -> bytes:
-    return json.dumps(
-        value, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False
-    ).encode("utf-8")
 
 
 def sha256_hex(data: bytes) -> str:

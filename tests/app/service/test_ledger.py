@@ -14,8 +14,11 @@ from access_world import world_of
 from click.testing import CliRunner
 from sqlalchemy import delete, func, select, text, update
 
+from app.canonical import canonical_json
 from app.cli import main as co2ta
 from app.db.models import AuditFact, FamilyDraw, LedgerEntry, NotificationRecord, Result
+from app.ta.ledger import CONTENT, _signed_fields, content_sha256
+from app.ta.signing import load_or_create_key, sha256_hex
 
 
 @pytest.fixture
@@ -133,3 +136,44 @@ def check_a_correction_is_a_new_signed_entry_and_the_chain_verifies_again(world,
     assert correction.corrects_entry_id == entry.id and correction.reason == "verdict message reworded"
     assert correction.object_id == result_id and correction.content_sha256 != entry.content_sha256
     assert audit(environment, "correct", "result", result_id, "--reason", " ").exit_code != 0
+
+
+def test_entries_hashed_in_content_form_1_verify_with_that_form_which_is_signed(world, environment, settings):
+    """Entries written before migration 0004 hashed their content with ``canonical_json`` (form 1) and
+    signed their fields without ``content_form``. The chain is rewritten that way here, with a result
+    document holding a float the two forms spell differently, so that only the form-1 encoder matches."""
+    session_factory = world.session_factory
+    key = load_or_create_key(settings.resolved_signing_key_path)
+    result_id = world.objects["A"]["result"]
+    with session_factory.begin() as session:
+        result = session.get(Result, result_id)
+        result.document = {**result.document, "smallest_step": 1e-05}
+    with session_factory.begin() as session:
+        previous_sha256 = None
+        for entry in session.scalars(select(LedgerEntry).order_by(LedgerEntry.sequence)):
+            row = session.get(CONTENT[entry.kind][0], entry.object_id)
+            entry.content_form = 1
+            entry.content_sha256 = content_sha256(session, entry.kind, row, form=1)
+            if entry.kind == "result":
+                assert entry.content_sha256 != content_sha256(session, entry.kind, row, form=2)
+            entry.previous_entry_sha256 = previous_sha256
+            fields = _signed_fields(entry)
+            assert "content_form" not in fields
+            entry.signature = key.sign(canonical_json(fields))
+            entry.entry_sha256 = previous_sha256 = sha256_hex(canonical_json({**fields, "signature": entry.signature}))
+    assert audit(environment, "verify").exit_code == 0
+
+    result_entry = entry_of(session_factory, "result", result_id)
+    sql(session_factory, update(LedgerEntry).where(LedgerEntry.id == result_entry.id).values(content_form=2))
+    outcome = audit(environment, "verify")
+    assert outcome.exit_code == 1
+    assert f"LEDGER MISMATCH at entry {result_entry.id}" in outcome.output
+    assert "the signature does not verify" in outcome.output
+    sql(session_factory, update(LedgerEntry).where(LedgerEntry.id == result_entry.id).values(content_form=1))
+    assert audit(environment, "verify").exit_code == 0
+    # a new result is appended in form 2 after the form-1 entries, and the mixed chain verifies
+    assert audit(environment, "correct", "result", result_id, "--reason", "re-anchored").exit_code == 0
+    with session_factory() as session:
+        newest = session.scalars(select(LedgerEntry).order_by(LedgerEntry.sequence.desc()).limit(1)).one()
+    assert newest.content_form == 2 and newest.corrects_entry_id == result_entry.id
+    assert audit(environment, "verify").exit_code == 0

@@ -9,11 +9,12 @@ from multiprocessing import get_context
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
+from app.canonical import canonical_json
 from app.config import VerdictPolicy
 from app.ta.policy import decide
 from app.ta.records import build_record, record_sha256, verify_record
 from app.ta.sampling import draw_record, make_draw
-from app.ta.signing import ServiceKey, canonical_json, load_or_create_key, load_public_key
+from app.ta.signing import ServiceKey, load_or_create_key, load_public_key
 
 KEY = ServiceKey(Ed25519PrivateKey.generate())
 NOW = datetime(2026, 12, 13, 12, 0, tzinfo=UTC)
