@@ -82,32 +82,39 @@ def velocity_shift_s(reference_kmh: np.ndarray, other_kmh: np.ndarray, max_shift
     """Lag [s] maximising the normalised cross-correlation; > 0 when ``other`` lags ``reference``."""
     reference = (reference_kmh - reference_kmh.mean()) / (reference_kmh.std() or 1.0)
     other = (other_kmh - other_kmh.mean()) / (other_kmh.std() or 1.0)
-    full = np.correlate(other, reference, mode="full")
-    centre = reference.size - 1
+    # only the lags within ±max_shift_s: sum over t of other[t + lag] · reference[t], zero outside
+    padded = np.pad(other, max_shift_s)
     lags = np.arange(-max_shift_s, max_shift_s + 1)
-    overlap = reference.size - np.abs(lags)
-    scores = full[centre + lags] / overlap
+    scores = np.correlate(padded, reference, mode="valid") / (reference.size - np.abs(lags))
     return int(lags[int(np.argmax(scores))])
 
 
 def engine_speed_shift_s(velocity_kmh: np.ndarray, engine_speed_rpm: np.ndarray,
                          max_shift_s: int = MAX_SHIFT_S) -> int | None:
     """Lag [s] at which log(engine speed / velocity) is most nearly piecewise constant; > 0 when the
-    engine speed lags the velocity. ``None`` when too few driving samples are available."""
-    best_cost, best_lag = np.inf, None
-    for lag in range(-max_shift_s, max_shift_s + 1):
-        if lag >= 0:
-            velocity, speed = velocity_kmh[: velocity_kmh.size - lag], engine_speed_rpm[lag:]
-        else:
-            velocity, speed = velocity_kmh[-lag:], engine_speed_rpm[: engine_speed_rpm.size + lag]
-        driving = (velocity > MOVING_KMH) & (speed > 0)
-        if driving.sum() < MIN_SHIFT_SAMPLES:
-            return None
-        log_ratio = np.log(speed[driving] / velocity[driving])
-        cost = np.minimum(np.abs(np.diff(log_ratio)), RATIO_STEP_CAP).mean()
-        if cost < best_cost:
-            best_cost, best_lag = cost, lag
-    return best_lag
+    engine speed lags the velocity. ``None`` when too few driving samples are available.
+
+    The cost of a lag is the mean step of the log ratio between consecutive driving samples (steps
+    capped at ``RATIO_STEP_CAP``, so that gear shifts count as one step): all lags at once, one row each."""
+    size, lags = velocity_kmh.size, np.arange(-max_shift_s, max_shift_s + 1)
+    padded_speed = np.pad(engine_speed_rpm.astype(float), max_shift_s)
+    moving = velocity_kmh > MOVING_KMH
+    # row k pairs velocity[t] with engine_speed[t + lag_k]; pairs outside the signals are not driving
+    turning = np.lib.stride_tricks.sliding_window_view(padded_speed > 0, size)[lags + max_shift_s]
+    driving = moving & turning
+    if (driving.sum(axis=1) < MIN_SHIFT_SAMPLES).any():
+        return None
+    log_speed = np.log(np.where(padded_speed > 0, padded_speed, 1.0))
+    log_velocity = np.log(np.where(moving, velocity_kmh, 1.0))
+    log_ratio = np.lib.stride_tricks.sliding_window_view(log_speed, size)[lags + max_shift_s] - log_velocity
+    # the previous driving sample of each sample, per row (-1 before the first one)
+    latest = np.maximum.accumulate(np.where(driving, np.arange(size), -1), axis=1)
+    previous = np.concatenate([np.full((lags.size, 1), -1), latest[:, :-1]], axis=1)
+    has_step = driving & (previous >= 0)
+    steps = np.abs(log_ratio - np.take_along_axis(log_ratio, np.maximum(previous, 0), axis=1))
+    capped = np.where(has_step, np.minimum(steps, RATIO_STEP_CAP), 0.0)
+    costs = capped.sum(axis=1) / has_step.sum(axis=1)
+    return int(lags[int(np.argmin(costs))])
 
 
 def _report_shift(findings: Findings, path: str, cycle: str, what: str, shift: int) -> None:
