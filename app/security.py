@@ -25,15 +25,16 @@ from __future__ import annotations
 
 import hashlib
 import secrets
-import threading
 import time
 from dataclasses import dataclass
 from datetime import datetime
 
 from sqlalchemy import ColumnElement, false, select, true
+from sqlalchemy.dialects.postgresql import insert as postgresql_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
-from app.db.models import ApiKey, Organisation, Oversight, Submission, utc_now
+from app.db.models import ApiKey, Organisation, Oversight, Submission, SubmissionBucket, utc_now
 
 MANUFACTURER, AUTHORITY, AUDITOR, ADMIN = "manufacturer", "authority", "auditor", "admin"
 ROLES = (MANUFACTURER, AUTHORITY, AUDITOR, ADMIN)
@@ -117,26 +118,42 @@ def overseen_manufacturers(authority_id: str):
     return select(Oversight.manufacturer_id).where(Oversight.authority_id == authority_id)
 
 
-class SubmissionRateLimit:
-    """A token bucket per API key: ``burst`` submissions at once, refilled at ``per_minute``.
+class RateLimited(Exception):
+    """The key has used up its submissions for now (HTTP 429)."""
 
-    It lives in the API process, so with several API processes each enforces its own bucket (the
-    effective limit is multiplied by their number); one API process per deployment is the design."""
+    def __init__(self, retry_after_seconds: float):
+        super().__init__(f"retry in {retry_after_seconds:.1f} s")
+        self.retry_after_seconds = retry_after_seconds
 
-    def __init__(self, per_minute: float, burst: int):
-        self.rate_per_second = per_minute / 60.0
-        self.burst = burst
-        self._buckets: dict[str, tuple[float, float]] = {}
-        self._lock = threading.Lock()
 
-    def take(self, key_id: str) -> float:
-        """Takes one token; returns 0 when granted, else the seconds until a token is available."""
-        now = time.monotonic()
-        with self._lock:
-            tokens, updated = self._buckets.get(key_id, (float(self.burst), now))
-            tokens = min(float(self.burst), tokens + (now - updated) * self.rate_per_second)
-            if tokens >= 1.0:
-                self._buckets[key_id] = (tokens - 1.0, now)
-                return 0.0
-            self._buckets[key_id] = (tokens, now)
-            return (1.0 - tokens) / self.rate_per_second
+def take_submission_token(
+    session: Session, key_id: str, per_minute: float, burst: int, now_s: float | None = None
+) -> None:
+    """Takes one token of the key's bucket (``burst`` submissions at once, refilled at ``per_minute``)
+    in the caller's write transaction, or raises ``RateLimited`` with the seconds until one is free
+    (and changes nothing).
+
+    The bucket is a database row (locked for the transaction), so that every API process of a
+    deployment enforces one limit and a restart does not refill it. Time is the wall clock (seconds
+    since the epoch, which the processes share); a clock stepping back refills nothing."""
+    now_s = time.time() if now_s is None else now_s
+    bucket = _locked_bucket(session, key_id, float(burst), now_s)
+    elapsed_s = max(0.0, now_s - bucket.refilled_at_s)
+    tokens = min(float(burst), bucket.tokens + elapsed_s * per_minute / 60.0)
+    if tokens < 1.0:
+        raise RateLimited((1.0 - tokens) * 60.0 / per_minute)
+    bucket.tokens, bucket.refilled_at_s = tokens - 1.0, max(now_s, bucket.refilled_at_s)
+
+
+def _locked_bucket(session: Session, key_id: str, full: float, now_s: float) -> SubmissionBucket:
+    """The key's bucket row, locked (``FOR UPDATE``; SQLite's write transaction holds the whole
+    database), created full when the key has none; two processes creating it at once do not clash."""
+    insert = sqlite_insert if session.bind.dialect.name == "sqlite" else postgresql_insert
+    session.execute(
+        insert(SubmissionBucket)
+        .values(key_id=key_id, tokens=full, refilled_at_s=now_s)
+        .on_conflict_do_nothing(index_elements=["key_id"])
+    )
+    return session.scalars(
+        select(SubmissionBucket).where(SubmissionBucket.key_id == key_id).with_for_update()
+    ).one()

@@ -17,7 +17,7 @@ from app.security import (
     MANUFACTURER,
     Forbidden,
     Principal,
-    SubmissionRateLimit,
+    RateLimited,
     Unauthorized,
     authenticate,
     require_role,
@@ -63,11 +63,8 @@ MetricsReader = Annotated[Principal, allow(ADMIN, AUDITOR, action="read the serv
 
 
 def install_access_control(app: FastAPI) -> None:
-    """The 401/403/429 answers and the submission rate limit (after ``app.state.context`` is set)."""
+    """The 401/403/429 answers (after ``app.state.context`` is set)."""
     settings = app.state.context.settings
-    app.state.submission_rate_limit = SubmissionRateLimit(
-        settings.submission_rate_per_minute, settings.submission_burst
-    )
 
     @app.exception_handler(Unauthorized)
     async def _unauthorized(_request: Request, error: Unauthorized) -> JSONResponse:
@@ -90,13 +87,3 @@ def install_access_control(app: FastAPI) -> None:
             headers={"Retry-After": str(seconds)},
         )
 
-
-class RateLimited(Exception):
-    def __init__(self, retry_after_seconds: float):
-        self.retry_after_seconds = retry_after_seconds
-
-
-def take_submission_token(request: Request, principal: Principal) -> None:
-    wait_seconds = request.app.state.submission_rate_limit.take(principal.key_id)
-    if wait_seconds > 0:
-        raise RateLimited(wait_seconds)

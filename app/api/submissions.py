@@ -11,7 +11,7 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import JSONResponse
 from pydantic import TypeAdapter, ValidationError
 
-from app.api.auth import Submitter, take_submission_token
+from app.api.auth import Submitter
 from app.api.dependencies import Context
 from app.api.errors import invalid_input_response
 from app.inputs.schema import CaseInput
@@ -63,7 +63,6 @@ async def create_submission(
 ) -> JSONResponse:
     """Validates the input synchronously. Invalid input gets 422 with every error and nothing is stored;
     valid input is stored and queued, and the answer names the job to poll."""
-    take_submission_token(request, principal)
     content_type = request.headers.get("content-type", "")
     filename = None
     if content_type.startswith("multipart/form-data"):

@@ -211,6 +211,16 @@ class ApiKey(Base):
     revoked_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
 
 
+class SubmissionBucket(Base):
+    """The submission rate limit's token bucket of one API key (``app.security.take_submission_token``)."""
+
+    __tablename__ = "submission_buckets"
+
+    key_id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    tokens: Mapped[float] = mapped_column(Float)
+    refilled_at_s: Mapped[float] = mapped_column(Float)  # seconds since the epoch
+
+
 class AccessLogEntry(Base):
     """Who read or exported what, and when."""
 

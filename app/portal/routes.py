@@ -31,7 +31,6 @@ from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
 from starlette.middleware.sessions import SessionMiddleware
 
-from app.api.auth import RateLimited, take_submission_token
 from app.api.dependencies import Context, ServiceContext
 from app.config import Settings
 from app.inputs.errors import InputErrors
@@ -44,6 +43,7 @@ from app.security import (
     MANUFACTURER,
     Forbidden,
     Principal,
+    RateLimited,
     Unauthorized,
     authenticate,
 )
@@ -297,7 +297,6 @@ async def upload(request: Request, context: Context) -> Response:
                                        f"the file is larger than the limit of {settings.max_upload_bytes} bytes"))  # fmt: skip
     if not errors:
         try:
-            take_submission_token(request, principal)
             accepted = await to_thread.run_sync(
                 partial(
                     submit,

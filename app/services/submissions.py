@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.config import Settings
 from app.db.models import Submission
 from app.jobs.queue import enqueue
-from app.security import Principal
+from app.security import Principal, take_submission_token
 from app.services.access import submission_owner
 from app.ta.signing import sha256_hex
 
@@ -43,9 +43,16 @@ def submit(
     stores it exactly as received with its canonical form and queues its job in the same transaction.
 
     The input belongs to the manufacturer that owns its WMI; ``app.security.Forbidden`` when
-    ``principal`` may not submit for that manufacturer (see ``app.services.access.submission_owner``)."""
+    ``principal`` may not submit for that manufacturer (see ``app.services.access.submission_owner``).
+    Each call takes a token of the caller's submission rate limit first (``app.security.RateLimited``
+    when none is left)."""
     from app.inputs import load_input
 
+    if not principal.is_service:  # before the input is read: invalid inputs count too
+        with session_factory.begin() as session:
+            take_submission_token(
+                session, principal.key_id, settings.submission_rate_per_minute, settings.submission_burst
+            )
     validated = load_input(data, filename=filename, content_type=content_type, mode=mode)
     warnings = [warning.as_dict() for warning in validated.warnings]
     canonical = validated.canonical_json()

@@ -5,6 +5,7 @@ in the database in clear. The result read here comes from the real pipeline (``a
 from __future__ import annotations
 
 import logging
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 from access_helpers import bearer
@@ -14,9 +15,9 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select, text
 
 from app.cli import main as co2ta
-from app.db.models import ApiKey, Base
+from app.db.models import ApiKey, Base, SubmissionBucket
 from app.main import create_app
-from app.security import key_sha256
+from app.security import RateLimited, key_sha256, take_submission_token
 from app.services.access import create_key
 
 
@@ -102,22 +103,63 @@ def test_revocation_and_expiry_take_effect_at_once(keys_world):
     assert expired.status_code == 401 and "expired at" in expired.json()["detail"]
 
 
-def test_submissions_are_rate_limited_per_key(settings, session_factory, keys_world):
+def test_submissions_are_rate_limited_per_key_by_every_api_process_together(settings, session_factory, keys_world):
+    """The bucket is in the database: a second API process (another app on the same database) and a
+    restart see the tokens the first one took."""
     world = keys_world
     limited = settings.model_copy(update={"submission_burst": 2, "submission_rate_per_minute": 1.0})
     other = create_key(session_factory, "Manufacturer A", "manufacturer").key
-    with TestClient(create_app(limited)) as client:
+    with TestClient(create_app(limited)) as first, TestClient(create_app(limited)) as second:
 
-        def submit(key: str):
+        def submit(client: TestClient, key: str):
             return client.post("/api/v1/submissions", content=b"{}", headers={**bearer(key),
                                "content-type": "application/json"})  # fmt: skip
 
-        assert [submit(world.keys["manufacturer"]).status_code for _ in range(2)] == [422, 422]
-        refused = submit(world.keys["manufacturer"])
-        assert refused.status_code == 429 and int(refused.headers["retry-after"]) >= 1
-        assert "CO2TA_SUBMISSION_RATE_PER_MINUTE" in refused.json()["detail"]
-        assert submit(other).status_code == 422  # another key has its own bucket
-        assert client.get(NO_SUCH_JOB, headers=bearer(world.keys["manufacturer"])).status_code == 404  # reads: free
+        assert submit(first, world.keys["manufacturer"]).status_code == 422  # invalid inputs count too
+        assert submit(second, world.keys["manufacturer"]).status_code == 422
+        for client in (first, second):
+            refused = submit(client, world.keys["manufacturer"])
+            assert refused.status_code == 429 and 1 <= int(refused.headers["retry-after"]) <= 61
+            assert "CO2TA_SUBMISSION_RATE_PER_MINUTE" in refused.json()["detail"]
+        assert submit(first, other).status_code == 422  # another key has its own bucket
+        assert first.get(NO_SUCH_JOB, headers=bearer(world.keys["manufacturer"])).status_code == 404  # reads: free
+    with TestClient(create_app(limited)) as restarted:
+        assert submit(restarted, world.keys["manufacturer"]).status_code == 429
+
+
+def test_a_bucket_refills_at_the_rate_up_to_the_burst_and_a_refusal_changes_nothing(session_factory):
+    def take(now_s: float) -> float:
+        """0 when a token was taken, else the seconds to wait."""
+        try:
+            with session_factory.begin() as session:
+                take_submission_token(session, "k1", per_minute=6.0, burst=3, now_s=now_s)
+        except RateLimited as limited:
+            return limited.retry_after_seconds
+        return 0.0
+
+    assert [take(1000.0) for _ in range(3)] == [0.0, 0.0, 0.0]
+    assert take(1000.0) == pytest.approx(10.0)  # 6 per minute: one token every 10 s
+    assert take(1004.0) == pytest.approx(6.0)  # the refusal at 1000 s did not restart the refill
+    assert take(1010.0) == 0.0 and take(1010.0) == pytest.approx(10.0)
+    assert [take(2000.0) for _ in range(4)][-1] == pytest.approx(10.0)  # a long pause refills 3, not 99
+    assert take(1500.0) == pytest.approx(10.0)  # the clock stepped back: nothing refilled, nothing owed
+    with session_factory() as session:
+        bucket = session.get(SubmissionBucket, "k1")
+    assert bucket.tokens == pytest.approx(0.0) and bucket.refilled_at_s == 2000.0
+
+
+def test_processes_racing_for_a_new_keys_bucket_take_exactly_the_burst(session_factory):
+    def take() -> bool:
+        try:
+            with session_factory.begin() as session:
+                take_submission_token(session, "racing", per_minute=1e-6, burst=5)
+        except RateLimited:
+            return False
+        return True
+
+    with ThreadPoolExecutor(8) as pool:
+        granted = list(pool.map(lambda _: take(), range(16)))
+    assert sum(granted) == 5
 
 
 def test_keys_never_appear_in_logs_answers_or_the_database(world, caplog):
