@@ -50,8 +50,11 @@ def make_engine(url: str, sqlite_busy_timeout_seconds: float = 60.0) -> Engine:
         cursor.close()
 
     @event.listens_for(engine, "begin")
-    def _begin_immediate(connection):
-        connection.exec_driver_sql("BEGIN IMMEDIATE")
+    def _begin(connection):
+        # a writer takes the write lock at once, so it waits its turn (busy timeout) instead of failing
+        # when another writer committed after its first read; a reader (WAL) takes no lock at all
+        writes = connection.get_execution_options().get(_WRITES, False)
+        connection.exec_driver_sql("BEGIN IMMEDIATE" if writes else "BEGIN")
 
     return engine
 
@@ -62,8 +65,23 @@ def _json_text(value) -> str:
     return pydantic_core.to_json(value).decode()
 
 
+_WRITES = "co2ta_writes"
+
+
+class _Session(Session):
+    """A session of ``make_session_factory``: ``session_factory.begin()`` (an explicit ``begin``) is a
+    write transaction, which on SQLite takes the write lock when it begins; a session that only
+    autobegins (``with session_factory() as session``) reads, and on SQLite waits for no writer."""
+
+    def begin(self, nested: bool = False):
+        transaction = super().begin(nested)
+        if not nested:
+            self.connection(execution_options={_WRITES: True})
+        return transaction
+
+
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:
-    return sessionmaker(engine, expire_on_commit=False)
+    return sessionmaker(engine, class_=_Session, expire_on_commit=False)
 
 
 def is_postgresql(engine: Engine) -> bool:

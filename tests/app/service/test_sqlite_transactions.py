@@ -1,0 +1,42 @@
+"""SQLite: a write transaction (``session_factory.begin()``) takes the write lock when it begins, so
+writers take turns; a read (a session that only autobegins) waits for no writer (WAL)."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+from sqlalchemy import func, select
+from sqlalchemy.exc import OperationalError
+
+from app.db.models import Organisation
+from app.db.session import make_engine, make_session_factory, upgrade
+
+
+def test_reads_wait_for_no_writer_and_a_second_writer_waits_for_the_first(tmp_path):
+    url = f"sqlite:///{tmp_path / 'co2ta.sqlite3'}"
+    upgrade(url)
+    session_factory = make_session_factory(make_engine(url, sqlite_busy_timeout_seconds=30))
+    impatient = make_session_factory(make_engine(url, sqlite_busy_timeout_seconds=0.2))
+    holding, release = threading.Event(), threading.Event()
+
+    def writer() -> None:
+        with session_factory.begin() as session:
+            session.add(Organisation(name="Held", kind="manufacturer"))
+            session.flush()
+            holding.set()
+            release.wait(60)
+
+    thread = threading.Thread(target=writer)
+    thread.start()
+    try:
+        assert holding.wait(30)
+        with session_factory() as session:  # would wait out the 30 s busy timeout if reads took the lock
+            assert session.scalar(select(func.count()).select_from(Organisation)) == 0  # not committed yet
+        with pytest.raises(OperationalError, match="database is locked"), impatient.begin() as session:
+            session.execute(select(1))  # a writer asks for the lock as it begins, and is refused here
+    finally:
+        release.set()
+        thread.join(60)
+    with impatient.begin() as session:
+        assert session.scalar(select(func.count()).select_from(Organisation)) == 1
