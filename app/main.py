@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from contextlib import asynccontextmanager
 
 from anyio import CapacityLimiter
 from fastapi import Depends, FastAPI
@@ -14,7 +15,7 @@ from app.api.errors import install_error_handlers
 from app.api.limits import BodySizeLimit
 from app.api.metrics import install_metrics
 from app.config import Settings
-from app.db.session import ensure_migrated, make_engine, make_session_factory
+from app.db.session import background_wal_checkpoints, ensure_migrated, make_engine, make_session_factory
 from app.portal.api_docs import install_api_docs
 from app.portal.routes import install_portal
 from app.ta.signing import load_or_create_key
@@ -24,9 +25,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """Builds the app; raises ``DatabaseNotMigrated`` (the service refuses to start) on an un-migrated
     database."""
     settings = settings or Settings()
-    engine = make_engine(settings.resolved_database_url, settings.sqlite_busy_timeout_seconds)
+    engine = make_engine(
+        settings.resolved_database_url, settings.sqlite_busy_timeout_seconds, background_checkpoints=True
+    )
     ensure_migrated(engine)
+
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI):
+        with background_wal_checkpoints(engine):
+            yield
+
     app = FastAPI(
+        lifespan=lifespan,
         title="co2ta",
         summary="WLTP to NEDC CO2 correlation type-approval service",
         version="1",

@@ -126,6 +126,16 @@ class RateLimited(Exception):
         self.retry_after_seconds = retry_after_seconds
 
 
+def check_submission_token(
+    session: Session, key_id: str, per_minute: float, burst: int, now_s: float | None = None
+) -> None:
+    """Raises ``RateLimited`` when the key's bucket has no token now; reads only (takes no lock), so
+    that a key out of tokens is refused before its input is read. ``take_submission_token`` takes it."""
+    bucket = session.get(SubmissionBucket, key_id)
+    if bucket is not None:
+        _tokens_or_raise(bucket, per_minute, burst, time.time() if now_s is None else now_s)
+
+
 def take_submission_token(
     session: Session, key_id: str, per_minute: float, burst: int, now_s: float | None = None
 ) -> None:
@@ -138,11 +148,16 @@ def take_submission_token(
     since the epoch, which the processes share); a clock stepping back refills nothing."""
     now_s = time.time() if now_s is None else now_s
     bucket = _locked_bucket(session, key_id, float(burst), now_s)
+    tokens = _tokens_or_raise(bucket, per_minute, burst, now_s)
+    bucket.tokens, bucket.refilled_at_s = tokens - 1.0, max(now_s, bucket.refilled_at_s)
+
+
+def _tokens_or_raise(bucket: SubmissionBucket, per_minute: float, burst: int, now_s: float) -> float:
     elapsed_s = max(0.0, now_s - bucket.refilled_at_s)
     tokens = min(float(burst), bucket.tokens + elapsed_s * per_minute / 60.0)
     if tokens < 1.0:
         raise RateLimited((1.0 - tokens) * 60.0 / per_minute)
-    bucket.tokens, bucket.refilled_at_s = tokens - 1.0, max(now_s, bucket.refilled_at_s)
+    return tokens
 
 
 def _locked_bucket(session: Session, key_id: str, full: float, now_s: float) -> SubmissionBucket:

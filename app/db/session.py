@@ -1,12 +1,21 @@
 """Engines and sessions, and the migration state check the service runs before it starts.
 
-SQLite runs in WAL mode and every transaction starts with ``BEGIN IMMEDIATE``: the write lock is taken
+SQLite runs in WAL mode. A write transaction starts with ``BEGIN IMMEDIATE``: the write lock is taken
 up front, so writers (API and worker processes) queue on the busy timeout instead of failing halfway
-through a transaction; this is also what serialises job claims on SQLite.
+through a transaction; this is also what serialises job claims on SQLite. A read takes no lock.
+Commits are durable (``synchronous=FULL``: the WAL is synced at every commit, so an accepted submission
+survives a power cut). The long-running processes (API, workers) copy the WAL into the database in a
+background thread (``background_wal_checkpoints``) instead of at every thousandth page of a commit,
+which would sync the whole database file inside whichever request happened to commit then.
 """
 
 from __future__ import annotations
 
+import logging
+import sqlite3
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pydantic_core
@@ -18,6 +27,7 @@ from sqlalchemy import Engine, Select, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
+log = logging.getLogger("co2ta.db")
 MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
 
 
@@ -25,9 +35,12 @@ class DatabaseNotMigrated(RuntimeError):
     """The database schema is not at the newest migration."""
 
 
-def make_engine(url: str, sqlite_busy_timeout_seconds: float = 60.0) -> Engine:
+def make_engine(
+    url: str, sqlite_busy_timeout_seconds: float = 60.0, *, background_checkpoints: bool = False
+) -> Engine:
     """``sqlite_busy_timeout_seconds``: how long a SQLite writer waits for the write lock before
-    ``OperationalError: database is locked`` (the API answers 503)."""
+    ``OperationalError: database is locked`` (the API answers 503). ``background_checkpoints``: on
+    SQLite, commits never checkpoint the WAL; the caller runs ``background_wal_checkpoints``."""
     parsed = make_url(url)
     if parsed.get_backend_name() != "sqlite":
         return create_engine(
@@ -44,7 +57,9 @@ def make_engine(url: str, sqlite_busy_timeout_seconds: float = 60.0) -> Engine:
         dbapi_connection.isolation_level = None  # let the "begin" hook below issue BEGIN itself
         cursor = dbapi_connection.cursor()
         cursor.execute("PRAGMA journal_mode=WAL")
-        cursor.execute("PRAGMA synchronous=NORMAL")
+        cursor.execute("PRAGMA synchronous=FULL")
+        if background_checkpoints:
+            cursor.execute("PRAGMA wal_autocheckpoint=0")
         cursor.execute(f"PRAGMA busy_timeout={round(sqlite_busy_timeout_seconds * 1000)}")
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.close()
@@ -57,6 +72,36 @@ def make_engine(url: str, sqlite_busy_timeout_seconds: float = 60.0) -> Engine:
         connection.exec_driver_sql("BEGIN IMMEDIATE" if writes else "BEGIN")
 
     return engine
+
+
+@contextmanager
+def background_wal_checkpoints(engine: Engine, interval_seconds: float = 1.0) -> Iterator[None]:
+    """While in the block, a thread checkpoints a SQLite file database's WAL every ``interval_seconds``
+    (passive: it waits for no reader or writer, and does what it can). Nothing on other databases."""
+    database = engine.url.database
+    if engine.dialect.name != "sqlite" or not database or database == ":memory:":
+        yield
+        return
+    stop = threading.Event()
+
+    def checkpoint_until_stopped() -> None:
+        connection = sqlite3.connect(database, timeout=0)  # its own connection, outside any transaction
+        try:
+            while not stop.wait(interval_seconds):
+                try:
+                    connection.execute("PRAGMA wal_checkpoint(PASSIVE)")
+                except sqlite3.OperationalError as error:  # busy now: the next round does it
+                    log.debug("WAL checkpoint skipped: %s", error)
+        finally:
+            connection.close()
+
+    thread = threading.Thread(target=checkpoint_until_stopped, name="wal-checkpoints", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
 
 
 def _json_text(value) -> str:

@@ -30,7 +30,7 @@ from sqlalchemy.exc import DBAPIError
 
 from app.config import Settings
 from app.db.models import Submission
-from app.db.session import make_engine, make_session_factory
+from app.db.session import background_wal_checkpoints, make_engine, make_session_factory
 from app.jobs import queue
 from app.observability import configure_logging, job_context
 from app.services.results import record_result
@@ -56,7 +56,9 @@ class Worker:
     def __init__(self, settings: Settings, name: str):
         self.settings = settings
         self.name = name
-        self.engine = make_engine(settings.resolved_database_url, settings.sqlite_busy_timeout_seconds)
+        self.engine = make_engine(
+            settings.resolved_database_url, settings.sqlite_busy_timeout_seconds, background_checkpoints=True
+        )
         self.session_factory = make_session_factory(self.engine)
         self.key = load_or_create_key(settings.resolved_signing_key_path)
         self.stopping = False
@@ -72,7 +74,7 @@ class Worker:
         # the first claim, so that a job's lease and time limit are spent on the job.
         importlib.import_module("app.correlation")
         log.info("worker %s started (pid %d)", self.name, os.getpid())
-        with httpx.Client() as client:
+        with httpx.Client() as client, background_wal_checkpoints(self.engine):
             while not self.stopping:
                 try:
                     self._step(client)

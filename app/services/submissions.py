@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.config import Settings
 from app.db.models import Submission
 from app.jobs.queue import enqueue
-from app.security import Principal, take_submission_token
+from app.security import Principal, check_submission_token, take_submission_token
 from app.services.access import submission_owner
 from app.ta.signing import sha256_hex
 
@@ -44,19 +44,31 @@ def submit(
 
     The input belongs to the manufacturer that owns its WMI; ``app.security.Forbidden`` when
     ``principal`` may not submit for that manufacturer (see ``app.services.access.submission_owner``).
-    Each call takes a token of the caller's submission rate limit first (``app.security.RateLimited``
-    when none is left)."""
+    Each call, valid or not, takes a token of the caller's submission rate limit; a caller without one
+    is refused (``app.security.RateLimited``) before its input is read."""
     from app.inputs import load_input
+    from app.inputs.errors import InputErrors
 
-    if not principal.is_service:  # before the input is read: invalid inputs count too
-        with session_factory.begin() as session:
-            take_submission_token(
-                session, principal.key_id, settings.submission_rate_per_minute, settings.submission_burst
-            )
-    validated = load_input(data, filename=filename, content_type=content_type, mode=mode)
+    limit = (
+        None
+        if principal.is_service
+        else (principal.key_id, settings.submission_rate_per_minute, settings.submission_burst)
+    )
+    if limit:
+        with session_factory() as session:
+            check_submission_token(session, *limit)
+    try:
+        validated = load_input(data, filename=filename, content_type=content_type, mode=mode)
+    except InputErrors:
+        if limit:
+            with session_factory.begin() as session:
+                take_submission_token(session, *limit)
+        raise
     warnings = [warning.as_dict() for warning in validated.warnings]
     canonical = validated.canonical_json()
     with session_factory.begin() as session:
+        if limit:  # with the submission itself: one write transaction (one sync) for an accepted input
+            take_submission_token(session, *limit)
         wmi = manufacturer_of(validated.family_id)
         submission = Submission(
             manufacturer_org_id=submission_owner(session, principal, wmi),

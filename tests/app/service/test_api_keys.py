@@ -107,16 +107,17 @@ def test_submissions_are_rate_limited_per_key_by_every_api_process_together(sett
     """The bucket is in the database: a second API process (another app on the same database) and a
     restart see the tokens the first one took."""
     world = keys_world
-    limited = settings.model_copy(update={"submission_burst": 2, "submission_rate_per_minute": 1.0})
+    limited = settings.model_copy(update={"submission_burst": 3, "submission_rate_per_minute": 1.0})
     other = create_key(session_factory, "Manufacturer A", "manufacturer").key
     with TestClient(create_app(limited)) as first, TestClient(create_app(limited)) as second:
 
-        def submit(client: TestClient, key: str):
-            return client.post("/api/v1/submissions", content=b"{}", headers={**bearer(key),
+        def submit(client: TestClient, key: str, body: bytes = b"{}"):
+            return client.post("/api/v1/submissions", content=body, headers={**bearer(key),
                                "content-type": "application/json"})  # fmt: skip
 
-        assert submit(first, world.keys["manufacturer"]).status_code == 422  # invalid inputs count too
-        assert submit(second, world.keys["manufacturer"]).status_code == 422
+        assert submit(first, world.keys["manufacturer"], case_for("AAA")).status_code == 202
+        assert submit(second, world.keys["manufacturer"]).status_code == 422  # invalid inputs count too
+        assert submit(first, world.keys["manufacturer"]).status_code == 422
         for client in (first, second):
             refused = submit(client, world.keys["manufacturer"])
             assert refused.status_code == 429 and 1 <= int(refused.headers["retry-after"]) <= 61

@@ -1,16 +1,18 @@
 """SQLite: a write transaction (``session_factory.begin()``) takes the write lock when it begins, so
-writers take turns; a read (a session that only autobegins) waits for no writer (WAL)."""
+writers take turns; a read (a session that only autobegins) waits for no writer (WAL). Commits are
+synced; with background checkpoints a commit never copies the WAL into the database file."""
 
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 from sqlalchemy import func, select
 from sqlalchemy.exc import OperationalError
 
 from app.db.models import Organisation
-from app.db.session import make_engine, make_session_factory, upgrade
+from app.db.session import background_wal_checkpoints, make_engine, make_session_factory, upgrade
 
 
 def test_reads_wait_for_no_writer_and_a_second_writer_waits_for_the_first(tmp_path):
@@ -40,3 +42,25 @@ def test_reads_wait_for_no_writer_and_a_second_writer_waits_for_the_first(tmp_pa
         thread.join(60)
     with impatient.begin() as session:
         assert session.scalar(select(func.count()).select_from(Organisation)) == 1
+
+
+def test_commits_are_synced_and_with_background_checkpoints_only_the_thread_copies_the_wal(tmp_path):
+    path = tmp_path / "co2ta.sqlite3"
+    upgrade(f"sqlite:///{path}")
+    engine = make_engine(f"sqlite:///{path}", background_checkpoints=True)
+    session_factory = make_session_factory(engine)
+    with engine.connect() as connection:
+        assert connection.exec_driver_sql("PRAGMA synchronous").scalar() == 2  # FULL
+        assert connection.exec_driver_sql("PRAGMA wal_autocheckpoint").scalar() == 0
+    size_before = path.stat().st_size
+    for number in range(20):  # ~2 MB of WAL: past the 1000 pages at which a commit would checkpoint
+        with session_factory.begin() as session:
+            session.add(Organisation(name=f"org {number} " + "x" * 100_000, kind="manufacturer"))
+    assert path.stat().st_size == size_before  # every page is still in the WAL only
+    with background_wal_checkpoints(engine, interval_seconds=0.05):
+        deadline = time.monotonic() + 30
+        while path.stat().st_size < size_before + 2_000_000 and time.monotonic() < deadline:
+            time.sleep(0.05)
+    assert path.stat().st_size >= size_before + 2_000_000
+    with session_factory() as session:
+        assert session.scalar(select(func.count()).select_from(Organisation)) == 20
