@@ -64,6 +64,7 @@ class Worker:
         self.stopping = False
         self._parent_pid = os.getppid()
         self._computing = False
+        self._interrupt_pending = False
         self._deadline = 0.0
 
     def run(self) -> None:
@@ -157,7 +158,8 @@ class Worker:
         queue.heartbeat(
             self.session_factory, claimed, self.settings.lease_seconds, stage="correlating", progress=0.2
         )
-        return run_correlation(validated)
+        with self._interruptible():
+            return run_correlation(validated)
 
     def _fail(self, claimed: queue.ClaimedJob, error: str, permanent: bool) -> None:
         try:
@@ -201,16 +203,34 @@ class Worker:
 
     def _arm_time_limit(self) -> None:
         self._deadline = time.monotonic() + self.settings.job_time_limit_seconds
-        self._computing = True
+        self._interrupt_pending = False
         signal.setitimer(signal.ITIMER_REAL, self.settings.job_time_limit_seconds)
 
     def _disarm_time_limit(self) -> None:
-        self._computing = False
         signal.setitimer(signal.ITIMER_REAL, 0)
+        self._interrupt_pending = False
+
+    @contextmanager
+    def _interruptible(self):
+        """The model computation: the one part of a job that the time limit and SIGTERM interrupt. A
+        database call interrupted halfway would leave its pooled connection unusable, so an alarm that
+        comes during one waits until the computation starts."""
+        self._computing = True
+        try:
+            if self._interrupt_pending:
+                self._interrupt()
+            if self.stopping:
+                self._limit_to_grace()
+            yield
+        finally:
+            self._computing = False
 
     def _on_alarm(self, _signum, _frame) -> None:
-        if not self._computing:
-            return
+        if self._computing:
+            self._interrupt()
+        self._interrupt_pending = True
+
+    def _interrupt(self) -> None:
         self._computing = False
         if time.monotonic() >= self._deadline - 0.05:
             raise JobTimeLimitExceeded()
@@ -219,10 +239,11 @@ class Worker:
     def _on_stop_signal(self, _signum, _frame) -> None:
         self.stopping = True
         if self._computing:
-            remaining = self._deadline - time.monotonic()
-            signal.setitimer(
-                signal.ITIMER_REAL, max(0.001, min(remaining, self.settings.shutdown_grace_seconds))
-            )
+            self._limit_to_grace()
+
+    def _limit_to_grace(self) -> None:
+        remaining = self._deadline - time.monotonic()
+        signal.setitimer(signal.ITIMER_REAL, max(0.001, min(remaining, self.settings.shutdown_grace_seconds)))
 
 
 def worker_process_main(settings_json: str, name: str) -> None:

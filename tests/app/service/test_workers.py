@@ -16,7 +16,7 @@ import pytest
 from sqlalchemy import select
 
 from app.db.models import Job, Result, Submission
-from app.jobs.worker import worker_process_main
+from app.jobs.worker import JobTimeLimitExceeded, ShutdownRequested, Worker, worker_process_main
 from app.security import SERVICE
 from app.services.submissions import submit
 from app.services.waiting import XLSX_MEDIA_TYPE
@@ -288,3 +288,24 @@ def test_workers_stop_when_their_pool_process_is_killed(settings, tmp_path):
         for pid in started:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
+
+
+def test_an_alarm_during_database_work_interrupts_the_job_only_when_its_computation_starts(settings):
+    """SIGTERM's grace timer or the time limit firing while the worker talks to the database must not
+    break that call (its pooled connection would be left mid-command): the interrupt waits."""
+    worker = Worker(settings, "worker-alarmed")
+    try:
+        for deadline_passed, expected in ((False, ShutdownRequested), (True, JobTimeLimitExceeded)):
+            worker._arm_time_limit()
+            if deadline_passed:
+                worker._deadline = time.monotonic() - 1.0
+            worker._on_alarm(signal.SIGALRM, None)  # not computing: nothing is raised here
+            with pytest.raises(expected), worker._interruptible():
+                raise AssertionError("the computation must not start")
+            worker._disarm_time_limit()
+        worker._arm_time_limit()
+        with worker._interruptible():
+            pass  # no alarm came: the computation runs
+    finally:
+        worker._disarm_time_limit()
+        worker.engine.dispose()
