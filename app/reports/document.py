@@ -143,6 +143,7 @@ def result_document(result: CorrelationResult, validated: ValidatedInput) -> dic
         "engineering": validated.mode == "engineering",
         "family_id": validated.family_id,
         "input_sha256": validated.sha256(),
+        "vehicle": {"fuel_type": case.fuel.fuel_type, "gearbox_type": case.drivetrain.gearbox_type},
         "deviation_pct": {name: _number(value) for name, value in result.deviation_pct.items()},
         "failures": list(result.failures),
         "warnings": [warning.as_dict() for warning in validated.warnings]

@@ -16,7 +16,6 @@ import statistics
 from dataclasses import asdict, dataclass
 from datetime import datetime
 
-from pydantic import BaseModel
 from sqlalchemy import Select, and_, func, or_, select
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -37,25 +36,9 @@ MAX_PAGE = 1000
 MAX_EXPORT_ROWS = 100_000
 
 
-class _FuelFacts(BaseModel):
-    fuel_type: str | None = None
-
-
-class _DrivetrainFacts(BaseModel):
-    gearbox_type: str | None = None
-
-
-class _CaseFacts(BaseModel):
-    """The two fields of a stored canonical case the audit row keeps; the parser skips the rest (the
-    series) without building it."""
-
-    fuel: _FuelFacts | None = None
-    drivetrain: _DrivetrainFacts | None = None
-
-
 def record_facts(session: Session, submission: Submission, result: Result) -> AuditFact:
     """The audit row of a result being written (same transaction)."""
-    case = _CaseFacts.model_validate_json(submission.canonical_json or b"{}")
+    vehicle = result.document.get("vehicle") or {}
     cycles = result.verdict["cycles"]
     draw = session.get(FamilyDraw, result.draw_id) if result.draw_id else None
     facts = AuditFact(
@@ -64,8 +47,8 @@ def record_facts(session: Session, submission: Submission, result: Result) -> Au
         mode=submission.mode,
         family_id=submission.family_id,
         manufacturer_org_id=submission.manufacturer_org_id,
-        fuel_type=case.fuel.fuel_type if case.fuel else None,
-        gearbox_type=case.drivetrain.gearbox_type if case.drivetrain else None,
+        fuel_type=vehicle.get("fuel_type"),
+        gearbox_type=vehicle.get("gearbox_type"),
         model_version=result.document.get("model_version"),
         verdict=result.verdict["overall"],
         sampled=draw.sampled if draw else None,
