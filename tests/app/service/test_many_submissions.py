@@ -1,10 +1,14 @@
 """1 000 accepted submissions → 1 000 results, none lost, none duplicated (SQLite and PostgreSQL), with
 the real input layer and real correlations run by a pool of worker processes.
 
+The input is the demo's vehicle H alone (a family of one vehicle, which the regulation allows): its
+correlation takes half the time of an H + L family, and the queue's work is the same.
+
 ``CO2TA_TEST_MANY_SUBMISSIONS`` lowers the count for a quick local run; CI uses the default."""
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections import Counter
@@ -26,7 +30,9 @@ SUBMISSIONS = int(os.environ.get("CO2TA_TEST_MANY_SUBMISSIONS", "1000"))
 @pytest.fixture(scope="module")
 def case_json() -> bytes:
     demo = files("app.data").joinpath("co2mpas_conventional_ta.xlsx").read_bytes()
-    return load_input(demo, filename="co2mpas_conventional_ta.xlsx", mode="declaration").canonical_json()
+    case = json.loads(load_input(demo, filename="co2mpas_conventional_ta.xlsx", mode="declaration").canonical_json())
+    case["wltp_l"] = case["nedc_l"] = None
+    return load_input(json.dumps(case).encode(), mode="declaration").canonical_json()
 
 
 def test_every_accepted_submission_gets_exactly_one_result(session_factory, settings, case_json):
