@@ -36,11 +36,15 @@ FAST_RECOVERY = {
 
 @cache
 def demo_case_json() -> bytes:
-    """The shipped TA demo workbook in its canonical JSON form (no workbook parsing per submission)."""
+    """The shipped TA demo's vehicle H alone (a one-vehicle family) in its canonical JSON form: half the
+    model time of the H + L family per job, for the same queue, lease and delivery work; no workbook
+    parsing per submission."""
     from app.inputs import load_input
 
     data = files("app.data").joinpath(DEMO_INPUT).read_bytes()
-    return load_input(data, filename=DEMO_INPUT, mode="ta").canonical_json()
+    case = json.loads(load_input(data, filename=DEMO_INPUT, mode="ta").canonical_json())
+    case["wltp_l"] = case["nedc_l"] = None
+    return load_input(json.dumps(case).encode(), mode="ta").canonical_json()
 
 
 def submit_demo(session_factory, settings, mode: str = "ta") -> str:
