@@ -14,4 +14,7 @@ if [ ! -x /usr/bin/chromium ]; then
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium fonts-dejavu-core >/dev/null
 fi
 export CO2TA_TEST_POSTGRES_URL=${CO2TA_TEST_POSTGRES_URL:-postgresql+psycopg://postgres@127.0.0.1:5432/test}
-exec .venv/bin/python -m pytest -q "$@"
+# Two test processes (xdist), each test file whole in one of them: the CPU-light tests (HTTP, database
+# waits) fill the cores beside the heavy ones, and a heavy test's SQLite and PostgreSQL runs (1000
+# submissions, worker kills) never compete with each other.
+exec .venv/bin/python -m pytest -q -n "${CO2TA_TEST_PROCESSES:-2}" --dist loadfile "$@"

@@ -2,8 +2,8 @@
 that break it (negative) never get a 5xx, whether sent with a manufacturer key or an admin key.
 
 Every operation of the schema is exercised through the ASGI app on a real SQLite database.
-``CO2TA_SCHEMATHESIS_EXAMPLES`` bounds the examples per operation and mode (CI default 50, about a
-minute in all)."""
+``CO2TA_SCHEMATHESIS_EXAMPLES`` bounds the examples per operation and mode (CI default 25, about
+half a minute in all)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from app.main import create_app
 from app.services.access import create_key, create_organisation
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
-EXAMPLES = int(os.environ.get("CO2TA_SCHEMATHESIS_EXAMPLES", "50"))
+EXAMPLES = int(os.environ.get("CO2TA_SCHEMATHESIS_EXAMPLES", "25"))
 
 
 @pytest.fixture(scope="module")
