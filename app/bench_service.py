@@ -14,10 +14,12 @@ serve only submissions) takes the submissions, so the latency is that of validat
   a total of ``--rate`` submissions/s (default: half the measured capacity): latency under load
   without a standing queue.
 
-Then ``co2ta worker`` (one process per core) drains the queue, and jobs per minute is measured from the
-first job's start to the last job's end. It is compared with the ideal ``cores × 60 / per-case model
-time``, the model time being the median of warm correlations of the same case here, on one BLAS thread
-like a worker process; the per-job overhead (job wall time in the worker − model time) is printed too.
+Then ``co2ta worker`` (``--concurrency`` processes, default one per core) drains the queue, and jobs
+per minute is measured from the first job's start to the last job's end. It is compared with the ideal
+``cores × 60 / per-case model time`` (cores: the fewer of ``--concurrency`` and the usable cores; more
+workers than cores keep the cores busy while a worker waits on the database), the model time being the
+median of warm correlations of the same case here, on one BLAS thread like a worker process; the
+per-job overhead (job wall time in the worker − model time) is printed too.
 With ``--url`` everything happens at once on the given service. Each submission is the shipped CO2MPAS
 TA demo input in its canonical JSON form (no workbook parsing).
 """
@@ -237,7 +239,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--submissions", type=int, default=300, help="per concurrent phase")
     parser.add_argument("--rate", type=float, help="submissions/s of the paced phase [half the capacity]")
     parser.add_argument(
-        "--concurrency", type=int, default=os.cpu_count() or 1, help="workers of the own service"
+        "--concurrency", type=int, default=os.cpu_count() or 1, help="workers of the own service [one per core]"
     )
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the jobs")
     options = parser.parse_args(argv)
@@ -296,7 +298,8 @@ def main(argv: list[str] | None = None) -> None:
     first_start = min(datetime.fromisoformat(job["started_at"]) for job in done)
     last_end = max(datetime.fromisoformat(job["finished_at"]) for job in done)
     minutes = (last_end - first_start).total_seconds() / 60
-    ideal = options.concurrency * 60 / model_seconds
+    cores = min(options.concurrency, len(os.sched_getaffinity(0)))
+    ideal = cores * 60 / model_seconds
     job_seconds = np.median(
         [
             (
@@ -308,7 +311,7 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"jobs: {len(done)} succeeded, {len(jobs) - len(done)} not; {len(done) / minutes:.1f} jobs/min with "
         f"{options.concurrency} workers = {len(done) / minutes / ideal:.0%} of the ideal {ideal:.1f} "
-        f"({options.concurrency} x 60 / {model_seconds:.3f} s); a job's median wall time in its worker "
+        f"({cores} cores x 60 / {model_seconds:.3f} s); a job's median wall time in its worker "
         f"{job_seconds * 1000:.0f} ms (model {model_seconds * 1000:.0f} ms); load average {os.getloadavg()[0]:.2f}"
     )
 
@@ -316,8 +319,8 @@ def main(argv: list[str] | None = None) -> None:
         print(
             f"CPU per job in the workers (steady state, load-independent): {cpu_per_job * 1000:.0f} ms for "
             f"{model_cpu_seconds * 1000:.0f} ms of model CPU: the workers' CPU would give "
-            f"{options.concurrency * 60 / cpu_per_job:.0f} jobs/min on {options.concurrency} free cores = "
-            f"{model_cpu_seconds / cpu_per_job:.0%} of {options.concurrency} x 60 / model CPU"
+            f"{cores * 60 / cpu_per_job:.0f} jobs/min on {cores} free cores = "
+            f"{model_cpu_seconds / cpu_per_job:.0%} of {cores} x 60 / model CPU"
         )
 
 

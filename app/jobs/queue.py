@@ -82,23 +82,14 @@ def claim(session_factory: sessionmaker[Session], worker_id: str, lease_seconds:
             job.lease_expires_at = now + timedelta(seconds=lease_seconds)
             job.heartbeat_at = now
             job.started_at = job.started_at or now
-            job.stage, job.progress = "claimed", 0.0
+            job.stage, job.progress = "correlating", 0.0  # the worker starts at once: no write to say so
             return ClaimedJob(job.id, job.submission_id, job.lease_token, job.attempts, job.max_attempts)
 
 
-def heartbeat(
-    session_factory: sessionmaker[Session],
-    claimed: ClaimedJob,
-    lease_seconds: float,
-    *,
-    stage: str | None = None,
-    progress: float | None = None,
-) -> bool:
-    """Renews the lease (and records progress); False when the lease is lost."""
+def heartbeat(session_factory: sessionmaker[Session], claimed: ClaimedJob, lease_seconds: float) -> bool:
+    """Renews the lease; False when the lease is lost."""
     now = utc_now()
-    values: dict = {"lease_expires_at": now + timedelta(seconds=lease_seconds), "heartbeat_at": now}
-    if stage is not None:
-        values.update(stage=stage, progress=progress)
+    values = {"lease_expires_at": now + timedelta(seconds=lease_seconds), "heartbeat_at": now}
     with session_factory.begin() as session:
         return session.execute(_held(claimed).values(**values)).rowcount == 1
 

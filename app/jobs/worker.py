@@ -155,9 +155,6 @@ class Worker:
             source_format=stored.source_format,
             raw_sha256=stored.input_sha256,
         )
-        queue.heartbeat(
-            self.session_factory, claimed, self.settings.lease_seconds, stage="correlating", progress=0.2
-        )
         with self._interruptible():
             return run_correlation(validated)
 

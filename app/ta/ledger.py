@@ -131,10 +131,26 @@ def append(
     reason: str | None = None,
 ) -> LedgerEntry:
     """Appends an entry for ``row`` (already flushed) in the caller's transaction."""
+    return _append(session, key, kind, row, _newest_entry(session), corrects, reason)
+
+
+def _newest_entry(session: Session) -> LedgerEntry | None:
+    """The chain's newest entry, the chain locked until the transaction ends."""
     if session.bind.dialect.name == "postgresql":
         session.execute(text("SELECT pg_advisory_xact_lock(:lock_id)"), {"lock_id": _CHAIN_LOCK_ID})
     session.flush()
-    previous = session.scalars(select(LedgerEntry).order_by(LedgerEntry.sequence.desc()).limit(1)).first()
+    return session.scalars(select(LedgerEntry).order_by(LedgerEntry.sequence.desc()).limit(1)).first()
+
+
+def _append(
+    session: Session,
+    key: ServiceKey,
+    kind: str,
+    row: object,
+    previous: LedgerEntry | None,
+    corrects: LedgerEntry | None = None,
+    reason: str | None = None,
+) -> LedgerEntry:
     entry = LedgerEntry(
         id=new_id(),
         sequence=previous.sequence + 1 if previous else 1,
@@ -151,19 +167,17 @@ def append(
     entry.signature = key.sign(canonical_json(_signed_fields(entry)))
     entry.entry_sha256 = _entry_sha256(entry)
     session.add(entry)
-    session.flush()
     return entry
 
 
 def append_result_entries(session: Session, key: ServiceKey, result: Result) -> None:
     """The entries of a freshly written result: the result, its draw when it made a new one, its EC record."""
-    session.flush()
-    append(session, key, "result", result)
+    entry = _append(session, key, "result", result, _newest_entry(session))
     if result.draw_id is not None and not result.draw_reused:
-        append(session, key, "draw", session.get(FamilyDraw, result.draw_id))
+        entry = _append(session, key, "draw", session.get(FamilyDraw, result.draw_id), entry)
     record = session.scalars(select(NotificationRecord).where(NotificationRecord.result_id == result.id)).first()
     if record is not None:
-        append(session, key, "record", record)
+        _append(session, key, "record", record, entry)
 
 
 class NotInLedger(LookupError):

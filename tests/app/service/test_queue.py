@@ -78,9 +78,9 @@ def test_heartbeat_renews_the_lease(session_factory):
     claimed = queue.claim(session_factory, "worker-a", lease_seconds=0.4)
     for _ in range(4):
         time.sleep(0.2)
-        assert queue.heartbeat(session_factory, claimed, 0.4, stage="correlating", progress=0.5)
+        assert queue.heartbeat(session_factory, claimed, 0.4)
     assert queue.claim(session_factory, "worker-b", lease_seconds=0.4) is None
-    assert job_row(session_factory, claimed.job_id).stage == "correlating"
+    assert job_row(session_factory, claimed.job_id).stage == "correlating"  # from the claim on
 
 
 def test_failed_attempts_back_off_and_the_last_failure_is_kept(session_factory):
