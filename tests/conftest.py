@@ -26,3 +26,10 @@ def session_factory(database_url):
     engine = make_engine(database_url)
     yield make_session_factory(engine)
     engine.dispose()
+
+
+def pytest_collection_modifyitems(items):
+    """Slow tests first, otherwise in collection order: with the two test processes of
+    ``scripts/test.sh`` (whole files each) the heavy files start at once and the quick ones fill in at
+    the end, instead of one process running the last heavy file alone."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
