@@ -67,7 +67,7 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(25 * 1024 * 1024, gt=0, description="largest accepted request body")
     max_upload_bytes: int = Field(20 * 1024 * 1024, gt=0, description="largest accepted input file")
     submission_rate_per_minute: float = Field(
-        120.0, gt=0, description="submissions per API key and minute (token bucket in the API process)"
+        120.0, gt=0, description="submissions per API key and minute (a token bucket per key, in the database)"
     )
     submission_burst: int = Field(30, ge=1, description="submissions one key may make at once")
 
