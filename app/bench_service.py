@@ -18,8 +18,9 @@ Then ``co2ta worker`` (``--concurrency`` processes, default one per core) drains
 per minute is measured from the first job's start to the last job's end. It is compared with the ideal
 ``cores × 60 / per-case model time`` (cores: the fewer of ``--concurrency`` and the usable cores; more
 workers than cores keep the cores busy while a worker waits on the database), the model time being the
-median of warm correlations of the same case here, on one BLAS thread like a worker process; the
-per-job overhead (job wall time in the worker − model time) is printed too.
+median of warm correlations of the same case here, on one BLAS thread like a worker process, run alone
+and with one process per core at once (a core of this kind of virtual machine is slower when the other
+is busy too); the workers' CPU time per job is printed too.
 With ``--url`` everything happens at once on the given service. Each submission is the shipped CO2MPAS
 TA demo input in its canonical JSON form (no workbook parsing).
 """
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import multiprocessing
 import os
 import random
 import socket
@@ -62,6 +64,28 @@ def demo_case_json(runs: int = 5) -> tuple[bytes, float]:
     with threadpool_limits(1):
         model_seconds = median_seconds(lambda: run_correlation(validated), runs)
     return validated.canonical_json(), model_seconds
+
+
+def _timed_correlations(body: bytes, runs: int) -> float:
+    """Median wall time (s) of ``runs`` warm correlations of ``body`` in this process, one BLAS thread."""
+    from threadpoolctl import threadpool_limits
+
+    from app.bench import median_seconds
+    from app.correlation import run_correlation
+    from app.inputs import load_input
+
+    validated = load_input(body, mode="declaration")
+    with threadpool_limits(1):
+        return median_seconds(lambda: run_correlation(validated), runs)
+
+
+def parallel_model_seconds(body: bytes, processes: int, runs: int = 5) -> float:
+    """Per-case model time with ``processes`` processes correlating at once, one per core (the median of
+    their medians): what a core gives a correlation while the other cores work too. On this kind of
+    virtual machine a core is slower then than when it runs alone, whatever the program."""
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(processes) as pool:
+        return float(np.median(pool.starmap(_timed_correlations, [(body, runs)] * processes)))
 
 
 def model_cpu_seconds_per_case(body: bytes, runs: int = 5) -> float:
@@ -246,9 +270,12 @@ def main(argv: list[str] | None = None) -> None:
 
     body, model_seconds = demo_case_json()
     model_cpu_seconds = model_cpu_seconds_per_case(body)
+    cores = min(options.concurrency, len(os.sched_getaffinity(0)))
+    busy_model_seconds = parallel_model_seconds(body, cores)
     print(
         f"input: {DEMO_INPUT} as canonical JSON ({len(body)} bytes); one correlation here "
-        f"(median of warm runs, one BLAS thread): {model_seconds:.3f} s; load average {os.getloadavg()[0]:.2f}"
+        f"(median of warm runs, one BLAS thread): {model_seconds:.3f} s alone, {busy_model_seconds:.3f} s with "
+        f"{cores} at once; load average {os.getloadavg()[0]:.2f}"
     )
     if options.url is not None and not options.key:
         parser.error("--url needs an API key (--key or CO2TA_API_KEY)")
@@ -298,8 +325,8 @@ def main(argv: list[str] | None = None) -> None:
     first_start = min(datetime.fromisoformat(job["started_at"]) for job in done)
     last_end = max(datetime.fromisoformat(job["finished_at"]) for job in done)
     minutes = (last_end - first_start).total_seconds() / 60
-    cores = min(options.concurrency, len(os.sched_getaffinity(0)))
     ideal = cores * 60 / model_seconds
+    busy_ideal = cores * 60 / busy_model_seconds
     job_seconds = np.median(
         [
             (
@@ -311,8 +338,10 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"jobs: {len(done)} succeeded, {len(jobs) - len(done)} not; {len(done) / minutes:.1f} jobs/min with "
         f"{options.concurrency} workers = {len(done) / minutes / ideal:.0%} of the ideal {ideal:.1f} "
-        f"({cores} cores x 60 / {model_seconds:.3f} s); a job's median wall time in its worker "
-        f"{job_seconds * 1000:.0f} ms (model {model_seconds * 1000:.0f} ms); load average {os.getloadavg()[0]:.2f}"
+        f"({cores} cores x 60 / {model_seconds:.3f} s), {len(done) / minutes / busy_ideal:.0%} of "
+        f"{busy_ideal:.1f} with the model time of {cores} correlations at once ({busy_model_seconds:.3f} s); "
+        f"a job's median wall time in its worker {job_seconds * 1000:.0f} ms; load average "
+        f"{os.getloadavg()[0]:.2f}"
     )
 
     if cpu_per_job is not None:
