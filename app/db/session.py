@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import logging
 import sqlite3
-import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -26,6 +25,8 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import Engine, Select, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
+
+from app.periodic import every
 
 log = logging.getLogger("co2ta.db")
 MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
@@ -82,26 +83,19 @@ def background_wal_checkpoints(engine: Engine, interval_seconds: float = 1.0) ->
     if engine.dialect.name != "sqlite" or not database or database == ":memory:":
         yield
         return
-    stop = threading.Event()
 
-    def checkpoint_until_stopped() -> None:
-        connection = sqlite3.connect(database, timeout=0)  # its own connection, outside any transaction
+    def checkpoint() -> None:
+        # its own connection, outside any transaction; opened per round, so that the thread owns it
+        connection = sqlite3.connect(database, timeout=0)
         try:
-            while not stop.wait(interval_seconds):
-                try:
-                    connection.execute("PRAGMA wal_checkpoint(PASSIVE)")
-                except sqlite3.OperationalError as error:  # busy now: the next round does it
-                    log.debug("WAL checkpoint skipped: %s", error)
+            connection.execute("PRAGMA wal_checkpoint(PASSIVE)")
+        except sqlite3.OperationalError as error:  # busy now: the next round does it
+            log.debug("WAL checkpoint skipped: %s", error)
         finally:
             connection.close()
 
-    thread = threading.Thread(target=checkpoint_until_stopped, name="wal-checkpoints", daemon=True)
-    thread.start()
-    try:
+    with every(interval_seconds, checkpoint, name="wal-checkpoints"):
         yield
-    finally:
-        stop.set()
-        thread.join()
 
 
 def _json_text(value) -> str:

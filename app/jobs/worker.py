@@ -12,7 +12,6 @@ starts a replacement for any that dies unexpectedly.
 
 from __future__ import annotations
 
-import contextvars
 import importlib
 import logging
 import multiprocessing
@@ -33,6 +32,7 @@ from app.db.models import Submission
 from app.db.session import background_wal_checkpoints, make_engine, make_session_factory
 from app.jobs import queue
 from app.observability import configure_logging, job_context
+from app.periodic import every
 from app.services.results import record_result
 from app.ta import outbox
 from app.ta.signing import load_or_create_key
@@ -171,32 +171,17 @@ class Worker:
         except queue.LeaseLost:
             log.warning("job %s: lease lost before its failure could be recorded", claimed.job_id)
 
-    @contextmanager
     def _heartbeat(self, claimed: queue.ClaimedJob):
-        stop = threading.Event()
+        def beat() -> bool:
+            try:
+                if not queue.heartbeat(self.session_factory, claimed, self.settings.lease_seconds):
+                    log.warning("job %s: lease lost", claimed.job_id)
+                    return False
+            except Exception:  # noqa: BLE001 - a failed beat is retried at the next interval
+                log.exception("job %s: heartbeat failed", claimed.job_id)
+            return True
 
-        def beat() -> None:
-            while not stop.wait(self.settings.heartbeat_seconds):
-                try:
-                    if not queue.heartbeat(self.session_factory, claimed, self.settings.lease_seconds):
-                        log.warning("job %s: lease lost", claimed.job_id)
-                        return
-                except Exception:  # noqa: BLE001 - a failed beat is retried at the next interval
-                    log.exception("job %s: heartbeat failed", claimed.job_id)
-
-        # the copied context carries the job id into the heartbeat's log lines
-        thread = threading.Thread(
-            target=contextvars.copy_context().run,
-            args=(beat,),
-            name=f"heartbeat-{claimed.job_id}",
-            daemon=True,
-        )
-        thread.start()
-        try:
-            yield
-        finally:
-            stop.set()
-            thread.join()
+        return every(self.settings.heartbeat_seconds, beat, name=f"heartbeat-{claimed.job_id}")
 
     def _arm_time_limit(self) -> None:
         self._deadline = time.monotonic() + self.settings.job_time_limit_seconds
