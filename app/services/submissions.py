@@ -44,8 +44,9 @@ def submit(
 
     The input belongs to the manufacturer that owns its WMI; ``app.security.Forbidden`` when
     ``principal`` may not submit for that manufacturer (see ``app.services.access.submission_owner``).
-    Each call, valid or not, takes a token of the caller's submission rate limit; a caller without one
-    is refused (``app.security.RateLimited``) before its input is read."""
+    Each accepted or invalid input takes a token of the caller's submission rate limit (a refusal by
+    tenancy does not); a caller without one is refused (``app.security.RateLimited``) before its input
+    is read, or after it when another request took the last token meanwhile."""
     from app.inputs import load_input
     from app.inputs.errors import InputErrors
 
