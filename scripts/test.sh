@@ -17,4 +17,13 @@ export CO2TA_TEST_POSTGRES_URL=${CO2TA_TEST_POSTGRES_URL:-postgresql+psycopg://p
 # Two test processes (xdist), each test file whole in one of them: the CPU-light tests (HTTP, database
 # waits) fill the cores beside the heavy ones, and a heavy test's SQLite and PostgreSQL runs (1000
 # submissions, worker kills) never compete with each other.
-exec .venv/bin/python -m pytest -q -n "${CO2TA_TEST_PROCESSES:-2}" --dist loadfile "$@"
+# The test that restarts the shared PostgreSQL server runs alone, after the others: beside them it
+# would cut their connections. Exit status 5 is pytest's "no test selected" (arguments naming only
+# tests of the other run).
+run_pytest() {
+    local status=0
+    .venv/bin/python -m pytest -q "$@" || status=$?
+    [ "$status" -eq 0 ] || [ "$status" -eq 5 ] || exit "$status"
+}
+run_pytest -n "${CO2TA_TEST_PROCESSES:-2}" --dist loadfile -m "not disruptive" "$@"
+run_pytest -m disruptive "$@"
