@@ -24,7 +24,7 @@ from app.jobs.queue import ClaimedJob, complete
 from app.security import Principal
 from app.services.audit import record_facts
 from app.services.lookup import NotFound, get_or_raise
-from app.ta.ledger import append_result_entries
+from app.ta.ledger import append_entries
 from app.ta.policy import decide
 from app.ta.records import build_record, record_sha256
 from app.ta.sampling import SignedDraw, draw_record, make_draw
@@ -58,13 +58,16 @@ def record_result(
         )
         session.add(result)
         session.flush()
+        ledgered: list[tuple[str, object]] = [("result", result)]
         if submission.mode == "ta" and submission.family_id:
             _lock_ledger(session)
             draw, reused = _family_draw(session, key, settings, submission, result)
             result.draw_id, result.draw_reused = draw.id, reused
-            _append_record(session, key, settings, submission, result, draw, reused)
+            if not reused:
+                ledgered.append(("draw", draw))
+            ledgered.append(("record", _append_record(session, key, settings, submission, result, draw, reused)))
         record_facts(session, submission, result)
-        append_result_entries(session, key, result)
+        append_entries(session, key, ledgered)
     return result.id
 
 

@@ -170,14 +170,12 @@ def _append(
     return entry
 
 
-def append_result_entries(session: Session, key: ServiceKey, result: Result) -> None:
-    """The entries of a freshly written result: the result, its draw when it made a new one, its EC record."""
-    entry = _append(session, key, "result", result, _newest_entry(session))
-    if result.draw_id is not None and not result.draw_reused:
-        entry = _append(session, key, "draw", session.get(FamilyDraw, result.draw_id), entry)
-    record = session.scalars(select(NotificationRecord).where(NotificationRecord.result_id == result.id)).first()
-    if record is not None:
-        _append(session, key, "record", record, entry)
+def append_entries(session: Session, key: ServiceKey, rows: list[tuple[str, object]]) -> None:
+    """Entries for ``rows`` (kind, row), chained in that order: a freshly written result, its new draw,
+    its EC record."""
+    previous = _newest_entry(session)
+    for kind, row in rows:
+        previous = _append(session, key, kind, row, previous)
 
 
 class NotInLedger(LookupError):
