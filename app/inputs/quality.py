@@ -99,14 +99,15 @@ def engine_speed_shift_s(velocity_kmh: np.ndarray, engine_speed_rpm: np.ndarray,
     size, lags = velocity_kmh.size, np.arange(-max_shift_s, max_shift_s + 1)
     padded_speed = np.pad(engine_speed_rpm.astype(float), max_shift_s)
     moving = velocity_kmh > MOVING_KMH
-    # row k pairs velocity[t] with engine_speed[t + lag_k]; pairs outside the signals are not driving
-    turning = np.lib.stride_tricks.sliding_window_view(padded_speed > 0, size)[lags + max_shift_s]
+    # row k (one per lag) pairs velocity[t] with engine_speed[t + lag_k]; pairs outside the signals
+    # are not driving
+    turning = np.lib.stride_tricks.sliding_window_view(padded_speed > 0, size)
     driving = moving & turning
     if (driving.sum(axis=1) < MIN_SHIFT_SAMPLES).any():
         return None
     log_speed = np.log(np.where(padded_speed > 0, padded_speed, 1.0))
     log_velocity = np.log(np.where(moving, velocity_kmh, 1.0))
-    log_ratio = np.lib.stride_tricks.sliding_window_view(log_speed, size)[lags + max_shift_s] - log_velocity
+    log_ratio = np.lib.stride_tricks.sliding_window_view(log_speed, size) - log_velocity
     # the previous driving sample of each sample, per row (-1 before the first one)
     latest = np.maximum.accumulate(np.where(driving, np.arange(size), -1), axis=1)
     previous = np.concatenate([np.full((lags.size, 1), -1), latest[:, :-1]], axis=1)
