@@ -52,18 +52,11 @@ CO2TA = [sys.executable, "-m", "app.cli"]
 def demo_case_json(runs: int = 5) -> tuple[bytes, float]:
     """The demo input's canonical JSON and the median time (s) of ``runs`` warm correlations of it here,
     on one BLAS thread as in a worker process."""
-    from threadpoolctl import threadpool_limits
-
-    from app.bench import median_seconds
-    from app.correlation import run_correlation
     from app.inputs import load_input
 
-    validated = load_input(
-        files("app.data").joinpath(DEMO_INPUT).read_bytes(), filename=DEMO_INPUT, mode="declaration"
-    )
-    with threadpool_limits(1):
-        model_seconds = median_seconds(lambda: run_correlation(validated), runs)
-    return validated.canonical_json(), model_seconds
+    data = files("app.data").joinpath(DEMO_INPUT).read_bytes()
+    body = load_input(data, filename=DEMO_INPUT, mode="declaration").canonical_json()
+    return body, _timed_correlations(body, runs)
 
 
 def _timed_correlations(body: bytes, runs: int) -> float:
