@@ -29,6 +29,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.periodic import every
 
 log = logging.getLogger("co2ta.db")
+_WRITES = "co2ta_writes"  # the execution option that marks a write transaction's connection (_Session)
 MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
 
 
@@ -102,9 +103,6 @@ def _json_text(value) -> str:
     """JSON columns are written by pydantic's encoder: the same JSON as ``json.dumps``, about five times
     faster on a result document."""
     return pydantic_core.to_json(value).decode()
-
-
-_WRITES = "co2ta_writes"
 
 
 class _Session(Session):

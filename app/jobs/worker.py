@@ -190,7 +190,6 @@ class Worker:
 
     def _disarm_time_limit(self) -> None:
         signal.setitimer(signal.ITIMER_REAL, 0)
-        self._interrupt_pending = False
 
     @contextmanager
     def _interruptible(self):
@@ -200,6 +199,7 @@ class Worker:
         self._computing = True
         try:
             if self._interrupt_pending:
+                self._interrupt_pending = False
                 self._interrupt()
             if self.stopping:
                 self._limit_to_grace()
@@ -208,9 +208,10 @@ class Worker:
             self._computing = False
 
     def _on_alarm(self, _signum, _frame) -> None:
-        if self._computing:
-            self._interrupt()
-        self._interrupt_pending = True
+        if not self._computing:
+            self._interrupt_pending = True  # raised when the computation starts (_interruptible)
+            return
+        self._interrupt()
 
     def _interrupt(self) -> None:
         self._computing = False
