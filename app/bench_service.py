@@ -17,10 +17,16 @@ serve only submissions) takes the submissions, so the latency is that of validat
 Then ``co2ta worker`` (``--concurrency`` processes, default one per core) drains the queue, and jobs
 per minute is measured from the first job's start to the last job's end. It is compared with the ideal
 ``cores × 60 / per-case model time`` (cores: the fewer of ``--concurrency`` and the usable cores; more
-workers than cores keep the cores busy while a worker waits on the database), the model time being the
-median of warm correlations of the same case here, on one BLAS thread like a worker process, run alone
-and with one process per core at once (a core of this kind of virtual machine is slower when the other
-is busy too); the workers' CPU time per job is printed too.
+workers than cores keep the cores busy while a worker waits on the database). The model time that
+judges it is the median of the jobs' own ``model_seconds`` (the correlation's wall time in the worker,
+in the same run), with ``--concurrency`` in place of the cores (a worker runs one job at a time; with
+more workers than cores their model time includes waiting for a core): the rest of a job's time is the
+service's overhead. For reference, the ideal is also
+given with the median of warm correlations of the same case measured here before, on one BLAS thread
+like a worker process, alone and with one process per core at once (from a common start, so that they
+overlap): a core of this kind of virtual machine is much slower when the other is busy too, and its
+speed drifts by 10-20 % within minutes, so a model time measured at another moment does not judge the
+service. The workers' CPU time per job is printed too.
 With ``--url`` everything happens at once on the given service. Each submission is the shipped CO2MPAS
 TA demo input in its canonical JSON form (no workbook parsing).
 """
@@ -59,8 +65,9 @@ def demo_case_json(runs: int = 5) -> tuple[bytes, float]:
     return body, _timed_correlations(body, runs)
 
 
-def _timed_correlations(body: bytes, runs: int) -> float:
-    """Median wall time (s) of ``runs`` warm correlations of ``body`` in this process, one BLAS thread."""
+def _timed_correlations(body: bytes, runs: int, barrier=None) -> float:
+    """Median wall time (s) of ``runs`` warm correlations of ``body`` in this process, one BLAS thread;
+    with ``barrier``, timed only once every process waiting on it has warmed up too."""
     from threadpoolctl import threadpool_limits
 
     from app.bench import median_seconds
@@ -69,16 +76,33 @@ def _timed_correlations(body: bytes, runs: int) -> float:
 
     validated = load_input(body, mode="declaration")
     with threadpool_limits(1):
-        return median_seconds(lambda: run_correlation(validated), runs)
+        run_correlation(validated)
+        if barrier is not None:
+            barrier.wait()
+        return median_seconds(lambda: run_correlation(validated), runs, warm_up=False)
 
 
-def parallel_model_seconds(body: bytes, processes: int, runs: int = 5) -> float:
+def _report_timed_correlations(body: bytes, runs: int, barrier, results) -> None:
+    results.put(_timed_correlations(body, runs, barrier))
+
+
+def parallel_model_seconds(body: bytes, processes: int, runs: int = 15) -> float:
     """Per-case model time with ``processes`` processes correlating at once, one per core (the median of
-    their medians): what a core gives a correlation while the other cores work too. On this kind of
-    virtual machine a core is slower then than when it runs alone, whatever the program."""
+    their medians), timed from a barrier that all pass once warm so that the runs overlap: what a core
+    gives a correlation while the other cores work too. On this kind of virtual machine a core is slower
+    then than when it runs alone, whatever the program."""
     context = multiprocessing.get_context("spawn")
-    with context.Pool(processes) as pool:
-        return float(np.median(pool.starmap(_timed_correlations, [(body, runs)] * processes)))
+    barrier, results = context.Barrier(processes), context.SimpleQueue()
+    workers = [
+        context.Process(target=_report_timed_correlations, args=(body, runs, barrier, results))
+        for _ in range(processes)
+    ]
+    for worker in workers:
+        worker.start()
+    medians = [results.get() for _ in workers]
+    for worker in workers:
+        worker.join()
+    return float(np.median(medians))
 
 
 def model_cpu_seconds_per_case(body: bytes, runs: int = 5) -> float:
@@ -318,23 +342,21 @@ def main(argv: list[str] | None = None) -> None:
     first_start = min(datetime.fromisoformat(job["started_at"]) for job in done)
     last_end = max(datetime.fromisoformat(job["finished_at"]) for job in done)
     minutes = (last_end - first_start).total_seconds() / 60
-    ideal = cores * 60 / model_seconds
-    busy_ideal = cores * 60 / busy_model_seconds
-    job_seconds = np.median(
-        [
-            (
-                datetime.fromisoformat(job["finished_at"]) - datetime.fromisoformat(job["started_at"])
-            ).total_seconds()
-            for job in done
-        ]
-    )
+    rate = len(done) / minutes
+    in_run_model_seconds = float(np.median([job["model_seconds"] for job in done]))
+    job_seconds = np.median([_seconds_between(job["started_at"], job["finished_at"]) for job in done])
+    # each worker runs one job at a time: doing nothing but the model, it would finish one per model time
+    in_run_ideal = _ideal(options.concurrency, in_run_model_seconds)
     print(
-        f"jobs: {len(done)} succeeded, {len(jobs) - len(done)} not; {len(done) / minutes:.1f} jobs/min with "
-        f"{options.concurrency} workers = {len(done) / minutes / ideal:.0%} of the ideal {ideal:.1f} "
-        f"({cores} cores x 60 / {model_seconds:.3f} s), {len(done) / minutes / busy_ideal:.0%} of "
-        f"{busy_ideal:.1f} with the model time of {cores} correlations at once ({busy_model_seconds:.3f} s); "
-        f"a job's median wall time in its worker {job_seconds * 1000:.0f} ms; load average "
-        f"{os.getloadavg()[0]:.2f}"
+        f"jobs: {len(done)} succeeded, {len(jobs) - len(done)} not; {rate:.1f} jobs/min with "
+        f"{options.concurrency} workers = {rate / in_run_ideal:.0%} of the ideal {in_run_ideal:.1f} "
+        f"({options.concurrency} workers x 60 / {in_run_model_seconds:.3f} s, the median model time in the "
+        f"workers during the run); "
+        f"{rate / _ideal(cores, busy_model_seconds):.0%} of {_ideal(cores, busy_model_seconds):.1f} with the "
+        f"model time of {cores} correlations at once before ({busy_model_seconds:.3f} s), "
+        f"{rate / _ideal(cores, model_seconds):.0%} of {_ideal(cores, model_seconds):.1f} with one alone "
+        f"({model_seconds:.3f} s); a job's median wall time in its worker {job_seconds * 1000:.0f} ms; "
+        f"load average {os.getloadavg()[0]:.2f}"
     )
 
     if cpu_per_job is not None:
@@ -344,6 +366,15 @@ def main(argv: list[str] | None = None) -> None:
             f"{cores * 60 / cpu_per_job:.0f} jobs/min on {cores} free cores = "
             f"{model_cpu_seconds / cpu_per_job:.0%} of {cores} x 60 / model CPU"
         )
+
+
+def _ideal(processes: int, model_seconds: float) -> float:
+    """Jobs per minute of ``processes`` processes doing nothing but the model."""
+    return processes * 60 / model_seconds
+
+
+def _seconds_between(start: str, end: str) -> float:
+    return (datetime.fromisoformat(end) - datetime.fromisoformat(start)).total_seconds()
 
 
 @contextmanager

@@ -100,6 +100,9 @@ class Job(Base):
     lease_expires_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
     heartbeat_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
     progress: Mapped[float] = mapped_column(Float, default=0.0)
+    # wall time (s) of the model computation of the attempt that succeeded: the rest of a job's time in
+    # its worker (claim, reading the input, writing the result) is the service's overhead
+    model_seconds: Mapped[float | None] = mapped_column(Float)
     stage: Mapped[str] = mapped_column(String(32), default="queued")
     error: Mapped[str | None] = mapped_column(Text)
 

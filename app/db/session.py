@@ -26,6 +26,7 @@ from sqlalchemy import Engine, Select, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.canonical import EncodedJSON
 from app.periodic import every
 
 log = logging.getLogger("co2ta.db")
@@ -101,7 +102,9 @@ def background_wal_checkpoints(engine: Engine, interval_seconds: float = 1.0) ->
 
 def _json_text(value) -> str:
     """JSON columns are written by pydantic's encoder: the same JSON as ``json.dumps``, about five times
-    faster on a result document."""
+    faster on a result document; an ``EncodedJSON`` as the bytes it was encoded to."""
+    if isinstance(value, EncodedJSON):
+        return value.canonical.decode()
     return pydantic_core.to_json(value).decode()
 
 

@@ -94,10 +94,18 @@ def heartbeat(session_factory: sessionmaker[Session], claimed: ClaimedJob, lease
         return session.execute(_held(claimed).values(**values)).rowcount == 1
 
 
-def complete(session: Session, claimed: ClaimedJob) -> None:
-    """Marks the job succeeded inside the caller's result transaction; raises LeaseLost if not held."""
+def complete(session: Session, claimed: ClaimedJob, model_seconds: float | None = None) -> None:
+    """Marks the job succeeded inside the caller's result transaction, with the wall time its model
+    computation took; raises LeaseLost if not held."""
     now = utc_now()
-    values = {"status": SUCCEEDED, "finished_at": now, "stage": "done", "progress": 1.0, "error": None}
+    values = {
+        "status": SUCCEEDED,
+        "finished_at": now,
+        "stage": "done",
+        "progress": 1.0,
+        "error": None,
+        "model_seconds": model_seconds,
+    }
     if session.execute(_held(claimed).values(**values, **_no_lease())).rowcount != 1:
         raise LeaseLost(f"job {claimed.job_id} is no longer held by lease {claimed.lease_token}")
 

@@ -104,9 +104,9 @@ class Worker:
             log.info("job %s: attempt %d claimed by %s", claimed.job_id, claimed.attempt, self.name)
             try:
                 self._arm_time_limit()
-                document = self._compute(claimed)
+                document, model_seconds = self._compute(claimed)
                 self._disarm_time_limit()
-                record_result(self.session_factory, self.settings, self.key, claimed, document)
+                record_result(self.session_factory, self.settings, self.key, claimed, document, model_seconds)
                 log.info("job %s: succeeded", claimed.job_id)
             except ShutdownRequested:
                 self._disarm_time_limit()
@@ -127,8 +127,9 @@ class Worker:
                 self._fail(claimed, summary, permanent=isinstance(error, InputErrors))
                 log.error("job %s: attempt %d failed: %s", claimed.job_id, claimed.attempt, summary)
 
-    def _compute(self, claimed: queue.ClaimedJob) -> dict:
-        """Rebuilds the input the API validated from its stored canonical form and runs the correlation.
+    def _compute(self, claimed: queue.ClaimedJob) -> tuple[dict, float]:
+        """Rebuilds the input the API validated from its stored canonical form and runs the correlation;
+        returns the result document and the correlation's wall time (s).
 
         The input is not judged again: its rules and data-quality checks ran when it was accepted (that
         outcome is the stored warnings), and its canonical form, written by the input layer itself, must
@@ -156,7 +157,9 @@ class Worker:
             raw_sha256=stored.input_sha256,
         )
         with self._interruptible():
-            return run_correlation(validated)
+            started = time.perf_counter()
+            document = run_correlation(validated)
+            return document, time.perf_counter() - started
 
     def _fail(self, claimed: queue.ClaimedJob, error: str, permanent: bool) -> None:
         try:

@@ -9,6 +9,7 @@ import pydantic_core
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.canonical import EncodedJSON, large_canonical_json
 from app.config import Settings
 from app.db.models import (
     FamilyDraw,
@@ -40,12 +41,14 @@ def record_result(
     key: ServiceKey,
     claimed: ClaimedJob,
     document: dict,
+    model_seconds: float | None = None,
 ) -> str:
     """Writes the result and completes the job in one transaction (raises ``LeaseLost`` and writes nothing
-    when the job is no longer held). TA results also get the family draw, an EC record and its delivery."""
+    when the job is no longer held). TA results also get the family draw, an EC record and its delivery.
+    ``model_seconds``: how long the computation of ``document`` took, kept with the job."""
     document = plain_json(document)
     with session_factory.begin() as session:
-        complete(session, claimed)
+        complete(session, claimed, model_seconds)
         submission = session.get(Submission, claimed.submission_id)
         verdict = decide(document, settings.verdict_policy)
         result = Result(
@@ -149,14 +152,15 @@ def _append_record(
     return notification
 
 
-def plain_json(document: dict) -> dict:
-    """The document as plain JSON values (numpy scalars become numbers; NaN and infinities become null)."""
+def plain_json(document: dict) -> EncodedJSON:
+    """The document as plain JSON values (numpy scalars become numbers; NaN and infinities become null),
+    encoded once for the column and the ledger's hash (``app.canonical.EncodedJSON``)."""
     try:
-        encoded = pydantic_core.to_json(document, inf_nan_mode="constants")
+        encoded = large_canonical_json(document, inf_nan_mode="constants")
+        if not _nan_or_infinity(encoded):  # already plain: the usual case, and a walk over its series is costly
+            return EncodedJSON(document, encoded)  # no constant in it: the same bytes as the null form
     except pydantic_core.PydanticSerializationError:
-        encoded = b"NaN"  # a value JSON cannot hold as it is (a numpy integer, an array): convert below
-    if b"NaN" not in encoded and b"Infinity" not in encoded:
-        return document  # already plain: the usual case, and a walk over its series is costly
+        pass  # a value JSON cannot hold as it is (a numpy integer, an array): convert below
 
     def finite(value):
         if isinstance(value, float) and not math.isfinite(value):
@@ -172,7 +176,12 @@ def plain_json(document: dict) -> dict:
             return value.tolist()
         raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
-    return finite(json.loads(json.dumps(document, default=numpy_to_python, allow_nan=True)))
+    return EncodedJSON(finite(json.loads(json.dumps(document, default=numpy_to_python, allow_nan=True))))
+
+
+def _nan_or_infinity(encoded: bytes) -> bool:
+    """Whether JSON written with NaN and infinities as constants has one (or a string that spells one)."""
+    return b"NaN" in encoded or b"Infinity" in encoded
 
 
 def result_view(session_factory: sessionmaker[Session], result_id: str, principal: Principal) -> dict:
@@ -251,6 +260,7 @@ def job_view(session_factory: sessionmaker[Session], job_id: str, principal: Pri
             "started_at": _iso(job.started_at),
             "finished_at": _iso(job.finished_at),
             "heartbeat_at": _iso(job.heartbeat_at),
+            "model_seconds": job.model_seconds,
             "job_url": f"/api/v1/jobs/{job.id}",
             "result_url": f"/api/v1/results/{job.id}" if has_result else None,
         }

@@ -126,6 +126,7 @@ def test_a_ta_submission_over_http_gives_result_report_and_a_verifiable_record(s
         assert accepted.status_code == 202, accepted.text
         job = wait_for(client, accepted.json()["job_url"])
         assert job["status"] == "succeeded", job
+        assert job["model_seconds"] > 0 and job["attempts"] == 1
         result = client.get(job["result_url"]).json()
         verdict = result["verdict"]
         for cycle in ("nedc_h", "nedc_l"):

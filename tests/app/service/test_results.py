@@ -110,8 +110,10 @@ def test_documents_are_stored_as_plain_json():
 
     document = {"a": np.float64(1.5), "b": [float("nan"), np.int64(2)], "c": {"d": float("inf")}, "e": "x"}
     assert plain_json(document) == {"a": 1.5, "b": [None, 2], "c": {"d": None}, "e": "x"}
-    already_plain = {"a": [1.0, 2.0]}
-    assert plain_json(already_plain) is already_plain
+    already_plain = {"b": [1.0, 2.0], "a": "NaN is a word here"}
+    assert plain_json(already_plain) == already_plain
+    assert plain_json(already_plain).canonical == b'{"a":"NaN is a word here","b":[1.0,2.0]}'
+    assert plain_json(document).canonical == b'{"a":1.5,"b":[null,2],"c":{"d":null},"e":"x"}'
 
 
 def test_a_result_answer_and_a_record_both_verify_offline(session_factory, settings):

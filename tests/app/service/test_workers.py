@@ -104,6 +104,8 @@ def test_two_workers_share_the_queue_and_never_run_one_job(session_factory, sett
     jobs = [job(session_factory, job_id) for job_id in job_ids]
     assert [one.attempts for one in jobs] == [1] * len(jobs)
     assert {one.lease_owner for one in jobs} == {"worker-a", "worker-b"}
+    for one in jobs:  # the model's share of the job's time in its worker
+        assert 0 < one.model_seconds < (one.finished_at - one.started_at).total_seconds()
     with session_factory() as session:
         assert sorted(session.scalars(select(Result.id)).all()) == sorted(job_ids)
 
