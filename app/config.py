@@ -30,6 +30,12 @@ class Settings(BaseSettings):
     )
 
     worker_concurrency: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=1)
+    validation_processes: int = Field(
+        default_factory=lambda: os.cpu_count() or 1,
+        ge=0,
+        description="processes of the API that validate submissions beside its event loop; 0: in the API "
+        "process itself",
+    )
     lease_seconds: float = Field(30.0, gt=0, description="a claimed job is re-claimable after this")
     heartbeat_seconds: float = Field(5.0, gt=0, description="how often a running job renews its lease")
     poll_interval_seconds: float = Field(0.2, gt=0, description="idle worker's wait between claims")

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import os
 from contextlib import asynccontextmanager
 
-from anyio import CapacityLimiter
+from anyio import CapacityLimiter, to_thread
 from fastapi import Depends, FastAPI
 
 from app.api import admin, audit, health, jobs, keys, notifications, results, submissions
@@ -18,6 +17,7 @@ from app.config import Settings
 from app.db.session import background_wal_checkpoints, ensure_migrated, make_engine, make_session_factory
 from app.portal.api_docs import install_api_docs
 from app.portal.routes import install_portal
+from app.services.submissions import ValidationPool, prepare_input
 from app.ta.signing import load_or_create_key
 
 
@@ -30,10 +30,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     ensure_migrated(engine)
 
+    validation = ValidationPool(settings.validation_processes) if settings.validation_processes else None
+
     @asynccontextmanager
     async def lifespan(_app: FastAPI):
-        with background_wal_checkpoints(engine):
-            yield
+        if validation is not None:
+            await to_thread.run_sync(validation.start)
+        try:
+            with background_wal_checkpoints(engine):
+                yield
+        finally:
+            if validation is not None:
+                validation.close()
 
     app = FastAPI(
         lifespan=lifespan,
@@ -50,7 +58,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         engine=engine,
         session_factory=make_session_factory(engine),
         key=load_or_create_key(settings.resolved_signing_key_path),
-        submission_slots=CapacityLimiter(os.cpu_count() or 1),
+        submission_slots=CapacityLimiter(2 * max(settings.validation_processes, 1)),
+        prepare=validation.prepare if validation is not None else prepare_input,
     )
     install_error_handlers(app)
     install_access_control(app)

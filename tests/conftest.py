@@ -15,6 +15,11 @@ settings.register_profile("ci", derandomize=True, print_blob=True)
 settings.register_profile("dev", print_blob=True)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
+# The apps the tests build in process validate submissions in the API process (no validation processes
+# to spawn for each of them); a started `co2ta serve` (helpers.processes.start_api, the end-to-end
+# server) and tests/app/service/test_validation_pool.py use the processes, as the service does.
+os.environ.setdefault("CO2TA_VALIDATION_PROCESSES", "0")
+
 
 @pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
 def database_url(request, tmp_path):

@@ -11,6 +11,7 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
+from app.services.submissions import Prepare
 from app.ta.signing import ServiceKey
 
 
@@ -20,9 +21,12 @@ class ServiceContext:
     engine: Engine
     session_factory: sessionmaker[Session]
     key: ServiceKey
-    # Validation is CPU-bound: running more submissions at once than there are cores only shares the
-    # cores among them (everyone slow); a limit makes them queue in order instead (a shorter tail).
+    # Submissions handled at once: two per validation process, so that one writes to the database while
+    # the other is validated. Validation is CPU-bound: running many more at once only shares the cores
+    # among them (everyone slow); the limit makes them queue in order instead (a shorter tail).
     submission_slots: CapacityLimiter
+    # how a submission is validated: app.services.submissions.prepare_input, or a ValidationPool's
+    prepare: Prepare
 
 
 def service_context(request: Request) -> ServiceContext:

@@ -109,6 +109,7 @@ async def create_submission(
             principal=principal,
             filename=filename,
             content_type=content_type or None,
+            prepare=context.prepare,
         ),
         limiter=context.submission_slots,
     )

@@ -43,6 +43,9 @@ class InputErrors(Exception):
         self.errors = list(errors)
         super().__init__(f"{len(self.errors)} input error(s): " + "; ".join(e.message for e in self.errors[:5]))
 
+    def __reduce__(self):  # pickled by its errors (a validation process hands it to the API process)
+        return type(self), (self.errors,)
+
     def as_list(self) -> list[dict]:
         return [error.as_dict() for error in self.errors]
 

@@ -307,6 +307,7 @@ async def upload(request: Request, context: Context) -> Response:
                     filename=upload_file.filename,
                     content_type=upload_file.content_type or None,
                     principal=principal,
+                    prepare=context.prepare,
                 ),
                 limiter=context.submission_slots,
             )

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import threading
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Literal
 
@@ -29,6 +34,95 @@ class AcceptedSubmission:
     warnings: list[dict]
 
 
+@dataclass(frozen=True)
+class PreparedInput:
+    """What is stored of a valid input besides its bytes: its canonical form and what validation found."""
+
+    family_id: str | None
+    source_format: str
+    input_sha256: str
+    canonical_json: bytes
+    canonical_sha256: str
+    warnings: list[dict]
+
+
+def prepare_input(
+    data: bytes, *, mode: Mode, filename: str | None = None, content_type: str | None = None
+) -> PreparedInput:
+    """Validates ``data`` in ``mode`` (``app.inputs.load_input``: raises ``InputErrors`` with every
+    problem) and writes its canonical form: the CPU-bound part of a submission, with no database."""
+    from app.inputs import load_input
+
+    validated = load_input(data, filename=filename, content_type=content_type, mode=mode)
+    canonical = validated.canonical_json()
+    return PreparedInput(
+        family_id=validated.family_id,
+        source_format=validated.source_format,
+        input_sha256=validated.sha256(),
+        canonical_json=canonical,
+        canonical_sha256=sha256_hex(canonical),
+        warnings=[warning.as_dict() for warning in validated.warnings],
+    )
+
+
+Prepare = Callable[..., PreparedInput]
+
+
+class ValidationUnavailable(RuntimeError):
+    """The validation processes failed twice over one input (a process died): try again later."""
+
+
+class ValidationPool:
+    """``processes`` processes that run ``prepare_input`` for the API: validation and the canonical form
+    are CPU-bound Python, which in the API process would hold its one interpreter lock (every other
+    request waiting, and one core used however many there are). The processes are spawned and warmed
+    up (the input layer imported) at ``start``. A process that dies (killed, out of memory) breaks the
+    pool: it is replaced and the input tried once more."""
+
+    def __init__(self, processes: int):
+        self.processes = processes
+        self._lock = threading.Lock()
+        self._executor: ProcessPoolExecutor | None = None
+
+    def start(self) -> None:
+        executor = self._current()
+        for warmed in [executor.submit(_import_input_layer) for _ in range(self.processes)]:
+            warmed.result()
+
+    def prepare(
+        self, data: bytes, *, mode: Mode, filename: str | None = None, content_type: str | None = None
+    ) -> PreparedInput:
+        for _attempt in range(2):
+            executor = self._current()
+            try:
+                return executor.submit(
+                    prepare_input, data, mode=mode, filename=filename, content_type=content_type
+                ).result()
+            except BrokenProcessPool:
+                with self._lock:
+                    if self._executor is executor:
+                        self._executor = None
+        raise ValidationUnavailable("a validation process stopped while reading the input; try again")
+
+    def close(self) -> None:
+        with self._lock:
+            executor, self._executor = self._executor, None
+        if executor is not None:
+            executor.shutdown(cancel_futures=True)
+
+    def _current(self) -> ProcessPoolExecutor:
+        with self._lock:
+            if self._executor is None:
+                self._executor = ProcessPoolExecutor(
+                    self.processes, mp_context=multiprocessing.get_context("spawn")
+                )
+            return self._executor
+
+
+def _import_input_layer() -> None:
+    import app.inputs  # noqa: F401
+
+
 def submit(
     session_factory: sessionmaker[Session],
     settings: Settings,
@@ -38,6 +132,7 @@ def submit(
     principal: Principal,
     filename: str | None = None,
     content_type: str | None = None,
+    prepare: Prepare = prepare_input,
 ) -> AcceptedSubmission:
     """Validates ``data`` (raising ``app.inputs.errors.InputErrors`` with every problem) and, when valid,
     stores it exactly as received with its canonical form and queues its job in the same transaction.
@@ -46,8 +141,8 @@ def submit(
     ``principal`` may not submit for that manufacturer (see ``app.services.access.submission_owner``).
     Each accepted or invalid input takes a token of the caller's submission rate limit (a refusal by
     tenancy does not); a caller without one is refused (``app.security.RateLimited``) before its input
-    is read, or after it when another request took the last token meanwhile."""
-    from app.inputs import load_input
+    is read, or after it when another request took the last token meanwhile. ``prepare`` validates
+    (``prepare_input`` here, or a ``ValidationPool``'s in other processes)."""
     from app.inputs.errors import InputErrors
 
     limit = (
@@ -59,33 +154,31 @@ def submit(
         with session_factory() as session:
             check_submission_token(session, *limit)
     try:
-        validated = load_input(data, filename=filename, content_type=content_type, mode=mode)
+        prepared = prepare(data, mode=mode, filename=filename, content_type=content_type)
     except InputErrors:
         if limit:
             with session_factory.begin() as session:
                 take_submission_token(session, *limit)
         raise
-    warnings = [warning.as_dict() for warning in validated.warnings]
-    canonical = validated.canonical_json()
     with session_factory.begin() as session:
         if limit:  # with the submission itself: one write transaction (one sync) for an accepted input
             take_submission_token(session, *limit)
-        wmi = manufacturer_of(validated.family_id)
+        wmi = manufacturer_of(prepared.family_id)
         submission = Submission(
             manufacturer_org_id=submission_owner(session, principal, wmi),
             submitted_by_org_id=principal.organisation_id,
             submitted_by_key_id=principal.key_id,
             mode=mode,
-            family_id=validated.family_id,
+            family_id=prepared.family_id,
             manufacturer=wmi,
-            source_format=validated.source_format,
+            source_format=prepared.source_format,
             filename=filename,
             content_type=content_type,
             raw_input=data,
-            input_sha256=validated.sha256(),
-            canonical_json=canonical,
-            canonical_sha256=sha256_hex(canonical),
-            warnings=warnings,
+            input_sha256=prepared.input_sha256,
+            canonical_json=prepared.canonical_json,
+            canonical_sha256=prepared.canonical_sha256,
+            warnings=prepared.warnings,
         )
         session.add(submission)
         session.flush()
@@ -97,7 +190,7 @@ def submit(
         submission.family_id,
         submission.input_sha256,
         submission.source_format,
-        warnings,
+        prepared.warnings,
     )
 
 
