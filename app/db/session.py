@@ -1,8 +1,9 @@
 """Engines and sessions, and the migration state check the service runs before it starts.
 
 SQLite runs in WAL mode. A write transaction starts with ``BEGIN IMMEDIATE``: the write lock is taken
-up front, so writers (API and worker processes) queue on the busy timeout instead of failing halfway
-through a transaction; this is also what serialises job claims on SQLite. A read takes no lock.
+up front, so writers (API and worker processes) queue for it (tried every few milliseconds, up to the
+busy timeout) instead of failing halfway through a transaction; this is also what serialises job
+claims on SQLite. A read takes no lock.
 Commits are durable (``synchronous=FULL``: the WAL is synced at every commit, so an accepted submission
 survives a power cut). The long-running processes (API, workers) copy the WAL into the database in a
 background thread (``background_wal_checkpoints``) instead of at every thousandth page of a commit,
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import sqlite3
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -24,12 +26,14 @@ from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import Engine, Select, create_engine, event
 from sqlalchemy.engine import make_url
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.canonical import EncodedJSON
 from app.periodic import every
 
 log = logging.getLogger("co2ta.db")
+WRITE_LOCK_FIRST_PAUSE_SECONDS, WRITE_LOCK_LONGEST_PAUSE_SECONDS = 0.0005, 0.002
 _WRITES = "co2ta_writes"  # the execution option that marks a write transaction's connection (_Session)
 MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
 
@@ -69,12 +73,37 @@ def make_engine(
 
     @event.listens_for(engine, "begin")
     def _begin(connection):
-        # a writer takes the write lock at once, so it waits its turn (busy timeout) instead of failing
-        # when another writer committed after its first read; a reader (WAL) takes no lock at all
-        writes = connection.get_execution_options().get(_WRITES, False)
-        connection.exec_driver_sql("BEGIN IMMEDIATE" if writes else "BEGIN")
+        # a writer takes the write lock at once, so it waits its turn instead of failing when another
+        # writer committed after its first read; a reader (WAL) takes no lock at all
+        if connection.get_execution_options().get(_WRITES, False):
+            _begin_immediate(connection, sqlite_busy_timeout_seconds)
+        else:
+            connection.exec_driver_sql("BEGIN")
 
     return engine
+
+
+def _begin_immediate(connection, timeout_seconds: float) -> None:
+    """``BEGIN IMMEDIATE``, tried again every 0.5-2 ms while another connection holds the write lock, for
+    up to ``timeout_seconds`` (then SQLite's "database is locked"). SQLite's own busy handler, which waits
+    for every other statement, sleeps 1, 2, 5, 10, … up to 100 ms between its tries: a writer queued
+    behind a 5 ms transaction would often wait 8-18 ms."""
+    busy_timeout_ms = round(timeout_seconds * 1000)
+    deadline = time.monotonic() + timeout_seconds
+    pause_seconds = WRITE_LOCK_FIRST_PAUSE_SECONDS
+    connection.exec_driver_sql("PRAGMA busy_timeout=0")
+    try:
+        while True:
+            try:
+                connection.exec_driver_sql("BEGIN IMMEDIATE")
+                return
+            except OperationalError as error:
+                if "database is locked" not in str(error.orig) or time.monotonic() >= deadline:
+                    raise
+            time.sleep(pause_seconds)
+            pause_seconds = min(2 * pause_seconds, WRITE_LOCK_LONGEST_PAUSE_SECONDS)
+    finally:
+        connection.exec_driver_sql(f"PRAGMA busy_timeout={busy_timeout_ms}")
 
 
 @contextmanager
