@@ -17,7 +17,8 @@ from app.config import Settings
 from app.db.session import background_wal_checkpoints, ensure_migrated, make_engine, make_session_factory
 from app.portal.api_docs import install_api_docs
 from app.portal.routes import install_portal
-from app.services.submissions import ValidationPool, prepare_input
+from app.services.submissions import prepare_input
+from app.services.validation_pool import ValidationPool
 from app.ta.signing import load_or_create_key
 
 

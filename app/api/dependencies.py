@@ -25,7 +25,8 @@ class ServiceContext:
     # the other is validated. Validation is CPU-bound: running many more at once only shares the cores
     # among them (everyone slow); the limit makes them queue in order instead (a shorter tail).
     submission_slots: CapacityLimiter
-    # how a submission is validated: app.services.submissions.prepare_input, or a ValidationPool's
+    # how a submission is validated: app.services.submissions.prepare_input, or a ValidationPool's in
+    # the API's validation processes
     prepare: Prepare
 
 

@@ -19,7 +19,7 @@ from starlette.exceptions import HTTPException
 from app.db.session import DatabaseNotMigrated
 from app.inputs.errors import InputErrors
 from app.services.lookup import NotFound
-from app.services.submissions import ValidationUnavailable
+from app.services.validation_pool import ValidationUnavailable
 
 log = logging.getLogger("co2ta.api")
 DATABASE_RETRY_AFTER_SECONDS = 5

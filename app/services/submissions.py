@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import multiprocessing
-import threading
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Literal
 
@@ -66,61 +62,8 @@ def prepare_input(
 
 
 Prepare = Callable[..., PreparedInput]
-
-
-class ValidationUnavailable(RuntimeError):
-    """The validation processes failed twice over one input (a process died): try again later."""
-
-
-class ValidationPool:
-    """``processes`` processes that run ``prepare_input`` for the API: validation and the canonical form
-    are CPU-bound Python, which in the API process would hold its one interpreter lock (every other
-    request waiting, and one core used however many there are). The processes are spawned and warmed
-    up (the input layer imported) at ``start``. A process that dies (killed, out of memory) breaks the
-    pool: it is replaced and the input tried once more."""
-
-    def __init__(self, processes: int):
-        self.processes = processes
-        self._lock = threading.Lock()
-        self._executor: ProcessPoolExecutor | None = None
-
-    def start(self) -> None:
-        executor = self._current()
-        for warmed in [executor.submit(_import_input_layer) for _ in range(self.processes)]:
-            warmed.result()
-
-    def prepare(
-        self, data: bytes, *, mode: Mode, filename: str | None = None, content_type: str | None = None
-    ) -> PreparedInput:
-        for _attempt in range(2):
-            executor = self._current()
-            try:
-                return executor.submit(
-                    prepare_input, data, mode=mode, filename=filename, content_type=content_type
-                ).result()
-            except BrokenProcessPool:
-                with self._lock:
-                    if self._executor is executor:
-                        self._executor = None
-        raise ValidationUnavailable("a validation process stopped while reading the input; try again")
-
-    def close(self) -> None:
-        with self._lock:
-            executor, self._executor = self._executor, None
-        if executor is not None:
-            executor.shutdown(cancel_futures=True)
-
-    def _current(self) -> ProcessPoolExecutor:
-        with self._lock:
-            if self._executor is None:
-                self._executor = ProcessPoolExecutor(
-                    self.processes, mp_context=multiprocessing.get_context("spawn")
-                )
-            return self._executor
-
-
-def _import_input_layer() -> None:
-    import app.inputs  # noqa: F401
+"""``prepare_input``, or ``app.services.validation_pool.ValidationPool.prepare``: the same arguments and
+outcome, the work done in another process."""
 
 
 def submit(
@@ -142,7 +85,7 @@ def submit(
     Each accepted or invalid input takes a token of the caller's submission rate limit (a refusal by
     tenancy does not); a caller without one is refused (``app.security.RateLimited``) before its input
     is read, or after it when another request took the last token meanwhile. ``prepare`` validates
-    (``prepare_input`` here, or a ``ValidationPool``'s in other processes)."""
+    (``prepare_input`` here, or a ``ValidationPool``'s in its processes)."""
     from app.inputs.errors import InputErrors
 
     limit = (

@@ -13,7 +13,8 @@ from fastapi.testclient import TestClient
 
 from app.inputs.errors import InputErrors
 from app.main import create_app
-from app.services.submissions import ValidationPool, prepare_input
+from app.services.submissions import prepare_input
+from app.services.validation_pool import ValidationFailed, ValidationPool
 
 DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
 XLSX_MEDIA_TYPE = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
@@ -48,11 +49,17 @@ def test_invalid_input_comes_back_with_every_error(pool):
     assert in_pool.value.as_list() == in_process.value.as_list() and len(in_pool.value.errors) > 1
 
 
+def test_a_bug_in_validation_is_reported_with_its_traceback_and_the_process_serves_on(pool, demo_workbook):
+    with pytest.raises(ValidationFailed, match="AttributeError"):
+        pool.prepare(b"PK", mode="ta", filename=123)  # not a name: what a bug in the API could pass
+    assert pool.prepare(demo_workbook, mode="declaration").source_format == "xlsx"
+
+
 def test_a_killed_validation_process_is_replaced_and_the_input_validated(demo_workbook):
     validation = ValidationPool(1)
     validation.start()
     try:
-        for pid in list(validation._current()._processes):
+        for pid in validation.pids:
             os.kill(pid, signal.SIGKILL)
         prepared = validation.prepare(demo_workbook, mode="declaration", filename=DEMO_INPUT)
         assert prepared.input_sha256 == prepare_input(demo_workbook, mode="declaration").input_sha256
