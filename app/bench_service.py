@@ -18,7 +18,7 @@ Then ``co2ta worker`` (``--concurrency`` processes, default one per core) drains
 per minute is measured from the first job's start to the last job's end. It is compared with the ideal
 ``cores × 60 / per-case model time`` (cores: the fewer of ``--concurrency`` and the usable cores; more
 workers than cores keep the cores busy while a worker waits on the database). The model time that
-judges it is the median of the jobs' own ``model_seconds`` (the correlation's wall time in the worker,
+judges it is the mean of the jobs' own ``model_seconds`` (the correlation's wall time in the worker,
 in the same run), with ``--concurrency`` in place of the cores (a worker runs one job at a time; with
 more workers than cores their model time includes waiting for a core): the rest of a job's time is the
 service's overhead. For reference, the ideal is also
@@ -343,14 +343,15 @@ def main(argv: list[str] | None = None) -> None:
     last_end = max(datetime.fromisoformat(job["finished_at"]) for job in done)
     minutes = (last_end - first_start).total_seconds() / 60
     rate = len(done) / minutes
-    in_run_model_seconds = float(np.median([job["model_seconds"] for job in done]))
+    # the mean, not the median: the total model time is what bounds the rate
+    in_run_model_seconds = float(np.mean([job["model_seconds"] for job in done]))
     job_seconds = np.median([_seconds_between(job["started_at"], job["finished_at"]) for job in done])
     # each worker runs one job at a time: doing nothing but the model, it would finish one per model time
     in_run_ideal = _ideal(options.concurrency, in_run_model_seconds)
     print(
         f"jobs: {len(done)} succeeded, {len(jobs) - len(done)} not; {rate:.1f} jobs/min with "
         f"{options.concurrency} workers = {rate / in_run_ideal:.0%} of the ideal {in_run_ideal:.1f} "
-        f"({options.concurrency} workers x 60 / {in_run_model_seconds:.3f} s, the median model time in the "
+        f"({options.concurrency} workers x 60 / {in_run_model_seconds:.3f} s, the mean model time in the "
         f"workers during the run); "
         f"{rate / _ideal(cores, busy_model_seconds):.0%} of {_ideal(cores, busy_model_seconds):.1f} with the "
         f"model time of {cores} correlations at once before ({busy_model_seconds:.3f} s), "
