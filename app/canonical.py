@@ -5,10 +5,13 @@ Two forms, both UTF-8 with keys sorted at every level, no whitespace and non-ASC
 * ``canonical_json`` is ``json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
   allow_nan=False)``. Signed records (EC records, family draws, ledger entries) use it: a verifier in
   any language reproduces it from the documented rule, and these values are small.
-* ``large_canonical_json`` writes the same structure with pydantic's encoder, about a fifth of the
-  time on an input case or a result document (tens of thousands of numbers). It differs from
-  ``canonical_json`` only in how some small floats are spelled (``0.00001`` for ``1e-05``, ``1e-7``
-  for ``1e-07``). Inputs' canonical forms and the ledger's content hashes (form 2) use it.
+* ``large_canonical_json`` writes the same structure as pydantic's encoder over sorted keys: that is its
+  definition, and it differs from ``canonical_json`` only in how some small floats are spelled
+  (``0.00001`` for ``1e-05``, ``1e-7`` for ``1e-07``); NaN and infinities become ``null``. Inputs'
+  canonical forms and the ledger's content hashes (form 2) use it. It is written by orjson, which
+  produces the same bytes (``tests/app/test_canonical.py`` holds the two to it) three to four times
+  faster than pydantic; pydantic itself writes what orjson refuses (an integer past 64 bits, a key that
+  is not a string).
 
 A large object that is stored, hashed and embedded in other hashed values (a result document) is
 encoded once: ``EncodedJSON`` holds it with its ``large_canonical_json`` bytes, which the database
@@ -20,6 +23,7 @@ from __future__ import annotations
 import json
 import uuid
 
+import orjson
 import pydantic_core
 
 
@@ -41,16 +45,35 @@ class EncodedJSON(dict):
         self.canonical = large_canonical_json(value) if canonical is None else canonical
 
 
-def large_canonical_json(value: object, *, inf_nan_mode: str = "null") -> bytes:
-    """``inf_nan_mode`` as pydantic's: NaN and infinities become ``null`` by default, or ``"constants"``
-    (``NaN``, ``Infinity``: not JSON) for a caller that looks for them."""
+def large_canonical_json(value: object) -> bytes:
     if isinstance(value, EncodedJSON):
         return value.canonical
+    try:
+        return orjson.dumps(value, default=_orjson_default, option=_ORJSON_OPTIONS)
+    except TypeError:  # what orjson does not write: pydantic's encoder, the form's definition
+        return pydantic_canonical_json(value)
+
+
+def pydantic_canonical_json(value: object) -> bytes:
+    """``large_canonical_json`` as pydantic's encoder writes it (keys sorted here first)."""
     embedded: dict[bytes, bytes] = {}
-    encoded = pydantic_core.to_json(_sorted_keys(value, embedded), inf_nan_mode=inf_nan_mode)
+    encoded = pydantic_core.to_json(_sorted_keys(value, embedded))
     for placeholder, canonical in embedded.items():
         encoded = encoded.replace(placeholder, canonical, 1)
     return encoded
+
+
+# numpy scalars and arrays as numbers; subclasses of str, int, dict and list through _orjson_default
+_ORJSON_OPTIONS = orjson.OPT_SORT_KEYS | orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_PASSTHROUGH_SUBCLASS
+
+
+def _orjson_default(value):
+    if isinstance(value, EncodedJSON):
+        return orjson.Fragment(value.canonical)
+    for plain in (str, int, dict, list):  # a subclass (a str enum, say) written as its plain value
+        if isinstance(value, plain):
+            return plain(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
 def _sorted_keys(value, embedded: dict[bytes, bytes]):

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import json
-import math
-
-import pydantic_core
+import orjson
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -154,34 +151,10 @@ def _append_record(
 
 def plain_json(document: dict) -> EncodedJSON:
     """The document as plain JSON values (numpy scalars become numbers; NaN and infinities become null),
-    encoded once for the column and the ledger's hash (``app.canonical.EncodedJSON``)."""
-    try:
-        encoded = large_canonical_json(document, inf_nan_mode="constants")
-        if not _nan_or_infinity(encoded):  # already plain: the usual case, and a walk over its series is costly
-            return EncodedJSON(document, encoded)  # no constant in it: the same bytes as the null form
-    except pydantic_core.PydanticSerializationError:
-        pass  # a value JSON cannot hold as it is (a numpy integer, an array): convert below
-
-    def finite(value):
-        if isinstance(value, float) and not math.isfinite(value):
-            return None
-        if isinstance(value, dict):
-            return {str(name): finite(item) for name, item in value.items()}
-        if isinstance(value, list | tuple):
-            return [finite(item) for item in value]
-        return value
-
-    def numpy_to_python(value):
-        if hasattr(value, "tolist"):
-            return value.tolist()
-        raise TypeError(f"{type(value).__name__} is not JSON serialisable")
-
-    return EncodedJSON(finite(json.loads(json.dumps(document, default=numpy_to_python, allow_nan=True))))
-
-
-def _nan_or_infinity(encoded: bytes) -> bool:
-    """Whether JSON written with NaN and infinities as constants has one (or a string that spells one)."""
-    return b"NaN" in encoded or b"Infinity" in encoded
+    encoded once for the column and the ledger's hash (``app.canonical.EncodedJSON``). Its values are
+    read back from those bytes, so what the verdict reads is what is stored."""
+    encoded = large_canonical_json(document)
+    return EncodedJSON(orjson.loads(encoded), encoded)
 
 
 def result_view(session_factory: sessionmaker[Session], result_id: str, principal: Principal) -> dict:

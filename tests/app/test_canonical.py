@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import json
+import random
+from enum import StrEnum
+from importlib.resources import files
 
-from app.canonical import EncodedJSON, canonical_json, large_canonical_json
+import numpy as np
+
+from app.canonical import EncodedJSON, canonical_json, large_canonical_json, pydantic_canonical_json
 
 DOCUMENT = {"z": [1.5, 2.25, None], "a": {"y": "é", "b": [{"d": 1, "c": 2}]}, "m": 0.1}
 
@@ -33,6 +38,47 @@ def test_its_bytes_are_what_was_encoded_even_if_a_string_looks_like_a_placeholde
     }
 
 
-def test_nan_is_null_unless_constants_are_asked_for():
-    assert large_canonical_json({"x": float("nan")}) == b'{"x":null}'
-    assert large_canonical_json({"x": float("inf")}, inf_nan_mode="constants") == b'{"x":Infinity}'
+def test_nan_and_infinities_are_null_and_numpy_values_numbers():
+    value = {"x": float("nan"), "y": [float("inf"), -np.inf], "z": np.float64(0.5), "n": np.int64(3)}
+    assert large_canonical_json(value) == b'{"n":3,"x":null,"y":[null,null],"z":0.5}'
+
+
+class Fuel(StrEnum):
+    DIESEL = "diesel"
+
+
+def _tricky_values() -> dict:
+    rng = np.random.default_rng(7)
+    floats = (rng.standard_normal(20_000) * 10.0 ** rng.integers(-30, 30, 20_000)).tolist()
+    floats += [0.0, -0.0, 1e-7, 1e-05, 5e-324, 1.7976931348623157e308, 0.1, 1e16, 1e21, 1e22, 123.456]
+    text = "".join(chr(code) for code in range(0x30)) + "\u007f\u00e9\u2028\u2029\ufeff\U0001f600/<>&'\"\\"
+    keys = random.Random(7)
+    return {
+        "floats": floats,
+        "ints": [0, -1, 2**53 + 1, 2**63 - 1, -(2**63)],
+        "text": text,
+        "enum": Fuel.DIESEL,
+        "keys": {"".join(keys.choice("aAzZ0_éü€😀") for _ in range(keys.randint(0, 4))): n for n in range(300)},
+        "nested": [{"b": [True, False, None], "a": {}}, [], [[1.5]]],
+    }
+
+
+def test_orjson_writes_the_bytes_pydantic_does_the_definition_of_form_2():
+    """The ledger's form 2 and the inputs' canonical forms were written by pydantic before orjson wrote
+    them: stored hashes still verify only if the two agree on every value the service writes."""
+    from app.inputs import load_input
+
+    workbook = files("app.data").joinpath("co2mpas_conventional_ta.xlsx").read_bytes()
+    case = load_input(workbook, filename="co2mpas_conventional_ta.xlsx", mode="ta").case.model_dump(mode="json")
+    for value in (_tricky_values(), case, DOCUMENT, {"document": EncodedJSON(DOCUMENT), "list": [EncodedJSON(case)]}):
+        assert large_canonical_json(value) == pydantic_canonical_json(value)
+
+
+def test_form_2_bytes_are_pinned():
+    value = {"b": [1e-7, 1e-05, 0.1, 1e16, -0.0, 2**63 - 1], "a": "é\u2028\x01", "c": {"z": None, "y": True}}
+    expected = b'{"a":"\xc3\xa9\xe2\x80\xa8\\u0001","b":[1e-7,0.00001,0.1,1e+16,-0.0,9223372036854775807],"c":{"y":true,"z":null}}'
+    assert large_canonical_json(value) == expected
+
+
+def test_what_orjson_refuses_pydantic_writes():
+    assert large_canonical_json({"big": 2**64, "k": [1]}) == b'{"big":18446744073709551616,"k":[1]}'
