@@ -35,9 +35,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI):
-        if validation is not None:
-            await to_thread.run_sync(validation.start)
         try:
+            if validation is not None:
+                await to_thread.run_sync(validation.start)
             with background_wal_checkpoints(engine):
                 yield
         finally:
