@@ -16,16 +16,14 @@ serve only submissions) takes the submissions, so the latency is that of validat
 
 Then ``co2ta worker`` (``--concurrency`` processes, default one per core) drains the queue, and jobs
 per minute is measured from the first job's start to the last job's end. It is compared with the ideal
-``cores × 60 / per-case model time`` (cores: the fewer of ``--concurrency`` and the usable cores; more
-workers than cores keep the cores busy while a worker waits on the database). The model time that
-judges it is the mean of the jobs' own ``model_seconds`` (the correlation's wall time in the worker,
-in the same run), with ``--concurrency`` in place of the cores (a worker runs one job at a time; with
-more workers than cores their model time includes waiting for a core): the rest of a job's time is the
-service's overhead. For reference, the ideal is also
-given with the median of warm correlations of the same case measured here before, on one BLAS thread
-like a worker process, alone and with one process per core at once (from a common start, so that they
+``workers × 60 / per-case model time``, the model time being the mean of the jobs' own
+``model_seconds`` (the correlation's wall time in the worker, in the same run): a worker runs one job
+at a time, so the rest of a job's time is the service's overhead (with more workers than cores their
+model time includes waiting for a core). For reference, the ideal is also given with ``cores × 60 /``
+the median of warm correlations of the same case measured here before, on one BLAS thread like a
+worker process, alone and with one process per core at once (from a common start, so that they
 overlap): a core of this kind of virtual machine is much slower when the other is busy too, and its
-speed drifts by 10-20 % within minutes, so a model time measured at another moment does not judge the
+speed drifts by 10-30 % within minutes, so a model time measured at another moment does not judge the
 service. The workers' CPU time per job is printed too.
 With ``--url`` everything happens at once on the given service. Each submission is the shipped CO2MPAS
 TA demo input in its canonical JSON form (no workbook parsing).
