@@ -36,6 +36,9 @@ class Settings(BaseSettings):
         description="processes of the API that validate submissions beside its event loop; 0: in the API "
         "process itself",
     )
+    validation_time_limit_seconds: float = Field(
+        120.0, gt=0, description="an input that takes longer to validate is refused (validation processes)"
+    )
     lease_seconds: float = Field(30.0, gt=0, description="a claimed job is re-claimable after this")
     heartbeat_seconds: float = Field(5.0, gt=0, description="how often a running job renews its lease")
     poll_interval_seconds: float = Field(0.2, gt=0, description="idle worker's wait between claims")

@@ -31,7 +31,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     ensure_migrated(engine)
 
-    validation = ValidationPool(settings.validation_processes) if settings.validation_processes else None
+    validation = (
+        ValidationPool(settings.validation_processes, settings.validation_time_limit_seconds)
+        if settings.validation_processes
+        else None
+    )
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI):

@@ -9,8 +9,10 @@ threads: ``concurrent.futures.ProcessPoolExecutor`` passes each call through two
 helper threads, measured at 4 ms more per call than this on a 450 kB case.
 
 A process that dies (killed, out of memory) is replaced and the input tried once more on the new one;
-if that dies too the input is not judged (``ValidationUnavailable``: 503, try again). A process exits
-when the API process closes its pipe, or dies with it.
+if that dies too the input is not judged (``ValidationUnavailable``: 503, try again). An input whose
+validation takes longer than the time limit is refused (``InputErrors``, rule
+``validation_time_limit``: 422) and its process is killed and replaced. A process exits when the API
+process closes its pipe, or dies with it.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import traceback
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 
-from app.inputs.errors import InputErrors
+from app.inputs.errors import InputError, InputErrors
 from app.services.submissions import Mode, PreparedInput, prepare_input
 
 log = logging.getLogger("co2ta.validation")
@@ -55,8 +57,11 @@ class _Validator:
         if self.connection.recv_bytes() != _READY:
             raise RuntimeError("a validation process did not start")
 
-    def prepare(self, arguments: tuple) -> PreparedInput | InputErrors | _Crash:
+    def prepare(self, arguments: tuple, time_limit_seconds: float) -> PreparedInput | InputErrors | _Crash:
+        """The outcome, or ``TimeoutError`` when there is none within ``time_limit_seconds``."""
         self.connection.send_bytes(pickle.dumps(arguments, protocol=pickle.HIGHEST_PROTOCOL))
+        if not self.connection.poll(time_limit_seconds):
+            raise TimeoutError
         return pickle.loads(self.connection.recv_bytes())
 
     def stop(self) -> None:
@@ -68,12 +73,14 @@ class _Validator:
 
 
 class ValidationPool:
-    """``processes`` validation processes; ``prepare`` is ``prepare_input`` run in one of them."""
+    """``processes`` validation processes; ``prepare`` is ``prepare_input`` run in one of them, refusing
+    an input that takes longer than ``time_limit_seconds``."""
 
-    def __init__(self, processes: int):
+    def __init__(self, processes: int, time_limit_seconds: float):
         if processes < 1:
             raise ValueError("a validation pool needs at least one process")
         self.processes = processes
+        self.time_limit_seconds = time_limit_seconds
         self._context = multiprocessing.get_context("spawn")
         self._idle: queue.SimpleQueue[_Validator] = queue.SimpleQueue()
         self._started: list[_Validator] = []
@@ -95,8 +102,12 @@ class ValidationPool:
         try:
             for attempt in (1, 2):
                 try:
-                    outcome = validator.prepare(arguments)
+                    outcome = validator.prepare(arguments, self.time_limit_seconds)
                     break
+                except TimeoutError:
+                    log.warning("validation took longer than %g s; its process is replaced", self.time_limit_seconds)
+                    validator = self._replace(validator)
+                    raise self._too_slow(data) from None
                 except (EOFError, OSError):  # the process died with the input
                     log.error("validation process %d died (attempt %d); replacing it", validator.process.pid, attempt)
                     validator = self._replace(validator)
@@ -110,6 +121,19 @@ class ValidationPool:
             raise ValidationFailed(outcome.traceback)
         return outcome
 
+    def _too_slow(self, data: bytes) -> InputErrors:
+        return InputErrors(
+            [
+                InputError(
+                    "file",
+                    len(data),
+                    "validation_time_limit",
+                    f"Reading and checking the input took longer than {self.time_limit_seconds:g} s; "
+                    "it was not accepted.",
+                )
+            ]
+        )
+
     def close(self) -> None:
         for validator in self._started:
             validator.stop()
@@ -120,9 +144,11 @@ class ValidationPool:
         self._started.append(validator)
         return validator
 
-    def _replace(self, dead: _Validator) -> _Validator:
-        dead.stop()
-        self._started.remove(dead)
+    def _replace(self, lost: _Validator) -> _Validator:
+        """A new process for ``lost``, which died or is still busy past the time limit (killed here)."""
+        lost.process.kill()
+        lost.stop()
+        self._started.remove(lost)
         return self._new_validator()
 
 

@@ -22,7 +22,7 @@ XLSX_MEDIA_TYPE = "application/vnd.openxmlformats-officedocument.spreadsheetml.s
 
 @pytest.fixture(scope="module")
 def pool():
-    validation = ValidationPool(1)
+    validation = ValidationPool(1, 60)
     validation.start()
     yield validation
     validation.close()
@@ -55,8 +55,24 @@ def test_a_bug_in_validation_is_reported_with_its_traceback_and_the_process_serv
     assert pool.prepare(demo_workbook, mode="declaration").source_format == "xlsx"
 
 
+def test_an_input_past_the_time_limit_is_refused_and_its_process_replaced(demo_workbook):
+    validation = ValidationPool(1, 0.01)  # the workbook takes ~0.25 s
+    validation.start()
+    try:
+        (slow_pid,) = validation.pids
+        with pytest.raises(InputErrors) as refused:
+            validation.prepare(demo_workbook, mode="ta", filename=DEMO_INPUT)
+        (error,) = refused.value.as_list()
+        assert error["rule"] == "validation_time_limit" and error["value"] == len(demo_workbook)
+        assert validation.pids and validation.pids != [slow_pid]
+        validation.time_limit_seconds = 60
+        assert validation.prepare(demo_workbook, mode="ta", filename=DEMO_INPUT).family_id
+    finally:
+        validation.close()
+
+
 def test_a_killed_validation_process_is_replaced_and_the_input_validated(demo_workbook):
-    validation = ValidationPool(1)
+    validation = ValidationPool(1, 60)
     validation.start()
     try:
         for pid in validation.pids:
