@@ -68,7 +68,7 @@ def test_posts_without_the_session_csrf_token_are_refused(client, keys):
 
 def test_the_session_cookie_does_not_carry_the_key_in_clear(client, keys):
     sign_in(client, keys["authority"])
-    secret = keys["authority"].split("_")[-1]
+    secret = keys["authority"].split("_", 2)[2]  # co2ta_<key id>_<secret>; the secret may hold "_" too
     cookie = client.cookies["co2ta_portal"]
     decoded = base64.b64decode(cookie.split(".")[0] + "==")
     assert secret not in cookie and secret.encode() not in decoded
