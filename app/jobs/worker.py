@@ -12,6 +12,7 @@ starts a replacement for any that dies unexpectedly.
 
 from __future__ import annotations
 
+import gc
 import importlib
 import logging
 import multiprocessing
@@ -74,6 +75,10 @@ class Worker:
         # The model's modules (numpy, scipy, scikit-learn) take a second or two to import: load them before
         # the first claim, so that a job's lease and time limit are spent on the job.
         importlib.import_module("app.correlation")
+        # The ~190 000 objects of the loaded libraries live as long as the process: kept out of the cyclic
+        # garbage collector's reach, its full collections (about one per 20 jobs) no longer traverse
+        # them, ~90 ms each, 4-5 ms per job on average.
+        gc.freeze()
         log.info("worker %s started (pid %d)", self.name, os.getpid())
         with httpx.Client() as client, background_wal_checkpoints(self.engine):
             while not self.stopping:
