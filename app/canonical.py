@@ -21,7 +21,6 @@ stores as they are and ``large_canonical_json`` copies into any value that conta
 from __future__ import annotations
 
 import json
-import uuid
 
 import orjson
 import pydantic_core
@@ -55,12 +54,9 @@ def large_canonical_json(value: object) -> bytes:
 
 
 def pydantic_canonical_json(value: object) -> bytes:
-    """``large_canonical_json`` as pydantic's encoder writes it (keys sorted here first)."""
-    embedded: dict[bytes, bytes] = {}
-    encoded = pydantic_core.to_json(_sorted_keys(value, embedded))
-    for placeholder, canonical in embedded.items():
-        encoded = encoded.replace(placeholder, canonical, 1)
-    return encoded
+    """``large_canonical_json`` as pydantic's encoder writes it (keys sorted here first). An
+    ``EncodedJSON`` inside is written from its values, which give its bytes again."""
+    return pydantic_core.to_json(_sorted_keys(value))
 
 
 # numpy scalars and arrays as numbers; subclasses of str, int, dict and list through _orjson_default
@@ -76,16 +72,10 @@ def _orjson_default(value):
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
-def _sorted_keys(value, embedded: dict[bytes, bytes]):
-    """``value`` with every object's keys in sorted order; lists of plain values (the series) as they are.
-    An ``EncodedJSON`` inside becomes a placeholder string unique to this call, recorded in ``embedded``
-    with the bytes that replace it (its quoted JSON, which no other string in the output can equal)."""
-    if isinstance(value, EncodedJSON):
-        placeholder = f"\x00{uuid.uuid4().hex}"
-        embedded[pydantic_core.to_json(placeholder)] = value.canonical
-        return placeholder
+def _sorted_keys(value):
+    """``value`` with every object's keys in sorted order; lists of plain values (the series) as they are."""
     if isinstance(value, dict):
-        return {key: _sorted_keys(value[key], embedded) for key in sorted(value)}
+        return {key: _sorted_keys(value[key]) for key in sorted(value)}
     if isinstance(value, list) and not set(map(type, value)).isdisjoint((dict, list, EncodedJSON)):
-        return [_sorted_keys(item, embedded) for item in value]
+        return [_sorted_keys(item) for item in value]
     return value

@@ -30,7 +30,7 @@ def test_an_encoded_object_is_written_as_its_own_form_wherever_it_is():
     assert json.loads(large_canonical_json(embedding)) == plain
 
 
-def test_its_bytes_are_what_was_encoded_even_if_a_string_looks_like_a_placeholder():
+def test_strings_inside_and_beside_an_encoded_object_are_written_as_they_are():
     lookalike = {"text": "\x00" + "0" * 32, "inner": EncodedJSON({"text": "\x00" + "f" * 32})}
     assert json.loads(large_canonical_json(lookalike)) == {
         "text": "\x00" + "0" * 32,
