@@ -103,18 +103,18 @@ def engine_speed_shift_s(velocity_kmh: np.ndarray, engine_speed_rpm: np.ndarray,
     # are not driving
     turning = np.lib.stride_tricks.sliding_window_view(padded_speed > 0, size)
     driving = moving & turning
-    if (driving.sum(axis=1) < MIN_SHIFT_SAMPLES).any():
+    counts = driving.sum(axis=1)
+    if (counts < MIN_SHIFT_SAMPLES).any():
         return None
     log_speed = np.log(np.where(padded_speed > 0, padded_speed, 1.0))
     log_velocity = np.log(np.where(moving, velocity_kmh, 1.0))
     log_ratio = np.lib.stride_tricks.sliding_window_view(log_speed, size) - log_velocity
-    # the previous driving sample of each sample, per row (-1 before the first one)
-    latest = np.maximum.accumulate(np.where(driving, np.arange(size), -1), axis=1)
-    previous = np.concatenate([np.full((lags.size, 1), -1), latest[:, :-1]], axis=1)
-    has_step = driving & (previous >= 0)
-    steps = np.abs(log_ratio - np.take_along_axis(log_ratio, np.maximum(previous, 0), axis=1))
-    capped = np.where(has_step, np.minimum(steps, RATIO_STEP_CAP), 0.0)
-    costs = capped.sum(axis=1) / has_step.sum(axis=1)
+    # the driving samples of all rows one after another; the step from a row's last sample to the
+    # next row's first is no step
+    steps = np.minimum(np.abs(np.diff(log_ratio[driving])), RATIO_STEP_CAP)
+    row_ends = np.cumsum(counts)
+    steps[row_ends[:-1] - 1] = 0.0
+    costs = np.add.reduceat(steps, row_ends - counts) / (counts - 1)
     return int(lags[int(np.argmin(costs))])
 
 
