@@ -157,13 +157,14 @@ def is_postgresql(engine: Engine) -> bool:
     return engine.dialect.name == "postgresql"
 
 
-def claim_first(session: Session, statement: Select):
-    """The first row ``statement`` selects, held by this transaction until it ends, or None. Rows that
-    other transactions hold are skipped on PostgreSQL (``FOR UPDATE SKIP LOCKED``), so claimers never wait
-    on each other; on SQLite the transaction's ``BEGIN IMMEDIATE`` already serialises claimers."""
+def claim_first(session: Session, statement: Select, parameters: dict | None = None):
+    """The first row ``statement`` selects with ``parameters`` (a ``Row``), held by this transaction until it ends, or None.
+    Rows that other transactions hold are skipped on PostgreSQL (``FOR UPDATE SKIP LOCKED``), so claimers
+    never wait on each other; on SQLite the transaction's ``BEGIN IMMEDIATE`` already serialises
+    claimers."""
     if session.bind.dialect.name == "postgresql":
         statement = statement.with_for_update(skip_locked=True)
-    return session.scalars(statement.limit(1)).first()
+    return session.execute(statement.limit(1), parameters).first()
 
 
 def alembic_config(url: str) -> Config:

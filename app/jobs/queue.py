@@ -16,9 +16,9 @@ from __future__ import annotations
 import logging
 import uuid
 from dataclasses import dataclass
-from datetime import datetime, timedelta
+from datetime import timedelta
 
-from sqlalchemy import and_, func, or_, select, update
+from sqlalchemy import and_, bindparam, func, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Job, utc_now
@@ -49,41 +49,80 @@ def enqueue(session: Session, submission_id: str, max_attempts: int) -> Job:
     return job
 
 
+# A claim is a short write transaction that every job takes: its statements are built once (building
+# and hashing them again took longer than running them) and read or write only the columns it needs.
+_CLAIMABLE = (
+    select(Job.id, Job.submission_id, Job.status, Job.attempts, Job.max_attempts, Job.lease_owner)
+    .where(
+        or_(
+            and_(Job.status == QUEUED, Job.available_at <= bindparam("now")),
+            and_(Job.status == RUNNING, Job.lease_expires_at < bindparam("now")),
+        )
+    )
+    .order_by(Job.available_at)
+)
+_TAKE = (
+    update(Job)
+    .where(Job.id == bindparam("job_id"))
+    .values(
+        status=RUNNING,
+        attempts=Job.attempts + 1,
+        lease_token=bindparam("token"),
+        lease_owner=bindparam("owner"),
+        lease_expires_at=bindparam("expires_at", type_=Job.lease_expires_at.type),
+        heartbeat_at=bindparam("now", type_=Job.heartbeat_at.type),
+        started_at=func.coalesce(Job.started_at, bindparam("now", type_=Job.started_at.type)),
+        stage="correlating",  # the worker starts at once: no write to say so
+        progress=0.0,
+    )
+    .execution_options(synchronize_session=False)
+)
+
+# no session holds a job's row as an object to bring up to date: the ORM need not look for one
+_HELD = (
+    update(Job)
+    .where(Job.id == bindparam("job_id"), Job.lease_token == bindparam("held_token"), Job.status == RUNNING)
+    .execution_options(synchronize_session=False)
+)
+_COMPLETE = _HELD.values(
+    status=SUCCEEDED,
+    finished_at=bindparam("now", type_=Job.finished_at.type),
+    stage="done",
+    progress=1.0,
+    error=None,
+    model_seconds=bindparam("model_seconds", type_=Job.model_seconds.type),
+    lease_token=None,  # the lease ends (see _no_lease)
+    lease_expires_at=None,
+)
+
+
 def claim(session_factory: sessionmaker[Session], worker_id: str, lease_seconds: float) -> ClaimedJob | None:
     """Claims the oldest claimable job for ``worker_id``, or returns None when there is none."""
     with session_factory.begin() as session:
         now = utc_now()
         while True:
-            statement = (
-                select(Job)
-                .where(
-                    or_(
-                        and_(Job.status == QUEUED, Job.available_at <= now),
-                        and_(Job.status == RUNNING, Job.lease_expires_at < now),
-                    )
-                )
-                .order_by(Job.available_at)
-            )
-            job = claim_first(session, statement)
+            job = claim_first(session, _CLAIMABLE, {"now": now})
             if job is None:
                 return None
             if job.status == RUNNING and job.attempts >= job.max_attempts:
-                job.error = (
+                error = (
                     f"the worker running attempt {job.attempts} of {job.max_attempts} stopped renewing its "
                     f"lease ({job.lease_owner}); no attempts left"
                 )
-                _finish(job, FAILED, now)
-                log.error("job %s: failed: %s", job.id, job.error)
+                session.execute(
+                    update(Job)
+                    .where(Job.id == job.id)
+                    .values(status=FAILED, finished_at=now, stage=FAILED, error=error, **_no_lease())
+                    .execution_options(synchronize_session=False)
+                )
+                log.error("job %s: failed: %s", job.id, error)
                 continue
-            job.status = RUNNING
-            job.attempts += 1
-            job.lease_token = str(uuid.uuid4())
-            job.lease_owner = worker_id
-            job.lease_expires_at = now + timedelta(seconds=lease_seconds)
-            job.heartbeat_at = now
-            job.started_at = job.started_at or now
-            job.stage, job.progress = "correlating", 0.0  # the worker starts at once: no write to say so
-            return ClaimedJob(job.id, job.submission_id, job.lease_token, job.attempts, job.max_attempts)
+            token = str(uuid.uuid4())
+            expires_at = now + timedelta(seconds=lease_seconds)
+            session.execute(
+                _TAKE, {"job_id": job.id, "token": token, "owner": worker_id, "expires_at": expires_at, "now": now}
+            )
+            return ClaimedJob(job.id, job.submission_id, token, job.attempts + 1, job.max_attempts)
 
 
 def heartbeat(session_factory: sessionmaker[Session], claimed: ClaimedJob, lease_seconds: float) -> bool:
@@ -91,22 +130,14 @@ def heartbeat(session_factory: sessionmaker[Session], claimed: ClaimedJob, lease
     now = utc_now()
     values = {"lease_expires_at": now + timedelta(seconds=lease_seconds), "heartbeat_at": now}
     with session_factory.begin() as session:
-        return session.execute(_held(claimed).values(**values)).rowcount == 1
+        return session.execute(_HELD.values(**values), _held(claimed)).rowcount == 1
 
 
 def complete(session: Session, claimed: ClaimedJob, model_seconds: float | None = None) -> None:
     """Marks the job succeeded inside the caller's result transaction, with the wall time its model
     computation took; raises LeaseLost if not held."""
-    now = utc_now()
-    values = {
-        "status": SUCCEEDED,
-        "finished_at": now,
-        "stage": "done",
-        "progress": 1.0,
-        "error": None,
-        "model_seconds": model_seconds,
-    }
-    if session.execute(_held(claimed).values(**values, **_no_lease())).rowcount != 1:
+    parameters = {**_held(claimed), "now": utc_now(), "model_seconds": model_seconds}
+    if session.execute(_COMPLETE, parameters).rowcount != 1:
         raise LeaseLost(f"job {claimed.job_id} is no longer held by lease {claimed.lease_token}")
 
 
@@ -132,7 +163,7 @@ def fail(
             "error": f"attempt {claimed.attempt} of {claimed.max_attempts} failed: {error}",
         }
     with session_factory.begin() as session:
-        if session.execute(_held(claimed).values(**values, **_no_lease())).rowcount != 1:
+        if session.execute(_HELD.values(**values, **_no_lease()), _held(claimed)).rowcount != 1:
             raise LeaseLost(f"job {claimed.job_id} is no longer held by lease {claimed.lease_token}")
     return values["status"]
 
@@ -141,7 +172,7 @@ def release(session_factory: sessionmaker[Session], claimed: ClaimedJob) -> None
     """Gives the job back untouched (the worker is shutting down); the attempt does not count."""
     values = {"status": QUEUED, "available_at": utc_now(), "stage": "queued", "progress": 0.0}
     with session_factory.begin() as session:
-        session.execute(_held(claimed).values(**values, **_no_lease(), attempts=Job.attempts - 1))
+        session.execute(_HELD.values(**values, **_no_lease(), attempts=Job.attempts - 1), _held(claimed))
 
 
 def counts_by_status(session: Session) -> dict[str, int]:
@@ -149,19 +180,11 @@ def counts_by_status(session: Session) -> dict[str, int]:
     return {QUEUED: 0, RUNNING: 0, SUCCEEDED: 0, FAILED: 0} | {status: count for status, count in rows}
 
 
-def _held(claimed: ClaimedJob):
-    return update(Job).where(
-        Job.id == claimed.job_id, Job.lease_token == claimed.lease_token, Job.status == RUNNING
-    )
+def _held(claimed: ClaimedJob) -> dict:
+    """The parameters of ``_HELD``: the job as long as ``claimed``'s lease holds it."""
+    return {"job_id": claimed.job_id, "held_token": claimed.lease_token}
 
 
 def _no_lease() -> dict:
     """Ends the lease; ``lease_owner`` stays, naming the worker that last held the job."""
     return {"lease_token": None, "lease_expires_at": None}
-
-
-def _finish(job: Job, status: str, now: datetime) -> None:
-    job.status = status
-    job.finished_at = now
-    job.stage = status
-    job.lease_token = job.lease_expires_at = None

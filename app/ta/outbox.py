@@ -62,9 +62,10 @@ def _claim(session_factory: sessionmaker[Session], settings: Settings) -> Claime
             .where(OutboxDelivery.status == PENDING, OutboxDelivery.next_attempt_at <= now)
             .order_by(OutboxDelivery.next_attempt_at)
         )
-        delivery = claim_first(session, statement)
-        if delivery is None:
+        claimed = claim_first(session, statement)
+        if claimed is None:
             return None
+        delivery = claimed.OutboxDelivery
         delivery.attempts += 1
         delivery.last_attempt_at = now
         delivery.next_attempt_at = now + timedelta(
