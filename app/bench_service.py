@@ -186,7 +186,7 @@ async def submit_all(
 ) -> tuple[list[float], list[str], int, float]:
     """``submissions`` submissions by ``clients`` concurrent clients: back to back, or when
     ``rate_per_second`` is given at random (Poisson) times at that total rate. Returns the latencies,
-    the job ids, the refusals and the wall time (s)."""
+    the job ids, the failures (refusals and connection errors) and the wall time (s)."""
     latencies_s: list[float] = []
     job_ids: list[str] = []
     failures = 0
@@ -202,11 +202,15 @@ async def submit_all(
                 if rate_per_second is not None:
                     await asyncio.sleep(randomness.expovariate(rate_per_second / clients))
                 started = time.perf_counter()
-                response = await client.post(
-                    "/api/v1/submissions?mode=declaration",
-                    content=body,
-                    headers={"content-type": "application/json"},
-                )
+                try:
+                    response = await client.post(
+                        "/api/v1/submissions?mode=declaration",
+                        content=body,
+                        headers={"content-type": "application/json"},
+                    )
+                except httpx.TransportError:  # counted, so that the run still reports its figures
+                    failures += 1
+                    continue
                 latencies_s.append(time.perf_counter() - started)
                 if response.status_code == 202:
                     job_ids.append(response.json()["job_id"])
@@ -221,7 +225,7 @@ async def submit_all(
 def _latency_line(what: str, latencies_s: list[float], failures: int, wall_seconds: float) -> str:
     latencies_ms = np.array(latencies_s) * 1000
     return (
-        f"{what}: {len(latencies_s)} submissions, {failures} refused, {len(latencies_s) / wall_seconds:.1f}/s; "
+        f"{what}: {len(latencies_s)} submissions answered, {failures} refused or failed, {len(latencies_s) / wall_seconds:.1f}/s; "
         f"latency p50 {np.percentile(latencies_ms, 50):.1f} ms, p99 {np.percentile(latencies_ms, 99):.1f} ms"
     )
 

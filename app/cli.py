@@ -57,7 +57,13 @@ def serve(host: str, port: int, concurrency: int | None) -> None:
     if pool:
         pool.start()
     try:
-        uvicorn.run(app, host=host, port=port, log_config=None)  # logs go through _service_logging's handler
+        uvicorn.run(
+            app,
+            host=host,
+            port=port,
+            timeout_keep_alive=settings.keep_alive_seconds,
+            log_config=None,  # logs go through _service_logging's handler
+        )
     finally:
         if pool:
             pool.stop()

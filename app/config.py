@@ -73,6 +73,12 @@ class Settings(BaseSettings):
         None, description="Ed25519 private key (PEM); default data_dir/keys/signing-key.pem, created once"
     )
 
+    keep_alive_seconds: float = Field(
+        75.0,
+        gt=0,
+        description="an idle HTTP connection stays open this long: longer than clients keep theirs (httpx 5 s), "
+        "so that the client closes it first and never sends a request on a connection the server is closing",
+    )
     max_body_bytes: int = Field(25 * 1024 * 1024, gt=0, description="largest accepted request body")
     max_upload_bytes: int = Field(20 * 1024 * 1024, gt=0, description="largest accepted input file")
     submission_rate_per_minute: float = Field(

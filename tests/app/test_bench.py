@@ -68,7 +68,7 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
         "2 clients, back to back (saturated)",
     ]
     assert phases[2].startswith("2 concurrent clients at ") and len(phases) == 3
-    assert all(", 0 refused," in line for line in phases)
+    assert all(", 0 refused or failed," in line for line in phases)
     assert any(line.startswith("jobs: 30 succeeded, 0 not;") for line in lines), completed.stdout
     assert any(line.startswith("CPU per job in the workers") for line in lines), completed.stdout
 
