@@ -51,12 +51,14 @@ def prepare_input(
 
     validated = load_input(data, filename=filename, content_type=content_type, mode=mode)
     canonical = validated.canonical_json()
+    # an input sent in its canonical form is hashed once
+    same_bytes = canonical == data
     return PreparedInput(
         family_id=validated.family_id,
         source_format=validated.source_format,
         input_sha256=validated.sha256(),
         canonical_json=canonical,
-        canonical_sha256=sha256_hex(canonical),
+        canonical_sha256=validated.sha256() if same_bytes else sha256_hex(canonical),
         warnings=[warning.as_dict() for warning in validated.warnings],
     )
 
