@@ -7,7 +7,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,7 @@ class InputWarning:
     value: float | None = None
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        return {"loc": self.loc, "code": self.code, "message": self.message, "value": self.value}
 
 
 class InputErrors(Exception):
