@@ -99,30 +99,36 @@ _COMPLETE = _HELD.values(
 def claim(session_factory: sessionmaker[Session], worker_id: str, lease_seconds: float) -> ClaimedJob | None:
     """Claims the oldest claimable job for ``worker_id``, or returns None when there is none."""
     with session_factory.begin() as session:
-        now = utc_now()
-        while True:
-            job = claim_first(session, _CLAIMABLE, {"now": now})
-            if job is None:
-                return None
-            if job.status == RUNNING and job.attempts >= job.max_attempts:
-                error = (
-                    f"the worker running attempt {job.attempts} of {job.max_attempts} stopped renewing its "
-                    f"lease ({job.lease_owner}); no attempts left"
-                )
-                session.execute(
-                    update(Job)
-                    .where(Job.id == job.id)
-                    .values(status=FAILED, finished_at=now, stage=FAILED, error=error, **_no_lease())
-                    .execution_options(synchronize_session=False)
-                )
-                log.error("job %s: failed: %s", job.id, error)
-                continue
-            token = str(uuid.uuid4())
-            expires_at = now + timedelta(seconds=lease_seconds)
-            session.execute(
-                _TAKE, {"job_id": job.id, "token": token, "owner": worker_id, "expires_at": expires_at, "now": now}
+        return claim_in(session, worker_id, lease_seconds)
+
+
+def claim_in(session: Session, worker_id: str, lease_seconds: float) -> ClaimedJob | None:
+    """``claim`` in the caller's write transaction: a worker claims its next job in the transaction that
+    writes its last result (one transaction, one sync to disk, fewer per job)."""
+    now = utc_now()
+    while True:
+        job = claim_first(session, _CLAIMABLE, {"now": now})
+        if job is None:
+            return None
+        if job.status == RUNNING and job.attempts >= job.max_attempts:
+            error = (
+                f"the worker running attempt {job.attempts} of {job.max_attempts} stopped renewing its "
+                f"lease ({job.lease_owner}); no attempts left"
             )
-            return ClaimedJob(job.id, job.submission_id, token, job.attempts + 1, job.max_attempts)
+            session.execute(
+                update(Job)
+                .where(Job.id == job.id)
+                .values(status=FAILED, finished_at=now, stage=FAILED, error=error, **_no_lease())
+                .execution_options(synchronize_session=False)
+            )
+            log.error("job %s: failed: %s", job.id, error)
+            continue
+        token = str(uuid.uuid4())
+        expires_at = now + timedelta(seconds=lease_seconds)
+        session.execute(
+            _TAKE, {"job_id": job.id, "token": token, "owner": worker_id, "expires_at": expires_at, "now": now}
+        )
+        return ClaimedJob(job.id, job.submission_id, token, job.attempts + 1, job.max_attempts)
 
 
 def heartbeat(session_factory: sessionmaker[Session], claimed: ClaimedJob, lease_seconds: float) -> bool:

@@ -67,6 +67,7 @@ class Worker:
         self._computing = False
         self._interrupt_pending = False
         self._deadline = 0.0
+        self._next_job: queue.ClaimedJob | None = None  # claimed with the last result
 
     def run(self) -> None:
         signal.signal(signal.SIGTERM, self._on_stop_signal)
@@ -87,6 +88,7 @@ class Worker:
                 except DBAPIError as error:  # the database is away (restart, network): wait, then carry on
                     log.warning("worker %s: database unavailable (%s); retrying", self.name, error.orig)
                     time.sleep(DATABASE_RETRY_SECONDS)
+            self._release_next_job()
         self.engine.dispose()
         log.info("worker %s stopped", self.name)
 
@@ -96,13 +98,21 @@ class Worker:
             log.warning("worker %s: pool process %d is gone; stopping", self.name, self._parent_pid)
             self.stopping = True
             return
-        claimed = queue.claim(self.session_factory, self.name, self.settings.lease_seconds)
+        claimed = self._next_job or queue.claim(self.session_factory, self.name, self.settings.lease_seconds)
+        self._next_job = None
         if claimed is not None:
             self.run_job(claimed)
         elif not (
             self.settings.notify_url and outbox.deliver_next(self.session_factory, self.settings, client)
         ):
             time.sleep(self.settings.poll_interval_seconds)
+
+    def _release_next_job(self) -> None:
+        """Gives back the job claimed with the last result when the worker stops before starting it."""
+        if self._next_job is not None:
+            queue.release(self.session_factory, self._next_job)
+            log.info("job %s: released at shutdown", self._next_job.job_id)
+            self._next_job = None
 
     def run_job(self, claimed: queue.ClaimedJob) -> None:
         with job_context(claimed.job_id), self._heartbeat(claimed):
@@ -111,7 +121,16 @@ class Worker:
                 self._arm_time_limit()
                 document, model_seconds = self._compute(claimed)
                 self._disarm_time_limit()
-                record_result(self.session_factory, self.settings, self.key, claimed, document, model_seconds)
+                recorded = record_result(
+                    self.session_factory,
+                    self.settings,
+                    self.key,
+                    claimed,
+                    document,
+                    model_seconds,
+                    claim_next_for=None if self.stopping else self.name,
+                )
+                self._next_job = recorded.next_job
                 log.info("job %s: succeeded", claimed.job_id)
             except ShutdownRequested:
                 self._disarm_time_limit()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import orjson
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session, sessionmaker
@@ -18,7 +20,7 @@ from app.db.models import (
     new_id,
     utc_now,
 )
-from app.jobs.queue import ClaimedJob, complete
+from app.jobs.queue import ClaimedJob, claim_in, complete
 from app.security import Principal
 from app.services.audit import record_facts
 from app.services.lookup import NotFound, get_or_raise
@@ -32,6 +34,12 @@ from app.ta.signing import ServiceKey
 _LEDGER_LOCK_ID = 0x0C02_7A
 
 
+@dataclass(frozen=True)
+class RecordedResult:
+    result_id: str
+    next_job: ClaimedJob | None  # claimed in the same transaction when asked (``claim_next_for``)
+
+
 def record_result(
     session_factory: sessionmaker[Session],
     settings: Settings,
@@ -39,10 +47,13 @@ def record_result(
     claimed: ClaimedJob,
     document: dict,
     model_seconds: float | None = None,
-) -> str:
+    *,
+    claim_next_for: str | None = None,
+) -> RecordedResult:
     """Writes the result and completes the job in one transaction (raises ``LeaseLost`` and writes nothing
     when the job is no longer held). TA results also get the family draw, an EC record and its delivery.
-    ``model_seconds``: how long the computation of ``document`` took, kept with the job."""
+    ``model_seconds``: how long the computation of ``document`` took, kept with the job. With
+    ``claim_next_for`` (a worker id) the same transaction claims that worker's next job, if there is one."""
     document = plain_json(document)
     with session_factory.begin() as session:
         complete(session, claimed, model_seconds)
@@ -68,7 +79,8 @@ def record_result(
             ledgered.append(("record", _append_record(session, key, settings, submission, result, draw, reused)))
         record_facts(session, submission, result)
         append_entries(session, key, ledgered)
-    return result.id
+        next_job = claim_in(session, claim_next_for, settings.lease_seconds) if claim_next_for else None
+    return RecordedResult(result.id, next_job)
 
 
 def _lock_ledger(session: Session) -> None:

@@ -29,6 +29,12 @@ def correlation_document(predicted_h=121.0, declared_h=120.0, failures=()):
 
 
 def claimed_job(session_factory, mode="ta", family_id=FAMILY, raw=b"{}") -> queue.ClaimedJob:
+    queued_job(session_factory, mode, family_id, raw)
+    return queue.claim(session_factory, "worker-test", 30)
+
+
+def queued_job(session_factory, mode="ta", family_id=FAMILY, raw=b"{}") -> str:
+    """A stored submission (a stand-in input) and its queued job's id."""
     with session_factory.begin() as session:
         submission = Submission(
             mode=mode,
@@ -43,5 +49,4 @@ def claimed_job(session_factory, mode="ta", family_id=FAMILY, raw=b"{}") -> queu
         )
         session.add(submission)
         session.flush()
-        queue.enqueue(session, submission.id, 3)
-    return queue.claim(session_factory, "worker-test", 30)
+        return queue.enqueue(session, submission.id, 3).id

@@ -12,6 +12,7 @@ import signal
 import time
 from importlib.resources import files
 
+import httpx
 import pytest
 from sqlalchemy import select
 
@@ -238,6 +239,27 @@ def test_sigterm_without_grace_releases_a_running_job_without_using_an_attempt(
             return
         assert (outcome.status, outcome.attempts) == ("succeeded", 1)
     raise AssertionError("eight SIGTERMs never caught a job while it was computing")
+
+
+def test_a_worker_runs_the_job_claimed_with_its_last_result_or_gives_it_back_when_it_stops(
+    session_factory, settings, demo_workbook
+):
+    first, second, third = (submit_demo(session_factory, settings, demo_workbook) for _ in range(3))
+    worker = Worker(settings, "worker-chaining")
+    try:
+        with httpx.Client() as client:
+            worker._step(client)  # runs the first job and claims the second with its result
+            assert job(session_factory, first).status == "succeeded"
+            held = job(session_factory, second)
+            assert (held.status, held.attempts, held.lease_owner) == ("running", 1, "worker-chaining")
+            worker._step(client)  # runs the second without another claim, and claims the third
+            assert job(session_factory, second).status == "succeeded"
+        worker.stopping = True
+        worker._release_next_job()
+    finally:
+        worker.engine.dispose()
+    released = job(session_factory, third)
+    assert (released.status, released.attempts, released.lease_token) == ("queued", 0, None)
 
 
 def test_a_job_past_its_time_limit_fails_permanently(session_factory, settings, demo_workbook):
