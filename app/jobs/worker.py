@@ -101,7 +101,7 @@ class Worker:
         claimed = self._next_job or queue.claim(self.session_factory, self.name, self.settings.lease_seconds)
         self._next_job = None
         if claimed is not None:
-            self.run_job(claimed)
+            self._next_job = self.run_job(claimed, claim_next=True)
         elif not (
             self.settings.notify_url and outbox.deliver_next(self.session_factory, self.settings, client)
         ):
@@ -114,7 +114,9 @@ class Worker:
             log.info("job %s: released at shutdown", self._next_job.job_id)
             self._next_job = None
 
-    def run_job(self, claimed: queue.ClaimedJob) -> None:
+    def run_job(self, claimed: queue.ClaimedJob, *, claim_next: bool = False) -> queue.ClaimedJob | None:
+        """Runs ``claimed`` to its end; with ``claim_next`` (and the worker not stopping) the transaction
+        that writes its result also claims the next job, which is returned."""
         with job_context(claimed.job_id), self._heartbeat(claimed):
             log.info("job %s: attempt %d claimed by %s", claimed.job_id, claimed.attempt, self.name)
             try:
@@ -128,10 +130,10 @@ class Worker:
                     claimed,
                     document,
                     model_seconds,
-                    claim_next_for=None if self.stopping else self.name,
+                    claim_next_for=self.name if claim_next and not self.stopping else None,
                 )
-                self._next_job = recorded.next_job
                 log.info("job %s: succeeded", claimed.job_id)
+                return recorded.next_job
             except ShutdownRequested:
                 self._disarm_time_limit()
                 queue.release(self.session_factory, claimed)
@@ -150,6 +152,7 @@ class Worker:
                 summary = "".join(traceback.format_exception_only(error)).strip()
                 self._fail(claimed, summary, permanent=isinstance(error, InputErrors))
                 log.error("job %s: attempt %d failed: %s", claimed.job_id, claimed.attempt, summary)
+        return None
 
     def _compute(self, claimed: queue.ClaimedJob) -> tuple[dict, float]:
         """Rebuilds the input the API validated from its stored canonical form and runs the correlation;
