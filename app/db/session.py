@@ -158,10 +158,10 @@ def is_postgresql(engine: Engine) -> bool:
 
 
 def claim_first(session: Session, statement: Select, parameters: dict | None = None):
-    """The first row ``statement`` selects with ``parameters`` (a ``Row``), held by this transaction until it ends, or None.
-    Rows that other transactions hold are skipped on PostgreSQL (``FOR UPDATE SKIP LOCKED``), so claimers
-    never wait on each other; on SQLite the transaction's ``BEGIN IMMEDIATE`` already serialises
-    claimers."""
+    """The first row (a ``Row``) that ``statement`` selects with ``parameters``, held by this transaction
+    until it ends, or None. Rows that other transactions hold are skipped on PostgreSQL (``FOR UPDATE
+    SKIP LOCKED``), so claimers never wait on each other; on SQLite the transaction's ``BEGIN
+    IMMEDIATE`` already serialises claimers."""
     if session.bind.dialect.name == "postgresql":
         statement = statement.with_for_update(skip_locked=True)
     return session.execute(statement.limit(1), parameters).first()

@@ -109,10 +109,14 @@ class Worker:
 
     def _release_next_job(self) -> None:
         """Gives back the job claimed with the last result when the worker stops before starting it."""
-        if self._next_job is not None:
+        if self._next_job is None:
+            return
+        try:
             queue.release(self.session_factory, self._next_job)
             log.info("job %s: released at shutdown", self._next_job.job_id)
-            self._next_job = None
+        except DBAPIError as error:  # its lease runs out and another worker takes it over
+            log.warning("job %s: not released at shutdown (%s)", self._next_job.job_id, error.orig)
+        self._next_job = None
 
     def run_job(self, claimed: queue.ClaimedJob, *, claim_next: bool = False) -> queue.ClaimedJob | None:
         """Runs ``claimed`` to its end; with ``claim_next`` (and the worker not stopping) the transaction
