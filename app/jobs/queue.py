@@ -78,6 +78,9 @@ _TAKE = (
     .execution_options(synchronize_session=False)
 )
 
+# ends a lease; ``lease_owner`` stays, naming the worker that last held the job
+_NO_LEASE = {"lease_token": None, "lease_expires_at": None}
+
 # no session holds a job's row as an object to bring up to date: the ORM need not look for one
 _HELD = (
     update(Job)
@@ -91,8 +94,7 @@ _COMPLETE = _HELD.values(
     progress=1.0,
     error=None,
     model_seconds=bindparam("model_seconds", type_=Job.model_seconds.type),
-    lease_token=None,  # the lease ends (see _no_lease)
-    lease_expires_at=None,
+    **_NO_LEASE,
 )
 
 
@@ -118,7 +120,7 @@ def claim_in(session: Session, worker_id: str, lease_seconds: float) -> ClaimedJ
             session.execute(
                 update(Job)
                 .where(Job.id == job.id)
-                .values(status=FAILED, finished_at=now, stage=FAILED, error=error, **_no_lease())
+                .values(status=FAILED, finished_at=now, stage=FAILED, error=error, **_NO_LEASE)
                 .execution_options(synchronize_session=False)
             )
             log.error("job %s: failed: %s", job.id, error)
@@ -169,7 +171,7 @@ def fail(
             "error": f"attempt {claimed.attempt} of {claimed.max_attempts} failed: {error}",
         }
     with session_factory.begin() as session:
-        if session.execute(_HELD.values(**values, **_no_lease()), _held(claimed)).rowcount != 1:
+        if session.execute(_HELD.values(**values, **_NO_LEASE), _held(claimed)).rowcount != 1:
             raise LeaseLost(f"job {claimed.job_id} is no longer held by lease {claimed.lease_token}")
     return values["status"]
 
@@ -178,7 +180,7 @@ def release(session_factory: sessionmaker[Session], claimed: ClaimedJob) -> None
     """Gives the job back untouched (the worker is shutting down); the attempt does not count."""
     values = {"status": QUEUED, "available_at": utc_now(), "stage": "queued", "progress": 0.0}
     with session_factory.begin() as session:
-        session.execute(_HELD.values(**values, **_no_lease(), attempts=Job.attempts - 1), _held(claimed))
+        session.execute(_HELD.values(**values, **_NO_LEASE, attempts=Job.attempts - 1), _held(claimed))
 
 
 def counts_by_status(session: Session) -> dict[str, int]:
@@ -190,7 +192,3 @@ def _held(claimed: ClaimedJob) -> dict:
     """The parameters of ``_HELD``: the job as long as ``claimed``'s lease holds it."""
     return {"job_id": claimed.job_id, "held_token": claimed.lease_token}
 
-
-def _no_lease() -> dict:
-    """Ends the lease; ``lease_owner`` stays, naming the worker that last held the job."""
-    return {"lease_token": None, "lease_expires_at": None}
