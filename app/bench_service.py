@@ -225,7 +225,8 @@ async def submit_all(
 def _latency_line(what: str, latencies_s: list[float], failures: int, wall_seconds: float) -> str:
     latencies_ms = np.array(latencies_s) * 1000
     return (
-        f"{what}: {len(latencies_s)} submissions answered, {failures} refused or failed, {len(latencies_s) / wall_seconds:.1f}/s; "
+        f"{what}: {len(latencies_s)} submissions answered, {failures} refused or failed, "
+        f"{len(latencies_s) / wall_seconds:.1f}/s; "
         f"latency p50 {np.percentile(latencies_ms, 50):.1f} ms, p99 {np.percentile(latencies_ms, 99):.1f} ms"
     )
 
@@ -350,14 +351,15 @@ def main(argv: list[str] | None = None) -> None:
     job_seconds = np.median([_seconds_between(job["started_at"], job["finished_at"]) for job in done])
     # each worker runs one job at a time: doing nothing but the model, it would finish one per model time
     in_run_ideal = _ideal(options.concurrency, in_run_model_seconds)
+    busy_ideal, alone_ideal = _ideal(cores, busy_model_seconds), _ideal(cores, model_seconds)
     print(
         f"jobs: {len(done)} succeeded, {len(jobs) - len(done)} not; {rate:.1f} jobs/min with "
         f"{options.concurrency} workers = {rate / in_run_ideal:.0%} of the ideal {in_run_ideal:.1f} "
         f"({options.concurrency} workers x 60 / {in_run_model_seconds:.3f} s, the mean model time in the "
         f"workers during the run); "
-        f"{rate / _ideal(cores, busy_model_seconds):.0%} of {_ideal(cores, busy_model_seconds):.1f} with the "
+        f"{rate / busy_ideal:.0%} of {busy_ideal:.1f} with the "
         f"model time of {cores} correlations at once before ({busy_model_seconds:.3f} s), "
-        f"{rate / _ideal(cores, model_seconds):.0%} of {_ideal(cores, model_seconds):.1f} with one alone "
+        f"{rate / alone_ideal:.0%} of {alone_ideal:.1f} with one alone "
         f"({model_seconds:.3f} s); a job's median wall time in its worker {job_seconds * 1000:.0f} ms; "
         f"load average {os.getloadavg()[0]:.2f}"
     )
