@@ -2,7 +2,8 @@
 
 Answers are ``{"detail": str, "errors": [{"loc", "value", "rule", "message"}, …]}`` for invalid input
 (422), ``{"detail": str}`` for other client errors, 503 with ``Retry-After`` when the database is
-unavailable or a validation process died over the input, and for anything unexpected a 500 with an ``error_id`` that is also in the log.
+unavailable or a validation process died over the input, and for anything unexpected a 500 with an
+``error_id`` that is also in the log.
 """
 
 from __future__ import annotations
