@@ -16,6 +16,8 @@ Two forms, both UTF-8 with keys sorted at every level, no whitespace and non-ASC
 A large object that is stored, hashed and embedded in other hashed values (a result document) is
 encoded once: ``EncodedJSON`` holds it with its ``large_canonical_json`` bytes, which the database
 stores as they are and ``large_canonical_json`` copies into any value that contains the object.
+``PlainJSON`` marks an object that its producer built of plain JSON values only, so that its bytes
+decode to an equal object and a consumer need not read them back to know what was stored.
 """
 
 from __future__ import annotations
@@ -30,6 +32,14 @@ def canonical_json(value: object) -> bytes:
     return json.dumps(
         value, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False
     ).encode("utf-8")
+
+
+class PlainJSON(dict):
+    """A JSON object made only of ``str``, ``bool``, ``int``, finite ``float``, ``None``, ``list`` and
+    ``dict`` (no numpy scalars, no NaN, no subclasses): its ``large_canonical_json`` bytes decode to an
+    equal object. The producer vouches for that (``app.reports.document.result_document``, tested)."""
+
+    __slots__ = ()
 
 
 class EncodedJSON(dict):

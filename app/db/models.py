@@ -67,17 +67,18 @@ class Submission(Base):
     source_format: Mapped[str] = mapped_column(String(32))
     filename: Mapped[str | None] = mapped_column(String(255))
     content_type: Mapped[str | None] = mapped_column(String(255))
-    # The two copies of the input (~450 kB each) are loaded only when read: looking a submission up (as
-    # every result write and result view does) needs neither.
-    raw_input: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
     input_sha256: Mapped[str] = mapped_column(String(64), index=True)  # of raw_input, as received
-    canonical_json: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
     canonical_sha256: Mapped[str] = mapped_column(String(64))
     warnings: Mapped[list] = mapped_column(JSON, default=list)
     # Tenancy (app.security): the manufacturer organisation the input is for, who submitted it, with which key.
     manufacturer_org_id: Mapped[str | None] = mapped_column(ForeignKey("organisations.id"), index=True)
     submitted_by_org_id: Mapped[str | None] = mapped_column(ForeignKey("organisations.id"))
     submitted_by_key_id: Mapped[str | None] = mapped_column(String(32))
+    # The two copies of the input (~450 kB each) are loaded only when read: looking a submission up (as
+    # every result write and result view does) needs neither. On SQLite they are the row's last columns
+    # (migration 0007), so that reading the others does not walk their overflow pages.
+    canonical_json: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
+    raw_input: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
 
 
 class Job(Base):

@@ -17,7 +17,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import orjson
 
+from app.canonical import PlainJSON, large_canonical_json
 from app.inputs import ValidatedInput
 from app.inputs.quality import combined_bag_co2_g_km
 from simcore.types import CalibrationReport, CorrelationResult, CycleResult
@@ -133,8 +135,8 @@ def _calibration_series(report: CalibrationReport) -> dict:
     return plotted
 
 
-def result_document(result: CorrelationResult, validated: ValidatedInput) -> dict:
-    """The JSON-able document of one correlation of ``validated``."""
+def result_document(result: CorrelationResult, validated: ValidatedInput) -> PlainJSON:
+    """The document of one correlation of ``validated``, of plain JSON values only."""
     case = validated.case
     document: dict = {
         "schema": DOCUMENT_SCHEMA,
@@ -184,7 +186,10 @@ def result_document(result: CorrelationResult, validated: ValidatedInput) -> dic
     for name, report in result.calibrations.items():
         document["series"][name] = _calibration_series(report)
     document["extra_cycles"] = [{"name": extra.name, **_cycle(extra)} for extra in result.extra_cycles]
-    return document
+    series = document.pop("series")
+    # The figures (~10 kB) are read back from their JSON, which makes them plain whatever their sources
+    # hold (numpy scalars, NaN in a warning's value); the series (~270 kB) are plain as _rounded builds them.
+    return PlainJSON({**orjson.loads(large_canonical_json(document)), "series": series})
 
 
 def summary_lines(document: dict) -> list[str]:

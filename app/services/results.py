@@ -8,7 +8,7 @@ import orjson
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.canonical import EncodedJSON, large_canonical_json
+from app.canonical import EncodedJSON, PlainJSON, large_canonical_json
 from app.config import Settings
 from app.db.models import (
     FamilyDraw,
@@ -164,9 +164,10 @@ def _append_record(
 def plain_json(document: dict) -> EncodedJSON:
     """The document as plain JSON values (numpy scalars become numbers; NaN and infinities become null),
     encoded once for the column and the ledger's hash (``app.canonical.EncodedJSON``). Its values are
-    read back from those bytes, so what the verdict reads is what is stored."""
+    read back from those bytes, so what the verdict reads is what is stored; a ``PlainJSON`` document
+    (a correlation's) is those values already, and decoding its 280 kB would cost 1 % of a job."""
     encoded = large_canonical_json(document)
-    return EncodedJSON(orjson.loads(encoded), encoded)
+    return EncodedJSON(document if isinstance(document, PlainJSON) else orjson.loads(encoded), encoded)
 
 
 def result_view(session_factory: sessionmaker[Session], result_id: str, principal: Principal) -> dict:

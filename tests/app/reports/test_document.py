@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 
+import orjson
 import pytest
 from click.testing import CliRunner
 
+from app.canonical import PlainJSON, large_canonical_json
 from app.cli import main
 from app.correlation import run_correlation
 from app.inputs import demo_path, load_input_path
@@ -61,6 +64,26 @@ def test_plot_series_keep_the_resolution_a_plot_needs_and_no_more(demo_document)
     assert all(value == round(value, 2) for value in wltp["coolant_simulated_c"])
     assert all(type(value) is int for value in demo_document["series"]["nedc_h"]["gear"])
     assert len(json.dumps(demo_document)) < 350_000
+
+
+def _plain_types(value, where="document") -> list[str]:
+    """Where ``value`` holds anything but str, bool, int, finite float, None, list and dict (exact types)."""
+    if type(value) in (dict, PlainJSON):
+        return [problem for key, item in value.items() for problem in _plain_types(item, f"{where}.{key}")]
+    if type(value) is list:
+        return [problem for index, item in enumerate(value) for problem in _plain_types(item, f"{where}[{index}]")]
+    if type(value) is float and not math.isfinite(value):
+        return [f"{where} = {value}"]
+    return [] if type(value) in (str, bool, int, float, type(None)) else [f"{where}: {type(value).__name__}"]
+
+
+@pytest.mark.parametrize("path", [demo_path(ta=True), DEV_CASES[0]], ids=["demo", "dev-case"])
+def test_document_is_plain_json_as_its_type_says(path):
+    """``record_result`` stores a ``PlainJSON`` document without reading its bytes back."""
+    document = run_correlation(load_input_path(path, mode="engineering"))
+    assert isinstance(document, PlainJSON)
+    assert _plain_types(document) == []
+    assert orjson.loads(large_canonical_json(document)) == document
 
 
 def test_document_is_plain_json_with_input_warnings(demo_document):

@@ -137,6 +137,7 @@ def test_a_quality_failure_is_recorded_in_the_signed_record(session_factory, set
 def test_documents_are_stored_as_plain_json():
     import numpy as np
 
+    from app.canonical import PlainJSON
     from app.services.results import plain_json
 
     document = {"a": np.float64(1.5), "b": [float("nan"), np.int64(2)], "c": {"d": float("inf")}, "e": "x"}
@@ -145,6 +146,8 @@ def test_documents_are_stored_as_plain_json():
     assert plain_json(already_plain) == already_plain
     assert plain_json(already_plain).canonical == b'{"a":"NaN is a word here","b":[1.0,2.0]}'
     assert plain_json(document).canonical == b'{"a":1.5,"b":[null,2],"c":{"d":null},"e":"x"}'
+    correlated = PlainJSON({"b": [1, 2.5], "a": None})  # what a correlation returns: kept as it is
+    assert plain_json(correlated) == correlated and plain_json(correlated).canonical == b'{"a":null,"b":[1,2.5]}'
 
 
 def test_a_result_answer_and_a_record_both_verify_offline(session_factory, settings):
