@@ -24,6 +24,7 @@ from pydantic import (
     Field,
     JsonValue,
     PlainSerializer,
+    ValidationInfo,
     WithJsonSchema,
     field_validator,
 )
@@ -49,12 +50,18 @@ _FUEL_ALIASES = {"biomethane": "NG", "ng or biomethane": "NG", "e85": "ethanol",
 _PLAIN_NUMBER_TYPES = frozenset((float, int))  # exact types: bool, a subclass of int, is not a number here
 
 
-def _as_float_array(value: Any) -> np.ndarray:
+STORED_CANONICAL = {"stored_canonical": True}
+"""Validation context of a case parsed from its stored canonical form (``ValidatedInput.from_canonical``):
+bytes this layer wrote from checked arrays, their SHA-256 verified before parsing."""
+
+
+def _as_float_array(value: Any, info: ValidationInfo) -> np.ndarray:
     """A 1-D float array from a list of numbers or a numeric numpy array; a clear error otherwise.
 
     Booleans and strings are refused even though numpy would convert them: a "1" in a speed column
     is a broken file, not a speed. NaN and inf pass here and are reported with their index by the
-    series rules.
+    series rules. A stored canonical form's lists are not checked element by element again (0.5 ms
+    of each job).
     """
     if isinstance(value, np.ndarray):
         if value.ndim != 1:
@@ -65,7 +72,7 @@ def _as_float_array(value: Any) -> np.ndarray:
     elif isinstance(value, list | tuple):
         # A JSON list holds only floats and ints: checking the set of element types is >10 times faster
         # than isinstance on each element (a case has ~40 000 samples); anything else gets the full check.
-        if not set(map(type, value)) <= _PLAIN_NUMBER_TYPES:
+        if info.context is not STORED_CANONICAL and not set(map(type, value)) <= _PLAIN_NUMBER_TYPES:
             for index, item in enumerate(value):
                 if isinstance(item, bool) or not isinstance(item, numbers.Real):
                     raise ValueError(f"element [{index}] = {item!r} is not a number")

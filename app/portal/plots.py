@@ -15,6 +15,8 @@ from xml.sax.saxutils import escape
 
 from markupsafe import Markup
 
+from app.reports.document import plot_series
+
 COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7")
 DASHES = ("", "6 3", "2 2", "8 2 2 2")
 WIDTH_PX, HEIGHT_PX = 760, 280
@@ -290,7 +292,7 @@ class Figure:
 def result_figures(document: dict) -> list[Figure]:
     """The plots of a result document: per WLTP test measured vs simulated engine speed, coolant
     temperature and cumulative CO2; the NEDC predicted CO2 per phase; the NEDC cumulative CO2."""
-    series = document.get("series") or {}
+    series = plot_series(document)
     figures = []
     for test in ("wltp_h", "wltp_l", "wltp_m"):
         signals = series.get(test)

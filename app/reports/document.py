@@ -3,12 +3,13 @@ service stores).
 
 Cycle figures are g/km; ``deviation_pct`` is ``(predicted / declared − 1) · 100``. ``series`` holds
 the full 1 Hz signals for plots (per WLTP test: measured vs simulated engine speed and coolant
-temperature, identified vs simulated cumulative CO2; per NEDC: velocity, gear, engine speed, coolant,
-CO2 rate and cumulative CO2), each rounded to what a plot or a reader can use (``SERIES_RESOLUTION``:
-1 rpm, 0.01 °C, 0.001 g/s, 0.01 g…); values that are whole numbers (times at 1 Hz, gears, engine
-speeds) are JSON integers. The document is stored, hashed into the ledger and served with every
-result, so its size is paid on every job (about 330 kB). The WLTP self-check on the theoretical WLTC
-is summarised by its figures only.
+temperature, identified vs simulated CO2 rate; per NEDC: velocity, gear, engine speed, coolant and
+CO2 rate), each rounded to what a plot or a reader can use (``SERIES_RESOLUTION``: 1 rpm, 0.01 °C,
+0.001 g/s…); values that are whole numbers (times at 1 Hz, gears, engine speeds) are JSON integers.
+The document is stored, hashed into the ledger and served with every result, so its size is paid on
+every job (about 210 kB). The cumulative CO2 that the plots and the report show is therefore not
+stored but derived from the rates (``plot_series``): schema 1 stored it, a quarter of the series.
+The WLTP self-check on the theoretical WLTC is summarised by its figures only.
 Engineering-mode results carry ``"engineering": true``.
 """
 
@@ -24,7 +25,7 @@ from app.inputs import ValidatedInput
 from app.inputs.quality import combined_bag_co2_g_km
 from simcore.types import CalibrationReport, CorrelationResult, CycleResult
 
-DOCUMENT_SCHEMA = "co2ta.result/1"
+DOCUMENT_SCHEMA = "co2ta.result/2"
 SERIES_RESOLUTION = {
     "times_s": 3,
     "velocity_kmh": 2,
@@ -43,6 +44,12 @@ SERIES_RESOLUTION = {
     "co2_cumulative_simulated_g": 2,
 }
 """Decimals kept of each plotted series: well below what a plot or the report's reader resolves."""
+CUMULATIVE_SERIES = {
+    "co2_cumulative_g": "co2_g_s",
+    "co2_cumulative_identified_g": "co2_identified_g_s",
+    "co2_cumulative_simulated_g": "co2_simulated_g_s",
+}
+"""Each plotted cumulative CO2 series [g] and the rate [g/s] it integrates."""
 WLTP_PLOT_SERIES = (
     "engine_speed_measured_rpm",
     "engine_speed_simulated_rpm",
@@ -95,9 +102,6 @@ def _cycle_series(result: CycleResult) -> dict:
     for name in CYCLE_PLOT_SERIES:
         if name in series:
             plotted[name] = _rounded(name, series[name])
-    if "co2_g_s" in series:
-        cumulative_g = _cumulative_g(times, np.asarray(series["co2_g_s"], dtype=float))
-        plotted["co2_cumulative_g"] = _rounded("co2_cumulative_g", cumulative_g)
     return plotted
 
 
@@ -126,12 +130,22 @@ def _calibration_series(report: CalibrationReport) -> dict:
     for name in WLTP_PLOT_SERIES:
         if name in series:
             plotted[name] = _rounded(name, series[name])
-    for source, target in (
-        ("co2_identified_g_s", "co2_cumulative_identified_g"),
-        ("co2_simulated_g_s", "co2_cumulative_simulated_g"),
-    ):
-        if source in series:
-            plotted[target] = _rounded(target, _cumulative_g(times, np.asarray(series[source], dtype=float)))
+    return plotted
+
+
+def plot_series(document: dict) -> dict[str, dict[str, list]]:
+    """The document's series per test, with the cumulative CO2 of each rate (``CUMULATIVE_SERIES``)
+    integrated from its stored values; a document of schema 1, which stored them, keeps its own."""
+    plotted = {}
+    for test, stored in (document.get("series") or {}).items():
+        signals = dict(stored)
+        times = np.asarray(signals.get("times_s", ()), dtype=float)
+        for cumulative, rate in CUMULATIVE_SERIES.items():
+            if rate in signals and cumulative not in signals:
+                # a gap (None) in the rate is NaN here: the running total has a gap from there on
+                cumulative_g = _cumulative_g(times, np.asarray(signals[rate], dtype=float))
+                signals[cumulative] = _rounded(cumulative, cumulative_g)
+        plotted[test] = signals
     return plotted
 
 

@@ -17,6 +17,8 @@ from openpyxl.chart import Reference, ScatterChart, Series
 from openpyxl.styles import Font
 from openpyxl.utils import get_column_letter
 
+from app.reports.document import plot_series
+
 BOLD = Font(bold=True)
 CYCLE_LABELS = {
     "nedc_h": "NEDC-H",
@@ -166,7 +168,7 @@ def write_report(document: dict) -> bytes:
     workbook = Workbook(write_only=True)
     _summary(workbook, document)
     _calibration(workbook, document)
-    series = document.get("series") or {}
+    series = plot_series(document)
     for name in ("wltp_h", "wltp_l", "wltp_m"):
         if name in series:
             _series_sheet(workbook, f"{CYCLE_LABELS[name]} calibration", series[name], WLTP_CHARTS)

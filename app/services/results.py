@@ -165,7 +165,7 @@ def plain_json(document: dict) -> EncodedJSON:
     """The document as plain JSON values (numpy scalars become numbers; NaN and infinities become null),
     encoded once for the column and the ledger's hash (``app.canonical.EncodedJSON``). Its values are
     read back from those bytes, so what the verdict reads is what is stored; a ``PlainJSON`` document
-    (a correlation's) is those values already, and decoding its 280 kB would cost 1 % of a job."""
+    (a correlation's) is those values already, and decoding its 210 kB would cost ~0.9 ms of each job."""
     encoded = large_canonical_json(document)
     return EncodedJSON(document if isinstance(document, PlainJSON) else orjson.loads(encoded), encoded)
 

@@ -187,6 +187,10 @@ JSON_CORPUS = {
                          "declaration", "wltp_h.series.times_s", "cycle_length"),
     "series of other length": (lambda d: _first_series(d).update(engine_speed_rpm=_first_series(d)["engine_speed_rpm"][:-1]),
                                "declaration", "wltp_h.series.engine_speed_rpm", "same_length"),
+    "boolean in series": (lambda d: _first_series(d)["velocity_kmh"].__setitem__(40, True), "declaration",
+                          "wltp_h.series.velocity_kmh", "value_error"),
+    "text in series": (lambda d: _first_series(d)["velocity_kmh"].__setitem__(40, "1"), "declaration",
+                       "wltp_h.series.velocity_kmh", "value_error"),
     "negative velocity": (lambda d: _first_series(d)["velocity_kmh"].__setitem__(300, -3.0), "declaration",
                           "wltp_h.series.velocity_kmh[300]", "non_negative"),
     "bag phases not contiguous": (lambda d: _first_series(d).update(

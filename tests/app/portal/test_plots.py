@@ -102,3 +102,12 @@ def test_result_figures_cover_wltp_signals_and_nedc_phases():
         "WLTP-H engine speed", "WLTP-H coolant temperature", "WLTP-H cumulative CO2",
         "NEDC predicted CO2 per phase", "NEDC predicted cumulative CO2",
     ]  # fmt: skip
+    # schema 2 stores the CO2 rates only: the cumulative plots integrate them
+    for signals, cumulative, rate in (
+        (wltp, ("co2_cumulative_identified_g", "co2_cumulative_simulated_g"), ("co2_identified_g_s", "co2_simulated_g_s")),
+        (document["series"]["nedc_h"], ("co2_cumulative_g",), ("co2_g_s",)),
+    ):  # fmt: skip
+        for name, rate_name in zip(cumulative, rate, strict=True):
+            del signals[name]
+            signals[rate_name] = [1.0, 2.0, 3.0]
+    assert [figure.heading for figure in result_figures(document)] == headings

@@ -13,6 +13,7 @@ from app.canonical import PlainJSON, large_canonical_json
 from app.cli import main
 from app.correlation import run_correlation
 from app.inputs import demo_path, load_input_path
+from app.reports.document import CUMULATIVE_SERIES, plot_series
 from tests.app.inputs.conftest import DEV_CASES
 
 
@@ -48,13 +49,25 @@ def test_document_has_calibration_quality_and_plot_series(demo_document):
         "engine_speed_simulated_rpm",
         "coolant_measured_c",
         "coolant_simulated_c",
-        "co2_cumulative_simulated_g",
+        "co2_simulated_g_s",
     ):
         assert len(series["wltp_h"][name]) == 1801
-    assert len(series["nedc_h"]["co2_cumulative_g"]) == 1181
-    cumulative = series["nedc_h"]["co2_cumulative_g"]
+    assert len(series["nedc_h"]["co2_g_s"]) == 1181
+
+
+def test_cumulative_co2_is_derived_for_plots_not_stored(demo_document):
+    assert not any(name in signals for signals in demo_document["series"].values() for name in CUMULATIVE_SERIES)
+    plotted = plot_series(demo_document)
     total_g = demo_document["nedc_h"]["co2_g_km"] * demo_document["nedc_h"]["distance_km"]
-    assert cumulative[-1] == pytest.approx(total_g, rel=0.01)
+    assert len(plotted["nedc_h"]["co2_cumulative_g"]) == 1181
+    assert plotted["nedc_h"]["co2_cumulative_g"][-1] == pytest.approx(total_g, rel=0.01)
+    wltp = plotted["wltp_h"]
+    assert wltp["co2_cumulative_identified_g"][-1] == pytest.approx(wltp["co2_cumulative_simulated_g"][-1], rel=0.05)
+    assert wltp["co2_cumulative_simulated_g"][0] == 0 and len(wltp["co2_cumulative_simulated_g"]) == 1801
+    schema_1 = {"series": {"nedc_h": {"times_s": [0, 1, 2], "co2_g_s": [1.0, None, 1.0], "co2_cumulative_g": [0, 9, 9]}}}
+    assert plot_series(schema_1)["nedc_h"]["co2_cumulative_g"] == [0, 9, 9]  # stored before: kept
+    with_gap = {"series": {"nedc_h": {"times_s": [0, 1, 2, 3], "co2_g_s": [1.0, 3.0, None, 1.0]}}}
+    assert plot_series(with_gap)["nedc_h"]["co2_cumulative_g"] == [0, 2.0, None, None]
 
 
 def test_plot_series_keep_the_resolution_a_plot_needs_and_no_more(demo_document):
@@ -63,7 +76,7 @@ def test_plot_series_keep_the_resolution_a_plot_needs_and_no_more(demo_document)
     assert all(type(value) is int for value in wltp["times_s"] + wltp["engine_speed_simulated_rpm"])
     assert all(value == round(value, 2) for value in wltp["coolant_simulated_c"])
     assert all(type(value) is int for value in demo_document["series"]["nedc_h"]["gear"])
-    assert len(json.dumps(demo_document)) < 350_000
+    assert len(json.dumps(demo_document)) < 250_000
 
 
 def _plain_types(value, where="document") -> list[str]:

@@ -70,6 +70,10 @@ def test_report_has_calibration_and_series_sheets(report, document):
     assert wltp.cell(1802, column).value == pytest.approx(
         document["series"]["wltp_h"]["coolant_measured_c"][-1]
     )
+    nedc = report["NEDC-H prediction"]
+    header = [cell.value for cell in nedc[1]]
+    total_g = document["nedc_h"]["co2_g_km"] * document["nedc_h"]["distance_km"]
+    assert nedc.cell(1182, header.index("co2_cumulative_g") + 1).value == pytest.approx(total_g, rel=0.01)
 
 
 def test_report_has_native_charts(report):
