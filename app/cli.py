@@ -46,6 +46,7 @@ def serve(host: str, port: int, concurrency: int | None) -> None:
     from app.db.session import DatabaseNotMigrated
     from app.jobs.worker import WorkerPool
     from app.main import create_app
+    from app.memory import freeze_loaded_objects
 
     settings = Settings()
     _service_logging(settings.log_level)
@@ -56,6 +57,7 @@ def serve(host: str, port: int, concurrency: int | None) -> None:
     pool = WorkerPool(settings, concurrency) if concurrency != 0 else None
     if pool:
         pool.start()
+    freeze_loaded_objects()
     try:
         uvicorn.run(
             app,

@@ -12,7 +12,6 @@ starts a replacement for any that dies unexpectedly.
 
 from __future__ import annotations
 
-import gc
 import importlib
 import logging
 import multiprocessing
@@ -32,6 +31,7 @@ from app.config import Settings
 from app.db.models import Submission
 from app.db.session import background_wal_checkpoints, make_engine, make_session_factory
 from app.jobs import queue
+from app.memory import freeze_loaded_objects
 from app.observability import configure_logging, job_context
 from app.periodic import every
 from app.services.results import record_result
@@ -76,10 +76,7 @@ class Worker:
         # The model's modules (numpy, scipy, scikit-learn) take a second or two to import: load them before
         # the first claim, so that a job's lease and time limit are spent on the job.
         importlib.import_module("app.correlation")
-        # The ~190 000 objects of the loaded libraries live as long as the process: kept out of the cyclic
-        # garbage collector's reach, its full collections (about one per 20 jobs) no longer traverse
-        # them, ~90 ms each, 4-5 ms per job on average.
-        gc.freeze()
+        freeze_loaded_objects()  # 4-5 ms per job on average were full collections traversing the libraries
         log.info("worker %s started (pid %d)", self.name, os.getpid())
         with httpx.Client() as client, background_wal_checkpoints(self.engine):
             while not self.stopping:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection
 
 from app.inputs.errors import InputError, InputErrors
+from app.memory import freeze_loaded_objects
 from app.services.submissions import Mode, PreparedInput, prepare_input
 
 log = logging.getLogger("co2ta.validation")
@@ -156,6 +157,7 @@ def _serve(connection: Connection) -> None:
     """A validation process: prepares each input it is sent until its pipe closes."""
     import app.inputs  # noqa: F401 - loaded before the first input, so that it does not wait for it
 
+    freeze_loaded_objects()
     connection.send_bytes(_READY)
     while True:
         try:
