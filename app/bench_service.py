@@ -1,18 +1,19 @@
 """Service benchmark: submission latency with concurrent clients, and jobs per minute.
 
-    python -m app.bench_service [--url URL] [--clients 50] [--submissions 300] [--rate R]
+    python -m app.bench_service [--url URL] [--clients 50] [--submissions 300] [--rate R [R ...]]
 
 Without ``--url`` it starts its own service on a fresh SQLite database in a temporary folder (loopback
 only) in two phases. First the API alone (``co2ta serve --concurrency 0``: no worker runs, so the cores
 serve only submissions) takes the submissions, so the latency is that of validation + persistence
-(HTTP, parsing, rules, canonical form, SHA-256, database insert):
+(HTTP, parsing, rules, canonical form, SHA-256, database insert). A few submissions warm it up first
+and are not counted (a service's first requests load code and caches: 90, 50, 40 ms for 20 after):
 
 * one client, one submission after another;
 * ``--clients`` clients back to back (closed loop): the API saturated. This gives the submission
   capacity; its latency is mostly waiting in line (Little's law: clients / capacity);
 * ``--clients`` concurrent clients, each on its own connection, submitting at random (Poisson) times at
-  a total of ``--rate`` submissions/s (default: half the measured capacity): latency under load
-  without a standing queue.
+  a total of ``--rate`` submissions/s (default: half the measured capacity; several rates give one
+  phase each): latency under load without a standing queue.
 
 Then ``co2ta worker`` (``--concurrency`` processes, default one per core) drains the queue, and jobs
 per minute is measured from the first job's start to the last job's end. It is compared with the ideal
@@ -281,7 +282,10 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--submissions", type=int, default=300, help="per concurrent phase")
-    parser.add_argument("--rate", type=float, help="submissions/s of the paced phase [half the capacity]")
+    parser.add_argument(
+        "--rate", type=float, nargs="+", help="submissions/s of the paced phases [half the capacity]"
+    )
+    parser.add_argument("--warm-up", type=int, default=20, help="submissions not counted, before the phases")
     parser.add_argument(
         "--concurrency", type=int, default=os.cpu_count() or 1, help="workers of the own service [one per core]"
     )
@@ -305,7 +309,11 @@ def main(argv: list[str] | None = None) -> None:
             "submission latency = validation + persistence through HTTP"
             + (" (API alone: no worker runs meanwhile)" if options.url is None else " (workers running)")
         )
-        phases = [("1 client, back to back", 1, min(options.submissions, 50), None)]
+        job_ids: list[str] = []
+        if options.warm_up:
+            job_ids += asyncio.run(submit_all(url, body, 1, options.warm_up, api_key))[1]
+            print(f"warm-up: {options.warm_up} submissions from one client, not counted")
+        phases = [("1 client, back to back", 1, min(options.submissions, 100), None)]
         phases.append(
             (
                 f"{options.clients} clients, back to back (saturated)",
@@ -314,7 +322,6 @@ def main(argv: list[str] | None = None) -> None:
                 None,
             )
         )
-        job_ids: list[str] = []
         capacity = None
         for what, clients, count, rate in phases:
             latencies_s, new_job_ids, failures, wall_seconds = asyncio.run(
@@ -322,10 +329,9 @@ def main(argv: list[str] | None = None) -> None:
             )
             print(_latency_line(what, latencies_s, failures, wall_seconds))
             job_ids += new_job_ids
-            if capacity is None and clients == options.clients:  # the paced phase runs at a share of this
+            if capacity is None and clients == options.clients:  # the paced phases run at shares of this
                 capacity = len(latencies_s) / wall_seconds
-                rate = options.rate or capacity / 2
-                phases.append(
+                phases += [
                     (
                         f"{options.clients} concurrent clients at {rate:.1f}/s in all ({rate / capacity:.0%} of the "
                         "saturated rate)",
@@ -333,7 +339,8 @@ def main(argv: list[str] | None = None) -> None:
                         options.submissions,
                         rate,
                     )
-                )
+                    for rate in options.rate or [capacity / 2]
+                ]
         workers_pid = start_workers(options.concurrency)
         jobs, cpu_per_job = wait_for_jobs(
             url, job_ids, options.timeout, api_key, workers_pid, options.concurrency

@@ -54,7 +54,8 @@ def test_median_seconds_times_each_run_after_a_warm_up():
 def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time():
     """``python -m app.bench_service`` on its own small service: every phase prints its figures."""
     completed = subprocess.run(
-        [sys.executable, "-m", "app.bench_service", "--clients", "2", "--submissions", "10"],
+        [sys.executable, "-m", "app.bench_service", "--clients", "2", "--submissions", "10", "--warm-up", "2"]
+        + ["--rate", "4", "6"],
         capture_output=True,
         text=True,
         timeout=600,
@@ -67,9 +68,11 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
         "1 client, back to back",
         "2 clients, back to back (saturated)",
     ]
-    assert phases[2].startswith("2 concurrent clients at ") and len(phases) == 3
+    assert phases[2].startswith("2 concurrent clients at 4.0/s in all (")
+    assert phases[3].startswith("2 concurrent clients at 6.0/s in all (") and len(phases) == 4
     assert all(", 0 refused or failed," in line for line in phases)
-    assert any(line.startswith("jobs: 30 succeeded, 0 not;") for line in lines), completed.stdout
+    assert "warm-up: 2 submissions from one client, not counted" in lines
+    assert any(line.startswith("jobs: 42 succeeded, 0 not;") for line in lines), completed.stdout
     assert any(line.startswith("CPU per job in the workers") for line in lines), completed.stdout
 
 
