@@ -1,11 +1,10 @@
 """Workers SIGKILLed again and again during a multi-job run: every job completes exactly once.
 
-`co2ta worker --concurrency 2` runs against a real database. Every ``KILL_INTERVAL_SECONDS``, provided a
-job has succeeded since the previous kill, one of its worker processes (one that has started its claim
-loop) gets SIGKILL; the pool starts a replacement, the killed job's lease expires and another worker takes
-it over. The CI runs ``CO2TA_RELIABILITY_JOBS`` jobs (default 60 on SQLite, 40 on PostgreSQL, which
-shares the two cores with its server); the issue's full run is ``CO2TA_RELIABILITY_JOBS=200`` (figures in
-RELIABILITY.md).
+`co2ta worker --concurrency 2` runs against a real database. At most every ``KILL_INTERVAL_SECONDS``,
+provided a job has succeeded since the previous kill, one of its worker processes (one that has started
+its claim loop) gets SIGKILL; the pool starts a replacement, the killed job's lease expires and another
+worker takes it over. The CI runs ``CO2TA_RELIABILITY_JOBS`` jobs (default 60); the issue's full run is
+``CO2TA_RELIABILITY_JOBS=200`` (figures in RELIABILITY.md).
 """
 
 from __future__ import annotations
@@ -29,8 +28,10 @@ from reliability_helpers import (
 from app.config import Settings
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
-KILL_INTERVAL_SECONDS = 2.0
-DEFAULT_JOBS = {"sqlite": 60, "postgresql": 40}
+KILL_INTERVAL_SECONDS = 1.0
+POLL_SECONDS = 0.2
+# 40 jobs on PostgreSQL once took 6.4 s, time for one kill: the count leaves room for several.
+DEFAULT_JOBS = {"sqlite": 60, "postgresql": 60}
 # Attempts are bounded so that a job which kills every worker it runs on ends 'failed' instead of looping.
 # Here a job may be hit by several kills and, on a loaded machine, lose a lease to a slow heartbeat: the
 # bound is raised for the run. It is stored with each job when it is submitted, so the submitting side
@@ -48,26 +49,28 @@ def test_every_job_completes_exactly_once_while_workers_are_killed(database_url,
     environment = service_environment(database_url, tmp_path, CO2TA_MAX_ATTEMPTS=str(MAX_ATTEMPTS))
     pool = ServiceProcess(["worker", "--concurrency", "2"], environment, tmp_path / "worker.log")
     kills, succeeded_at_last_kill = 0, 0
-    started = time.monotonic()
+    started = last_kill = time.monotonic()
     try:
         status = jobs_by_status(session_factory, job_ids)
         # until every job has ended: a job that ends 'failed' shows in the assertion below at once
         while sum(status.get(end, 0) for end in ENDED) < job_count:
             assert pool.process.poll() is None, pool.log()
             assert time.monotonic() - started < 540, (status, pool.log())
-            time.sleep(KILL_INTERVAL_SECONDS)
+            time.sleep(POLL_SECONDS)
             status = jobs_by_status(session_factory, job_ids)
             # Killing faster than jobs can finish (a loaded machine, a fresh worker's first job) would
             # starve the run: a job that outlives every worker given to it rightly ends 'failed' once its
             # attempts are used up. So a kill waits until a job has succeeded since the previous one.
-            if status.get("succeeded", 0) == succeeded_at_last_kill:
+            if status.get("succeeded", 0) == succeeded_at_last_kill or (
+                time.monotonic() - last_kill < KILL_INTERVAL_SECONDS
+            ):
                 continue
             # only workers that have started their loop: killing one still importing tests nothing
             if ready := sorted(set(pool.worker_processes()) & started_worker_pids(pool)):
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(random.choice(ready), signal.SIGKILL)
                     kills += 1
-                succeeded_at_last_kill = status.get("succeeded", 0)
+                succeeded_at_last_kill, last_kill = status.get("succeeded", 0), time.monotonic()
     finally:
         pool.stop()
     elapsed = time.monotonic() - started
