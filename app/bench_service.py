@@ -1,10 +1,12 @@
 """Service benchmark: submission latency with concurrent clients, and jobs per minute.
 
-    python -m app.bench_service [--url URL] [--clients 50] [--submissions 300] [--rate R [R ...]]
+    python -m app.bench_service [--url URL | --database-url URL] [--clients 50] [--submissions 300]
+        [--rate R [R ...]] [--warm-up 20]
 
-Without ``--url`` it starts its own service on a fresh SQLite database in a temporary folder (loopback
-only) in two phases. First the API alone (``co2ta serve --concurrency 0``: no worker runs, so the cores
-serve only submissions) takes the submissions, so the latency is that of validation + persistence
+Without ``--url`` it starts its own service on a fresh SQLite database in a temporary folder (or the
+empty database ``--database-url`` names: PostgreSQL, say), on loopback only, in two phases. First the
+API alone (``co2ta serve --concurrency 0``: no worker runs, so the cores serve only submissions) takes
+the submissions, so the latency is that of validation + persistence
 (HTTP, parsing, rules, canonical form, SHA-256, database insert). A few submissions warm it up first
 and are not counted (a service's first requests load code and caches: 90, 50, 40 ms for 20 after):
 
@@ -124,8 +126,9 @@ def model_cpu_seconds_per_case(body: bytes, runs: int = 5) -> float:
 
 
 @contextmanager
-def own_service():
-    """An API without workers on a fresh database; yields its URL and a function that starts workers."""
+def own_service(database_url: str | None = None):
+    """An API without workers on a fresh database (``database_url``, which must be empty, or a SQLite file
+    in a temporary folder); yields its URL, a function that starts workers and an API key."""
     with tempfile.TemporaryDirectory(prefix="co2ta-bench-") as data_dir:
         environment = {
             **os.environ,
@@ -136,6 +139,8 @@ def own_service():
             "CO2TA_SUBMISSION_BURST": "1000000",
         }
         environment.pop("CO2TA_DATABASE_URL", None)
+        if database_url:
+            environment["CO2TA_DATABASE_URL"] = database_url
         subprocess.run([*CO2TA, "migrate"], env=environment, check=True, capture_output=True)
         api_key = _bench_key(environment)
         with socket.socket() as probe:
@@ -280,6 +285,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--key", default=os.environ.get("CO2TA_API_KEY"), help="API key for --url [CO2TA_API_KEY]"
     )
+    parser.add_argument("--database-url", help="database of the own service [fresh SQLite]; must be empty")
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--submissions", type=int, default=300, help="per concurrent phase")
     parser.add_argument(
@@ -303,7 +309,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     if options.url is not None and not options.key:
         parser.error("--url needs an API key (--key or CO2TA_API_KEY)")
-    service = own_service() if options.url is None else _existing(options.url, options.key)
+    service = own_service(options.database_url) if options.url is None else _existing(options.url, options.key)
     with service as (url, start_workers, api_key):
         print(
             "submission latency = validation + persistence through HTTP"

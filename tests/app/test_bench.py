@@ -7,8 +7,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from sqlalchemy import func, select
 
 from app.bench import format_table, median_seconds
+from app.db.models import Result
 
 CO2TA = Path(sys.executable).with_name("co2ta")
 
@@ -51,11 +53,11 @@ def test_median_seconds_times_each_run_after_a_warm_up():
 
 
 @pytest.mark.slow
-def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time():
+def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time(database_url, session_factory):
     """``python -m app.bench_service`` on its own small service: every phase prints its figures."""
     completed = subprocess.run(
         [sys.executable, "-m", "app.bench_service", "--clients", "2", "--submissions", "10", "--warm-up", "2"]
-        + ["--rate", "4", "6"],
+        + ["--rate", "4", "6", "--database-url", database_url],
         capture_output=True,
         text=True,
         timeout=600,
@@ -74,6 +76,8 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
     assert "warm-up: 2 submissions from one client, not counted" in lines
     assert any(line.startswith("jobs: 42 succeeded, 0 not;") for line in lines), completed.stdout
     assert any(line.startswith("CPU per job in the workers") for line in lines), completed.stdout
+    with session_factory() as session:  # the bench's service ran on the database it was given
+        assert session.scalar(select(func.count()).select_from(Result)) == 42
 
 
 def test_process_tree_cpu_seconds_counts_this_process():
