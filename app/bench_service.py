@@ -285,7 +285,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--key", default=os.environ.get("CO2TA_API_KEY"), help="API key for --url [CO2TA_API_KEY]"
     )
-    parser.add_argument("--database-url", help="database of the own service [fresh SQLite]; must be empty")
+    parser.add_argument(
+        "--database-url", help="database of the own service [fresh SQLite]; must be empty"
+    )
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--submissions", type=int, default=300, help="per concurrent phase")
     parser.add_argument(
@@ -309,7 +311,10 @@ def main(argv: list[str] | None = None) -> None:
     )
     if options.url is not None and not options.key:
         parser.error("--url needs an API key (--key or CO2TA_API_KEY)")
-    service = own_service(options.database_url) if options.url is None else _existing(options.url, options.key)
+    if options.url is None:
+        service = own_service(options.database_url)
+    else:
+        service = _existing(options.url, options.key)
     with service as (url, start_workers, api_key):
         print(
             "submission latency = validation + persistence through HTTP"
