@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import orjson
 import pydantic_core
 
@@ -76,6 +77,8 @@ _ORJSON_OPTIONS = orjson.OPT_SORT_KEYS | orjson.OPT_SERIALIZE_NUMPY | orjson.OPT
 def _orjson_default(value):
     if isinstance(value, EncodedJSON):
         return orjson.Fragment(value.canonical)
+    if isinstance(value, np.ndarray):  # what orjson's numpy encoder leaves: a strided view, say
+        return value.tolist()
     for plain in (str, int, dict, list):  # a subclass (a str enum, say) written as its plain value
         if isinstance(value, plain):
             return plain(value)

@@ -96,8 +96,8 @@ class ValidatedInput:
 
     def canonical_json(self) -> bytes:
         """Deterministic JSON of ``case`` (``app.canonical.large_canonical_json``: sorted keys, no
-        whitespace, UTF-8)."""
-        return large_canonical_json(self.case.model_dump(mode="json"))
+        whitespace, UTF-8), its series written from their arrays."""
+        return large_canonical_json(self.case.model_dump())
 
     def sha256(self) -> str:
         """SHA-256 (hex) of the raw bytes as received."""

@@ -93,10 +93,11 @@ def _array_to_list(array: np.ndarray) -> list[float]:
 Series = Annotated[
     np.ndarray,
     BeforeValidator(_as_float_array),
-    PlainSerializer(_array_to_list, return_type=list[float], when_used="always"),
+    # a Python dump keeps the arrays (written by orjson's numpy encoder, ~10 times faster than lists)
+    PlainSerializer(_array_to_list, return_type=list[float], when_used="json"),
     WithJsonSchema({"type": "array", "items": {"type": "number"}, "maxItems": MAX_SERIES_LENGTH}),
 ]
-"""A 1 Hz time series: a numpy float array in Python, an array of numbers in JSON."""
+"""A 1 Hz time series: a numpy float array in Python (also in ``model_dump()``), an array of numbers in JSON."""
 
 
 Ratios = Annotated[list[Annotated[float, Field(gt=0, allow_inf_nan=False)]], Field(max_length=64)]

@@ -74,6 +74,21 @@ def test_orjson_writes_the_bytes_pydantic_does_the_definition_of_form_2():
         assert large_canonical_json(value) == pydantic_canonical_json(value)
 
 
+def test_numpy_arrays_are_written_as_the_same_numbers_in_lists():
+    """An input's canonical form is written from its series' arrays (``ValidatedInput.canonical_json``):
+    the bytes must be those of the same values as Python floats, which stored inputs were hashed as."""
+    from app.inputs import load_input
+
+    floats = np.array(_tricky_values()["floats"])
+    strided = np.arange(40.0)[::3] / 7.0  # a view orjson's numpy encoder does not take
+    value = {"series": floats, "strided": strided, "nested": {"a": [floats[:5], np.zeros(0)]}}
+    as_lists = {"series": floats.tolist(), "strided": strided.tolist(), "nested": {"a": [floats[:5].tolist(), []]}}
+    assert large_canonical_json(value) == large_canonical_json(as_lists)
+    workbook = files("app.data").joinpath("co2mpas_conventional_ta.xlsx").read_bytes()
+    validated = load_input(workbook, filename="co2mpas_conventional_ta.xlsx", mode="ta")
+    assert validated.canonical_json() == pydantic_canonical_json(validated.case.model_dump(mode="json"))
+
+
 def test_form_2_bytes_are_pinned():
     value = {"b": [1e-7, 1e-05, 0.1, 1e16, -0.0, 2**63 - 1], "a": "é\u2028\x01", "c": {"z": None, "y": True}}
     expected = b'{"a":"\xc3\xa9\xe2\x80\xa8\\u0001","b":[1e-7,0.00001,0.1,1e+16,-0.0,9223372036854775807],"c":{"y":true,"z":null}}'
