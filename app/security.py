@@ -29,7 +29,7 @@ import time
 from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import ColumnElement, false, select, true
+from sqlalchemy import ColumnElement, Float, bindparam, case, false, select, true, update
 from sqlalchemy.dialects.postgresql import insert as postgresql_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
@@ -147,9 +147,40 @@ def take_submission_token(
     deployment enforces one limit and a restart does not refill it. Time is the wall clock (seconds
     since the epoch, which the processes share); a clock stepping back refills nothing."""
     now_s = time.time() if now_s is None else now_s
+    taken = session.execute(
+        _TAKE_TOKEN,
+        {"bucket_key_id": key_id, "now_s": now_s, "per_minute": per_minute, "burst": float(burst)},
+    )
+    if taken.rowcount == 1:
+        return
+    # no bucket yet, or no token in it: created here, or refused with the time until one is free
     bucket = _locked_bucket(session, key_id, float(burst), now_s)
     tokens = _tokens_or_raise(bucket, per_minute, burst, now_s)
     bucket.tokens, bucket.refilled_at_s = tokens - 1.0, max(now_s, bucket.refilled_at_s)
+
+
+def _take_token_statement():
+    """An UPDATE that takes one token from the bucket of ``:bucket_key_id`` refilled up to ``:now_s``
+    with the float arithmetic of ``_tokens_or_raise``; it changes no row when the bucket is missing or
+    empty."""
+    buckets = SubmissionBucket.__table__.c
+    now_s, burst = bindparam("now_s", type_=Float), bindparam("burst", type_=Float)
+    elapsed_s = case((now_s > buckets.refilled_at_s, now_s - buckets.refilled_at_s), else_=0.0)
+    available = buckets.tokens + elapsed_s * bindparam("per_minute", type_=Float) / 60.0
+    tokens = case((available > burst, burst), else_=available)
+    return (
+        update(SubmissionBucket.__table__)
+        .where(buckets.key_id == bindparam("bucket_key_id"), tokens >= 1.0)
+        .values(
+            tokens=tokens - 1.0,
+            refilled_at_s=case((now_s > buckets.refilled_at_s, now_s), else_=buckets.refilled_at_s),
+        )
+    )
+
+
+# One statement takes a token from a bucket that has one (a submission's write transaction, which on
+# SQLite holds the database's write lock, runs it): built once.
+_TAKE_TOKEN = _take_token_statement()
 
 
 def _tokens_or_raise(bucket: SubmissionBucket, per_minute: float, burst: int, now_s: float) -> float:
@@ -170,5 +201,8 @@ def _locked_bucket(session: Session, key_id: str, full: float, now_s: float) -> 
         .on_conflict_do_nothing(index_elements=["key_id"])
     )
     return session.scalars(
-        select(SubmissionBucket).where(SubmissionBucket.key_id == key_id).with_for_update()
+        select(SubmissionBucket)
+        .where(SubmissionBucket.key_id == key_id)
+        .with_for_update()
+        .execution_options(populate_existing=True)  # a token taken by _TAKE_TOKEN in this session is seen
     ).one()

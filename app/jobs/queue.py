@@ -18,10 +18,10 @@ import uuid
 from dataclasses import dataclass
 from datetime import timedelta
 
-from sqlalchemy import and_, bindparam, func, or_, select, update
+from sqlalchemy import and_, bindparam, func, insert, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.db.models import Job, utc_now
+from app.db.models import Job, new_id, utc_now
 from app.db.session import claim_first
 
 QUEUED, RUNNING, SUCCEEDED, FAILED = "queued", "running", "succeeded", "failed"
@@ -41,12 +41,24 @@ class ClaimedJob:
     max_attempts: int
 
 
-def enqueue(session: Session, submission_id: str, max_attempts: int) -> Job:
-    """Adds the job to the caller's transaction: it exists exactly when the submission does."""
-    job = Job(submission_id=submission_id, max_attempts=max_attempts, status=QUEUED)
-    session.add(job)
-    session.flush()
-    return job
+def enqueue(session: Session, submission_id: str, max_attempts: int) -> str:
+    """Adds the job of a submission to the caller's transaction (it exists exactly when the submission
+    does) and returns its id."""
+    job_id, now = new_id(), utc_now()
+    session.execute(
+        _ENQUEUE,
+        {
+            "id": job_id,
+            "submission_id": submission_id,
+            "max_attempts": max_attempts,
+            "created_at": now,
+            "available_at": now,
+        },
+    )
+    return job_id
+
+
+_ENQUEUE = insert(Job.__table__).values(status=QUEUED)
 
 
 # A claim is a short write transaction that every job takes: its statements are built once (building

@@ -6,10 +6,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
+from sqlalchemy import insert
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
-from app.db.models import Submission
+from app.db.models import Submission, new_id, utc_now
 from app.jobs.queue import enqueue
 from app.security import Principal, check_submission_token, take_submission_token
 from app.services.access import submission_owner
@@ -105,38 +106,49 @@ def submit(
             with session_factory.begin() as session:
                 take_submission_token(session, *limit)
         raise
+    wmi = manufacturer_of(prepared.family_id)
+    # Tenancy is read before the write transaction (on SQLite it holds the database's write lock, which
+    # other submissions and the workers wait for), which then runs only prebuilt statements.
+    with session_factory() as session:
+        owner_org_id = submission_owner(session, principal, wmi)
+    submission_id = new_id()
     with session_factory.begin() as session:
         if limit:  # with the submission itself: one write transaction (one sync) for an accepted input
             take_submission_token(session, *limit)
-        wmi = manufacturer_of(prepared.family_id)
-        submission = Submission(
-            manufacturer_org_id=submission_owner(session, principal, wmi),
-            submitted_by_org_id=principal.organisation_id,
-            submitted_by_key_id=principal.key_id,
-            mode=mode,
-            family_id=prepared.family_id,
-            manufacturer=wmi,
-            source_format=prepared.source_format,
-            filename=filename,
-            content_type=content_type,
-            raw_input=data,
-            input_sha256=prepared.input_sha256,
-            canonical_json=prepared.canonical_json,
-            canonical_sha256=prepared.canonical_sha256,
-            warnings=prepared.warnings,
+        session.execute(
+            _INSERT_SUBMISSION,
+            {
+                "id": submission_id,
+                "created_at": utc_now(),
+                "manufacturer_org_id": owner_org_id,
+                "submitted_by_org_id": principal.organisation_id,
+                "submitted_by_key_id": principal.key_id,
+                "mode": mode,
+                "family_id": prepared.family_id,
+                "manufacturer": wmi,
+                "source_format": prepared.source_format,
+                "filename": filename,
+                "content_type": content_type,
+                "raw_input": data,
+                "input_sha256": prepared.input_sha256,
+                "canonical_json": prepared.canonical_json,
+                "canonical_sha256": prepared.canonical_sha256,
+                "warnings": prepared.warnings,
+            },
         )
-        session.add(submission)
-        session.flush()
-        job = enqueue(session, submission.id, settings.max_attempts)
+        job_id = enqueue(session, submission_id, settings.max_attempts)
     return AcceptedSubmission(
-        submission.id,
-        job.id,
+        submission_id,
+        job_id,
         mode,
-        submission.family_id,
-        submission.input_sha256,
-        submission.source_format,
+        prepared.family_id,
+        prepared.input_sha256,
+        prepared.source_format,
         prepared.warnings,
     )
+
+
+_INSERT_SUBMISSION = insert(Submission.__table__)
 
 
 def manufacturer_of(family_id: str | None) -> str | None:

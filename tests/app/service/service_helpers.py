@@ -49,4 +49,4 @@ def queued_job(session_factory, mode="ta", family_id=FAMILY, raw=b"{}") -> str:
         )
         session.add(submission)
         session.flush()
-        return queue.enqueue(session, submission.id, 3).id
+        return queue.enqueue(session, submission.id, 3)

@@ -5,6 +5,7 @@ in the database in clear. The result read here comes from the real pipeline (``a
 from __future__ import annotations
 
 import logging
+import random
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -147,6 +148,32 @@ def test_a_bucket_refills_at_the_rate_up_to_the_burst_and_a_refusal_changes_noth
     with session_factory() as session:
         bucket = session.get(SubmissionBucket, "k1")
     assert bucket.tokens == pytest.approx(0.0) and bucket.refilled_at_s == 2000.0
+
+
+def test_the_one_statement_take_refills_as_the_python_rule_does(session_factory):
+    """A bucket with a token loses it in one UPDATE (SQL arithmetic); an empty one is judged in Python.
+    Both must give the same tokens and times as ``_tokens_or_raise`` on any state."""
+    randomness = random.Random(7)
+    for index in range(200):
+        key_id = f"k{index}"
+        tokens, refilled_at_s = randomness.uniform(0.0, 5.0), randomness.uniform(1000.0, 1100.0)
+        now_s, per_minute = randomness.uniform(990.0, 1200.0), randomness.choice([0.5, 6.0, 60.0, 1e3])
+        with session_factory.begin() as session:
+            session.add(SubmissionBucket(key_id=key_id, tokens=tokens, refilled_at_s=refilled_at_s))
+        expected = min(5.0, tokens + max(0.0, now_s - refilled_at_s) * per_minute / 60.0)
+        try:
+            with session_factory.begin() as session:
+                take_submission_token(session, key_id, per_minute=per_minute, burst=5, now_s=now_s)
+        except RateLimited as limited:
+            assert expected < 1.0
+            assert limited.retry_after_seconds == pytest.approx((1.0 - expected) * 60.0 / per_minute)
+            expected_row = (tokens, refilled_at_s)  # a refusal changes nothing
+        else:
+            assert expected >= 1.0
+            expected_row = (expected - 1.0, max(now_s, refilled_at_s))
+        with session_factory() as session:
+            bucket = session.get(SubmissionBucket, key_id)
+            assert (bucket.tokens, bucket.refilled_at_s) == pytest.approx(expected_row, rel=1e-12)
 
 
 def test_processes_racing_for_a_new_keys_bucket_take_exactly_the_burst(session_factory):

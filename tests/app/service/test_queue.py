@@ -26,7 +26,7 @@ def add_submission_with_job(session_factory, max_attempts=3) -> str:
         )
         session.add(submission)
         session.flush()
-        return queue.enqueue(session, submission.id, max_attempts).id
+        return queue.enqueue(session, submission.id, max_attempts)
 
 
 def job_row(session_factory, job_id) -> Job:
