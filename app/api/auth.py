@@ -44,7 +44,7 @@ def authenticated(
 def allow(*roles: str, action: str):
     """A dependency giving the caller when its role is one of ``roles``, else 403."""
 
-    def check(principal: Annotated[Principal, Depends(authenticated)]) -> Principal:
+    async def check(principal: Annotated[Principal, Depends(authenticated)]) -> Principal:  # no thread hop
         require_role(principal, roles, action)
         return principal
 

@@ -30,7 +30,8 @@ class ServiceContext:
     prepare: Prepare
 
 
-def service_context(request: Request) -> ServiceContext:
+async def service_context(request: Request) -> ServiceContext:
+    # async: FastAPI runs a plain function dependency in a worker thread, a hop for a lookup
     return request.app.state.context
 
 
