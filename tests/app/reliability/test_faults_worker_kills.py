@@ -1,9 +1,9 @@
 """Workers SIGKILLed again and again during a multi-job run: every job completes exactly once.
 
 `co2ta worker --concurrency 2` runs against a real database. At most every ``KILL_INTERVAL_SECONDS``,
-provided a job has succeeded since the previous kill, one of its worker processes (one that has started
-its claim loop) gets SIGKILL; the pool starts a replacement, the killed job's lease expires and another
-worker takes it over. The CI runs ``CO2TA_RELIABILITY_JOBS`` jobs (default 60); the issue's full run is
+provided ``KILL_EVERY_SUCCESSES`` jobs have succeeded since the previous kill, one of its worker
+processes (one that has started its claim loop) gets SIGKILL; the pool starts a replacement, the killed
+job's lease expires and another worker takes it over. The CI runs ``CO2TA_RELIABILITY_JOBS`` jobs (default 60); the issue's full run is
 ``CO2TA_RELIABILITY_JOBS=200`` (figures in RELIABILITY.md).
 """
 
@@ -29,6 +29,10 @@ from app.config import Settings
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 KILL_INTERVAL_SECONDS = 1.0
+# Kills counted in jobs, not only in seconds: on a slow machine (a fresh worker needs seconds to start) a
+# kill every second hit nearly every job (60 jobs: 50-56 kills, 190-220 s); one per two jobs keeps the
+# run's length proportional to the jobs' while still killing many workers mid-job.
+KILL_EVERY_SUCCESSES = 2
 POLL_SECONDS = 0.2
 # 40 jobs on PostgreSQL once took 6.4 s, time for one kill: the count leaves room for several.
 DEFAULT_JOBS = {"sqlite": 60, "postgresql": 60}
@@ -60,8 +64,8 @@ def test_every_job_completes_exactly_once_while_workers_are_killed(database_url,
             status = jobs_by_status(session_factory, job_ids)
             # Killing faster than jobs can finish (a loaded machine, a fresh worker's first job) would
             # starve the run: a job that outlives every worker given to it rightly ends 'failed' once its
-            # attempts are used up. So a kill waits until a job has succeeded since the previous one.
-            if status.get("succeeded", 0) == succeeded_at_last_kill or (
+            # attempts are used up. So a kill waits until jobs have succeeded since the previous one.
+            if status.get("succeeded", 0) < succeeded_at_last_kill + KILL_EVERY_SUCCESSES or (
                 time.monotonic() - last_kill < KILL_INTERVAL_SECONDS
             ):
                 continue
