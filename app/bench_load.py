@@ -215,13 +215,19 @@ def own_service(clients: int, workers: int, database_url: str | None, body: byte
             stdout=log,
             stderr=log,
         )
+        # the workers log their start (INFO), which the window waits for: on a loaded machine their imports
+        # took most of a 10 s window, which then measured start-up instead of work
         pool = subprocess.Popen(
-            [*CO2TA, "worker", "--concurrency", str(workers)], env=environment, stdout=log, stderr=log
+            [*CO2TA, "worker", "--concurrency", str(workers)],
+            env={**environment, "CO2TA_LOG_LEVEL": "INFO"},
+            stdout=log,
+            stderr=log,
         )
         base_url = f"http://127.0.0.1:{port}"
         sampler = MemorySampler(pool.pid, api.pid)
         try:
             _wait_ready(base_url, api)
+            _wait_workers_started(Path(data_dir) / "service.log", workers, pool)
             sampler.start()
             yield base_url, keys, sampler
         finally:
@@ -253,6 +259,17 @@ def _wait_ready(url: str, api: subprocess.Popen) -> None:
             pass
         time.sleep(0.2)
     raise RuntimeError(f"the API at {url} was not ready within 60 s")
+
+
+def _wait_workers_started(log_path: Path, workers: int, pool: subprocess.Popen) -> None:
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if pool.poll() is not None:
+            raise RuntimeError(f"the worker pool exited with code {pool.returncode}")
+        if log_path.read_text(errors="replace").count("started (pid") >= workers:
+            return
+        time.sleep(0.2)
+    raise RuntimeError(f"{workers} workers did not start within 120 s")
 
 
 def run_load(
