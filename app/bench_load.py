@@ -34,6 +34,7 @@ import httpx
 import numpy as np
 
 from app.bench_service import demo_case_json
+from app.jobs.worker import started_worker_pids
 
 CO2TA = [sys.executable, "-m", "app.cli"]
 FINISHED = ("succeeded", "failed")
@@ -266,7 +267,7 @@ def _wait_workers_started(log_path: Path, workers: int, pool: subprocess.Popen) 
     while time.monotonic() < deadline:
         if pool.poll() is not None:
             raise RuntimeError(f"the worker pool exited with code {pool.returncode}")
-        if log_path.read_text(errors="replace").count("started (pid") >= workers:
+        if len(started_worker_pids(log_path.read_text(errors="replace"))) >= workers:
             return
         time.sleep(0.2)
     raise RuntimeError(f"{workers} workers did not start within 120 s")

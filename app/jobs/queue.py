@@ -44,17 +44,8 @@ class ClaimedJob:
 def enqueue(session: Session, submission_id: str, max_attempts: int) -> str:
     """Adds the job of a submission to the caller's transaction (it exists exactly when the submission
     does) and returns its id."""
-    job_id, now = new_id(), utc_now()
-    session.execute(
-        _ENQUEUE,
-        {
-            "id": job_id,
-            "submission_id": submission_id,
-            "max_attempts": max_attempts,
-            "created_at": now,
-            "available_at": now,
-        },
-    )
+    job_id = new_id()  # given, not the column's default, so that it is known without reading it back
+    session.execute(_ENQUEUE, {"id": job_id, "submission_id": submission_id, "max_attempts": max_attempts})
     return job_id
 
 

@@ -16,6 +16,7 @@ import importlib
 import logging
 import multiprocessing
 import os
+import re
 import signal
 import socket
 import threading
@@ -39,6 +40,13 @@ from app.ta import outbox
 from app.ta.signing import load_or_create_key
 
 log = logging.getLogger("co2ta.worker")
+_STARTED = "worker %s started (pid %d)"
+_STARTED_PID = re.compile(r"worker \S+ started \(pid (\d+)\)")
+
+
+def started_worker_pids(log_text: str) -> set[int]:
+    """The processes whose start of the claim loop (an INFO line of ``Worker.run``) ``log_text`` shows."""
+    return {int(pid) for pid in _STARTED_PID.findall(log_text)}
 DATABASE_RETRY_SECONDS = 2.0
 _THREAD_COUNT_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -77,7 +85,7 @@ class Worker:
         # the first claim, so that a job's lease and time limit are spent on the job.
         importlib.import_module("app.correlation")
         freeze_loaded_objects()  # 4-5 ms per job on average were full collections traversing the libraries
-        log.info("worker %s started (pid %d)", self.name, os.getpid())
+        log.info(_STARTED, self.name, os.getpid())
         with httpx.Client() as client, background_wal_checkpoints(self.engine):
             while not self.stopping:
                 try:

@@ -10,7 +10,7 @@ from sqlalchemy import insert
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
-from app.db.models import Submission, new_id, utc_now
+from app.db.models import Submission, new_id
 from app.jobs.queue import enqueue
 from app.security import Principal, check_submission_token, take_submission_token
 from app.services.access import submission_owner
@@ -119,7 +119,6 @@ def submit(
             _INSERT_SUBMISSION,
             {
                 "id": submission_id,
-                "created_at": utc_now(),
                 "manufacturer_org_id": owner_org_id,
                 "submitted_by_org_id": principal.organisation_id,
                 "submitted_by_key_id": principal.key_id,

@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import os
 import random
-import re
 import signal
 import time
 
@@ -26,6 +25,7 @@ from reliability_helpers import (
 )
 
 from app.config import Settings
+from app.jobs.worker import started_worker_pids
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 KILL_INTERVAL_SECONDS = 1.0
@@ -70,7 +70,8 @@ def test_every_job_completes_exactly_once_while_workers_are_killed(database_url,
             ):
                 continue
             # only workers that have started their loop: killing one still importing tests nothing
-            if ready := sorted(set(pool.worker_processes()) & started_worker_pids(pool)):
+            looping = started_worker_pids(pool.log_path.read_text(errors="replace"))
+            if ready := sorted(set(pool.worker_processes()) & looping):
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(random.choice(ready), signal.SIGKILL)
                     kills += 1
@@ -86,10 +87,3 @@ def test_every_job_completes_exactly_once_while_workers_are_killed(database_url,
         f"{job_count} jobs on {backend}: {kills} SIGKILLs, {len(taken_over)} jobs taken over, {elapsed:.1f} s"
     )
     assert kills >= 3 and taken_over, "the kills never hit a running job: the test proved nothing"
-
-
-def started_worker_pids(pool: ServiceProcess) -> set[int]:
-    """Worker processes that logged the start of their claim loop."""
-    return {
-        int(pid) for pid in re.findall(r"started \(pid (\d+)\)", pool.log_path.read_text(errors="replace"))
-    }
