@@ -33,11 +33,11 @@ class Settings(BaseSettings):
     validation_processes: int = Field(
         default_factory=lambda: os.cpu_count() or 1,
         ge=0,
-        description="processes of the API that validate submissions beside its event loop; 0: in the API "
-        "process itself",
+        description="processes of the API that validate and store submissions beside its event loop; 0: in the "
+        "API process itself",
     )
     validation_time_limit_seconds: float = Field(
-        120.0, gt=0, description="an input that takes longer to validate is refused (validation processes)"
+        120.0, gt=0, description="an input that takes longer to validate is refused (submission processes)"
     )
     lease_seconds: float = Field(30.0, gt=0, description="a claimed job is re-claimable after this")
     heartbeat_seconds: float = Field(5.0, gt=0, description="how often a running job renews its lease")

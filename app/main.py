@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from contextlib import asynccontextmanager
+from functools import partial
 
 from anyio import CapacityLimiter, to_thread
 from fastapi import Depends, FastAPI
@@ -17,8 +18,8 @@ from app.config import Settings
 from app.db.session import background_wal_checkpoints, ensure_migrated, make_engine, make_session_factory
 from app.portal.api_docs import install_api_docs
 from app.portal.routes import install_portal
-from app.services.submissions import prepare_input
-from app.services.validation_pool import ValidationPool
+from app.services.submission_pool import SubmissionPool
+from app.services.submissions import submit
 from app.ta.signing import load_or_create_key
 
 
@@ -31,8 +32,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     ensure_migrated(engine)
 
-    validation = (
-        ValidationPool(settings.validation_processes, settings.validation_time_limit_seconds)
+    session_factory = make_session_factory(engine)
+    submission_pool = (
+        SubmissionPool(settings, session_factory, settings.validation_processes)
         if settings.validation_processes
         else None
     )
@@ -40,13 +42,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(_app: FastAPI):
         try:
-            if validation is not None:
-                await to_thread.run_sync(validation.start)
+            if submission_pool is not None:
+                await to_thread.run_sync(submission_pool.start)
             with background_wal_checkpoints(engine):
                 yield
         finally:
-            if validation is not None:
-                validation.close()
+            if submission_pool is not None:
+                submission_pool.close()
 
     app = FastAPI(
         lifespan=lifespan,
@@ -61,10 +63,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.context = ServiceContext(
         settings=settings,
         engine=engine,
-        session_factory=make_session_factory(engine),
+        session_factory=session_factory,
         key=load_or_create_key(settings.resolved_signing_key_path),
-        submission_slots=CapacityLimiter(2 * max(settings.validation_processes, 1)),
-        prepare=validation.prepare if validation is not None else prepare_input,
+        # one submission at a time per process; in the API process itself, one validated while another
+        # is written to the database
+        submission_slots=CapacityLimiter(submission_pool.processes if submission_pool else 2),
+        submit=submission_pool.submit if submission_pool else partial(submit, session_factory, settings),
     )
     install_error_handlers(app)
     install_access_control(app)

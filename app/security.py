@@ -84,7 +84,7 @@ def authenticate(session: Session, presented_key: str | None, now: datetime | No
     """The principal of a presented key; ``Unauthorized`` for none, unknown, revoked or expired keys."""
     if not presented_key:
         raise Unauthorized("an API key is required: send 'Authorization: Bearer <key>' or 'X-API-Key: <key>'")
-    row = session.scalars(select(ApiKey).where(ApiKey.key_sha256 == key_sha256(presented_key.strip()))).first()
+    row = session.execute(_KEY_BY_SHA256, {"key_sha256": key_sha256(presented_key.strip())}).first()
     if row is None:
         raise Unauthorized("the API key is not valid")
     now = now or utc_now()
@@ -92,8 +92,23 @@ def authenticate(session: Session, presented_key: str | None, now: datetime | No
         raise Unauthorized(f"API key {row.key_id} was revoked at {row.revoked_at.isoformat()}")
     if row.expires_at is not None and row.expires_at <= now:
         raise Unauthorized(f"API key {row.key_id} expired at {row.expires_at.isoformat()}")
-    organisation = session.get(Organisation, row.organisation_id)
-    return Principal(row.key_id, organisation.id, organisation.name, row.role)
+    return Principal(row.key_id, row.organisation_id, row.organisation_name, row.role)
+
+
+# Every request is authenticated: one statement, built once (building an ORM query and loading two
+# objects took longer than the query itself).
+_KEY_BY_SHA256 = (
+    select(
+        ApiKey.key_id,
+        ApiKey.role,
+        ApiKey.revoked_at,
+        ApiKey.expires_at,
+        Organisation.id.label("organisation_id"),
+        Organisation.name.label("organisation_name"),
+    )
+    .join(Organisation, Organisation.id == ApiKey.organisation_id)
+    .where(ApiKey.key_sha256 == bindparam("key_sha256"))
+)
 
 
 def require_role(principal: Principal, roles: tuple[str, ...], action: str) -> None:
@@ -122,8 +137,11 @@ class RateLimited(Exception):
     """The key has used up its submissions for now (HTTP 429)."""
 
     def __init__(self, retry_after_seconds: float):
-        super().__init__(f"retry in {retry_after_seconds:.1f} s")
+        super().__init__(retry_after_seconds)  # the exception's one argument: it pickles (submission processes)
         self.retry_after_seconds = retry_after_seconds
+
+    def __str__(self) -> str:
+        return f"retry in {self.retry_after_seconds:.1f} s"
 
 
 def check_submission_token(
@@ -131,9 +149,14 @@ def check_submission_token(
 ) -> None:
     """Raises ``RateLimited`` when the key's bucket has no token now; reads only (takes no lock), so
     that a key out of tokens is refused before its input is read. ``take_submission_token`` takes it."""
-    bucket = session.get(SubmissionBucket, key_id)
+    bucket = session.execute(_BUCKET, {"key_id": key_id}).first()
     if bucket is not None:
         _tokens_or_raise(bucket, per_minute, burst, time.time() if now_s is None else now_s)
+
+
+_BUCKET = select(SubmissionBucket.tokens, SubmissionBucket.refilled_at_s).where(
+    SubmissionBucket.key_id == bindparam("key_id")
+)
 
 
 def take_submission_token(
@@ -183,7 +206,9 @@ def _take_token_statement():
 _TAKE_TOKEN = _take_token_statement()
 
 
-def _tokens_or_raise(bucket: SubmissionBucket, per_minute: float, burst: int, now_s: float) -> float:
+def _tokens_or_raise(bucket, per_minute: float, burst: int, now_s: float) -> float:
+    """The tokens in ``bucket`` (anything with ``tokens`` and ``refilled_at_s``) at ``now_s``, or
+    ``RateLimited`` when there is not one."""
     elapsed_s = max(0.0, now_s - bucket.refilled_at_s)
     tokens = min(float(burst), bucket.tokens + elapsed_s * per_minute / 60.0)
     if tokens < 1.0:

@@ -15,9 +15,9 @@ settings.register_profile("ci", derandomize=True, print_blob=True)
 settings.register_profile("dev", print_blob=True)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
-# The apps the tests build in process validate submissions in the API process (no validation processes
-# to spawn for each of them); a started `co2ta serve` (helpers.processes.start_api, the end-to-end
-# server) and tests/app/service/test_validation_pool.py use the processes, as the service does.
+# The apps the tests build in process validate and store submissions in the API process (no submission
+# processes to spawn for each of them); a started `co2ta serve` (helpers.processes.start_api, the
+# end-to-end server) and tests/app/service/test_submission_pool.py use the processes, as the service does.
 os.environ.setdefault("CO2TA_VALIDATION_PROCESSES", "0")
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -11,7 +12,7 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
-from app.services.submissions import Prepare
+from app.services.submissions import AcceptedSubmission
 from app.ta.signing import ServiceKey
 
 
@@ -21,14 +22,12 @@ class ServiceContext:
     engine: Engine
     session_factory: sessionmaker[Session]
     key: ServiceKey
-    # Submissions handled at once: two per validation process, so that one writes to the database while
-    # the other is validated. Validation is CPU-bound: running many more at once only shares the cores
-    # among them (everyone slow); the limit makes them queue in order instead (a shorter tail).
+    # Submissions handled at once. Their work is CPU-bound: running many more at once only shares the
+    # cores among them (everyone slow); the limit makes them queue in order instead (a shorter tail).
     submission_slots: CapacityLimiter
-    # how a submission is validated: app.services.submissions.prepare_input, or a ValidationPool's in
-    # the API's validation processes
-    prepare: Prepare
-
+    # app.services.submissions.submit with the arguments after the session factory and the settings:
+    # run in the API's submission processes (a SubmissionPool's), or in the API process itself
+    submit: Callable[..., AcceptedSubmission]
 
 async def service_context(request: Request) -> ServiceContext:
     # async: FastAPI runs a plain function dependency in a worker thread, a hop for a lookup

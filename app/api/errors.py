@@ -2,7 +2,7 @@
 
 Answers are ``{"detail": str, "errors": [{"loc", "value", "rule", "message"}, …]}`` for invalid input
 (422), ``{"detail": str}`` for other client errors, 503 with ``Retry-After`` when the database is
-unavailable or a validation process died over the input, and for anything unexpected a 500 with an
+unavailable or a submission process died over the input, and for anything unexpected a 500 with an
 ``error_id`` that is also in the log.
 """
 
@@ -20,7 +20,7 @@ from starlette.exceptions import HTTPException
 from app.db.session import DatabaseNotMigrated
 from app.inputs.errors import InputErrors
 from app.services.lookup import NotFound
-from app.services.validation_pool import ValidationUnavailable
+from app.services.submission_pool import SubmissionUnavailable
 
 log = logging.getLogger("co2ta.api")
 DATABASE_RETRY_AFTER_SECONDS = 5
@@ -65,9 +65,9 @@ def install_error_handlers(app: FastAPI) -> None:
         log.warning("database unavailable: %s", error.orig)
         return _unavailable("the database is unavailable; try again shortly")
 
-    @app.exception_handler(ValidationUnavailable)
-    async def _validation_unavailable(_request: Request, error: ValidationUnavailable) -> JSONResponse:
-        log.error("submission not validated: %s", error)
+    @app.exception_handler(SubmissionUnavailable)
+    async def _submission_unavailable(_request: Request, error: SubmissionUnavailable) -> JSONResponse:
+        log.error("submission not judged: %s", error)
         return _unavailable(str(error))
 
     @app.exception_handler(DatabaseNotMigrated)

@@ -15,7 +15,7 @@ from app.api.auth import Submitter
 from app.api.dependencies import Context
 from app.api.errors import invalid_input_response
 from app.inputs.schema import CaseInput
-from app.services.submissions import MODES, submit
+from app.services.submissions import MODES
 
 router = APIRouter(prefix="/api/v1", tags=["submissions"])
 log = logging.getLogger("co2ta.api")
@@ -101,15 +101,12 @@ async def create_submission(
         raise HTTPException(413, f"input larger than the limit of {context.settings.max_upload_bytes} bytes")
     accepted = await to_thread.run_sync(
         partial(
-            submit,
-            context.session_factory,
-            context.settings,
+            context.submit,
             data,
             mode=mode,
             principal=principal,
             filename=filename,
             content_type=content_type or None,
-            prepare=context.prepare,
         ),
         limiter=context.submission_slots,
     )

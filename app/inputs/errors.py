@@ -43,7 +43,7 @@ class InputErrors(Exception):
         self.errors = list(errors)
         super().__init__(f"{len(self.errors)} input error(s): " + "; ".join(e.message for e in self.errors[:5]))
 
-    def __reduce__(self):  # pickled by its errors (a validation process hands it to the API process)
+    def __reduce__(self):  # pickled by its errors (a submission process hands it to the API process)
         return type(self), (self.errors,)
 
     def as_list(self) -> list[dict]:

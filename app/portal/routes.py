@@ -50,7 +50,7 @@ from app.security import (
 from app.services import audit
 from app.services.lookup import NotFound
 from app.services.results import job_view, notification_view, report_xlsx, result_view
-from app.services.submissions import MODES, submit
+from app.services.submissions import MODES
 from app.ta.signing import ServiceKey
 
 PACKAGE_DIR = Path(__file__).parent
@@ -299,15 +299,12 @@ async def upload(request: Request, context: Context) -> Response:
         try:
             accepted = await to_thread.run_sync(
                 partial(
-                    submit,
-                    context.session_factory,
-                    settings,
+                    context.submit,
                     data,
                     mode=mode,
                     filename=upload_file.filename,
                     content_type=upload_file.content_type or None,
                     principal=principal,
-                    prepare=context.prepare,
                 ),
                 limiter=context.submission_slots,
             )

@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import ApiKey, ManufacturerWmi, Organisation, Oversight, utc_now
@@ -185,12 +185,15 @@ def list_keys(session_factory: sessionmaker[Session]) -> list[dict]:
     ]
 
 
+_WMI_OWNER = select(ManufacturerWmi.organisation_id).where(ManufacturerWmi.wmi == bindparam("wmi"))
+
+
 def submission_owner(session: Session, principal: Principal, wmi: str | None) -> str | None:
     """The manufacturer organisation a new input of ``principal`` belongs to, or ``Forbidden``.
 
     The owner of the WMI; a manufacturer may submit only its own WMIs (or inputs without a family id),
     an authority only WMIs of manufacturers it oversees."""
-    owner = session.scalar(select(ManufacturerWmi.organisation_id).where(ManufacturerWmi.wmi == wmi)) if wmi else None
+    owner = session.scalar(_WMI_OWNER, {"wmi": wmi}) if wmi else None
     if principal.is_service:
         return owner
     if principal.role == MANUFACTURER:

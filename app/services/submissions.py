@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
-from sqlalchemy import insert
+from sqlalchemy import bindparam, insert, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
-from app.db.models import Submission, new_id
+from app.db.models import Job, Submission, new_id
 from app.jobs.queue import enqueue
 from app.security import Principal, check_submission_token, take_submission_token
 from app.services.access import submission_owner
@@ -64,11 +63,6 @@ def prepare_input(
     )
 
 
-Prepare = Callable[..., PreparedInput]
-"""``prepare_input``, or ``app.services.validation_pool.ValidationPool.prepare``: the same arguments and
-outcome, the work done in another process."""
-
-
 def submit(
     session_factory: sessionmaker[Session],
     settings: Settings,
@@ -78,17 +72,18 @@ def submit(
     principal: Principal,
     filename: str | None = None,
     content_type: str | None = None,
-    prepare: Prepare = prepare_input,
+    submission_id: str | None = None,
 ) -> AcceptedSubmission:
     """Validates ``data`` (raising ``app.inputs.errors.InputErrors`` with every problem) and, when valid,
-    stores it exactly as received with its canonical form and queues its job in the same transaction.
+    stores it exactly as received with its canonical form and queues its job in the same transaction,
+    as submission ``submission_id`` (default: a new id).
 
     The input belongs to the manufacturer that owns its WMI; ``app.security.Forbidden`` when
     ``principal`` may not submit for that manufacturer (see ``app.services.access.submission_owner``).
     Each accepted or invalid input takes a token of the caller's submission rate limit (a refusal by
     tenancy does not); a caller without one is refused (``app.security.RateLimited``) before its input
-    is read, or after it when another request took the last token meanwhile. ``prepare`` validates
-    (``prepare_input`` here, or a ``ValidationPool``'s in its processes)."""
+    is read, or after it when another request took the last token meanwhile. The API runs this in its
+    submission processes (``app.services.submission_pool``)."""
     from app.inputs.errors import InputErrors
 
     limit = (
@@ -100,7 +95,7 @@ def submit(
         with session_factory() as session:
             check_submission_token(session, *limit)
     try:
-        prepared = prepare(data, mode=mode, filename=filename, content_type=content_type)
+        prepared = prepare_input(data, mode=mode, filename=filename, content_type=content_type)
     except InputErrors:
         if limit:
             with session_factory.begin() as session:
@@ -111,7 +106,7 @@ def submit(
     # other submissions and the workers wait for), which then runs only prebuilt statements.
     with session_factory() as session:
         owner_org_id = submission_owner(session, principal, wmi)
-    submission_id = new_id()
+    submission_id = submission_id or new_id()
     with session_factory.begin() as session:
         if limit:  # with the submission itself: one write transaction (one sync) for an accepted input
             take_submission_token(session, *limit)
@@ -148,6 +143,28 @@ def submit(
 
 
 _INSERT_SUBMISSION = insert(Submission.__table__)
+
+
+def stored_submission(session_factory: sessionmaker[Session], submission_id: str) -> AcceptedSubmission | None:
+    """The submission ``submit`` stored as ``submission_id``, as it answered, or None when there is none:
+    how a submission process that died or was stopped with an input is known to have stored it or not."""
+    with session_factory() as session:
+        row = session.execute(_STORED, {"submission_id": submission_id}).first()
+    if row is None:
+        return None
+    return AcceptedSubmission(
+        submission_id, row.job_id, row.mode, row.family_id, row.input_sha256, row.source_format, row.warnings
+    )
+
+
+_STORED = select(
+    Job.id.label("job_id"),
+    Submission.mode,
+    Submission.family_id,
+    Submission.input_sha256,
+    Submission.source_format,
+    Submission.warnings,
+).join(Job, Job.submission_id == Submission.id).where(Submission.id == bindparam("submission_id"))
 
 
 def manufacturer_of(family_id: str | None) -> str | None:

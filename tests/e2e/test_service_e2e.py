@@ -67,7 +67,7 @@ def server(tmp_path_factory, receiver):
         "CO2TA_NOTIFY_URL": receiver.url,
     }
     environment.pop("CO2TA_DATABASE_URL", None)
-    environment.pop("CO2TA_VALIDATION_PROCESSES", None)  # the service's default: validation processes
+    environment.pop("CO2TA_VALIDATION_PROCESSES", None)  # the service's default: submission processes
     refused = subprocess.run(
         [*CO2TA, "serve", "--port", str(free_port())], env=environment, capture_output=True
     )

@@ -73,7 +73,7 @@ def _command_line(pid: int) -> bytes:
 def start_api(
     environment: dict[str, str], log_path: Path, concurrency: int, port: int | None = None
 ) -> tuple[ServiceProcess, str]:
-    """`co2ta serve` with ``concurrency`` embedded workers and its default validation processes, once its
+    """`co2ta serve` with ``concurrency`` embedded workers and its default submission processes, once its
     /readyz answers; its base URL."""
     port = port or free_port()
     environment = {key: value for key, value in environment.items() if key != "CO2TA_VALIDATION_PROCESSES"}

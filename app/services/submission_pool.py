@@ -1,0 +1,228 @@
+"""The API's submission processes: ``app.services.submissions.submit`` run beside the event loop.
+
+A submission is CPU-bound Python (validation and the canonical form: ~10 ms for a JSON case, ~250 ms
+for a workbook) and a database write of two copies of its input (~450 kB each for a JSON case). In the
+API process it would hold its one interpreter lock: every other request waits, and one core is used
+however many there are. A ``SubmissionPool`` keeps ``processes`` spawned processes, each with its own
+database engine and its own pipe: a request takes an idle process, sends it the input and the caller,
+and waits (the lock released) for the accepted submission, or for the refusal ``submit`` raises
+(``InputErrors``, ``Forbidden``, ``RateLimited``, a database ``OperationalError``), which is raised here
+as ``submit`` would. Only that short answer comes back: the input and its canonical form go from the
+process to the database. One pipe per process and no helper threads:
+``concurrent.futures.ProcessPoolExecutor`` passes each call through two queues and two helper threads,
+measured at 4 ms more per call than this on a 450 kB case.
+
+The submission's id is chosen here, before the input is sent, so that a process lost with an input
+(killed, out of memory, or stopped at the time limit) can be asked after: the database says whether it
+stored that submission (then it is accepted, exactly once) or not. If not, a process that died is
+replaced and the input tried once more on the new one; if that dies too the input is not judged
+(``SubmissionUnavailable``: 503, try again). An input that takes longer than the time limit is refused
+(``InputErrors``, rule ``validation_time_limit``: 422) and its process is killed and replaced. A
+process exits when the API process closes its pipe, or dies with it.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import pickle
+import queue
+import traceback
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.config import Settings
+from app.db.models import new_id
+from app.inputs.errors import InputError, InputErrors
+from app.memory import freeze_loaded_objects
+from app.security import Forbidden, Principal, RateLimited
+from app.services.submissions import AcceptedSubmission, Mode, stored_submission, submit
+
+log = logging.getLogger("co2ta.submissions")
+_READY = b"ready"
+# what ``submit`` raises for a refused input: raised in the API process as it is
+_REFUSALS = (InputErrors, Forbidden, RateLimited)
+
+
+class SubmissionUnavailable(RuntimeError):
+    """The submission process died over the input twice (on two processes): try again later."""
+
+
+class SubmissionFailed(RuntimeError):
+    """``submit`` raised something unexpected in a submission process: a bug, answered as any unexpected
+    error (500 with an error id); the process's traceback is the message."""
+
+
+@dataclass(frozen=True)
+class _Crash:
+    traceback: str
+
+
+class _SubmissionProcess:
+    """One submission process and the API's end of its pipe."""
+
+    def __init__(self, context, settings: Settings):
+        self.connection, child_end = context.Pipe()
+        self.process = context.Process(
+            target=_serve, args=(child_end, settings), name="co2ta-submissions", daemon=True
+        )
+        self.process.start()
+        child_end.close()  # the child's copy is its own: a dead child then reads as EOF here
+        if self.connection.recv_bytes() != _READY:
+            raise RuntimeError("a submission process did not start")
+
+    def submit(self, arguments: tuple, time_limit_seconds: float) -> AcceptedSubmission | Exception | _Crash:
+        """The outcome, or ``TimeoutError`` when there is none within ``time_limit_seconds``."""
+        self.connection.send_bytes(pickle.dumps(arguments, protocol=pickle.HIGHEST_PROTOCOL))
+        if not self.connection.poll(time_limit_seconds):
+            raise TimeoutError
+        return pickle.loads(self.connection.recv_bytes())
+
+    def stop(self) -> None:
+        self.connection.close()  # its process reads EOF and exits
+        self.process.join(5)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join()
+
+
+class SubmissionPool:
+    """``processes`` submission processes on the database of ``settings``; ``submit`` is
+    ``app.services.submissions.submit`` run in one of them, refusing an input that takes longer than
+    ``settings.validation_time_limit_seconds``. ``session_factory`` (on the same database) is how the
+    pool learns whether a lost process stored its input."""
+
+    def __init__(self, settings: Settings, session_factory: sessionmaker[Session], processes: int):
+        if processes < 1:
+            raise ValueError("a submission pool needs at least one process")
+        self.settings = settings
+        self.processes = processes
+        self.time_limit_seconds = settings.validation_time_limit_seconds
+        self._session_factory = session_factory
+        self._context = multiprocessing.get_context("spawn")
+        self._idle: queue.SimpleQueue[_SubmissionProcess] = queue.SimpleQueue()
+        self._started: list[_SubmissionProcess] = []
+
+    def start(self) -> None:
+        """Starts the processes and waits until each has imported the input layer (a second or two)."""
+        for _ in range(self.processes):
+            self._idle.put(self._new_process())
+
+    @property
+    def pids(self) -> list[int]:
+        return [worker.process.pid for worker in self._started if worker.process.is_alive()]
+
+    def submit(
+        self,
+        data: bytes,
+        *,
+        mode: Mode,
+        principal: Principal,
+        filename: str | None = None,
+        content_type: str | None = None,
+    ) -> AcceptedSubmission:
+        submission_id = new_id()
+        arguments = (submission_id, data, mode, principal, filename, content_type)
+        worker = self._idle.get()  # waits while every process is busy
+        try:
+            for attempt in (1, 2):
+                try:
+                    outcome = worker.submit(arguments, self.time_limit_seconds)
+                    break
+                except TimeoutError:
+                    log.warning("a submission took longer than %g s; its process is replaced", self.time_limit_seconds)
+                    worker = self._replace(worker)
+                    outcome = self._stored_or(submission_id, self._too_slow(data))
+                    break
+                except (EOFError, OSError):  # the process died with the input
+                    log.error("submission process %d died (attempt %d); replacing it", worker.process.pid, attempt)
+                    worker = self._replace(worker)
+                    outcome = self._stored_or(submission_id, None)
+                    if outcome is not None:
+                        break
+            else:
+                raise SubmissionUnavailable("a submission process stopped while reading the input; try again")
+        finally:
+            self._idle.put(worker)
+        if isinstance(outcome, Exception):
+            raise outcome
+        if isinstance(outcome, _Crash):
+            raise SubmissionFailed(outcome.traceback)
+        return outcome
+
+    def _stored_or(self, submission_id: str, otherwise):
+        """The submission a lost process stored (it committed before it was lost), or ``otherwise``."""
+        stored = stored_submission(self._session_factory, submission_id)
+        if stored is not None:
+            log.warning("submission %s was stored before its process was lost: accepted", submission_id)
+        return stored if stored is not None else otherwise
+
+    def _too_slow(self, data: bytes) -> InputErrors:
+        return InputErrors(
+            [
+                InputError(
+                    "file",
+                    len(data),
+                    "validation_time_limit",
+                    f"Reading and checking the input took longer than {self.time_limit_seconds:g} s; "
+                    "it was not accepted.",
+                )
+            ]
+        )
+
+    def close(self) -> None:
+        for worker in self._started:
+            worker.stop()
+        self._started.clear()
+
+    def _new_process(self) -> _SubmissionProcess:
+        worker = _SubmissionProcess(self._context, self.settings)
+        self._started.append(worker)
+        return worker
+
+    def _replace(self, lost: _SubmissionProcess) -> _SubmissionProcess:
+        """A new process for ``lost``, which died or is still busy past the time limit (killed here)."""
+        lost.process.kill()
+        lost.stop()
+        self._started.remove(lost)
+        return self._new_process()
+
+
+def _serve(connection: Connection, settings: Settings) -> None:
+    """A submission process: submits each input it is sent until its pipe closes."""
+    import app.inputs  # noqa: F401 - loaded before the first input, so that it does not wait for it
+    from app.db.session import make_engine, make_session_factory
+
+    # the API process checkpoints the WAL in the background: commits here never do
+    engine = make_engine(
+        settings.resolved_database_url, settings.sqlite_busy_timeout_seconds, background_checkpoints=True
+    )
+    session_factory = make_session_factory(engine)
+    freeze_loaded_objects()
+    connection.send_bytes(_READY)
+    while True:
+        try:
+            submission_id, data, mode, principal, filename, content_type = pickle.loads(connection.recv_bytes())
+        except EOFError:
+            engine.dispose()
+            return
+        try:
+            outcome = submit(
+                session_factory, settings, data, mode=mode, principal=principal, filename=filename,
+                content_type=content_type, submission_id=submission_id,
+            )  # fmt: skip
+        except OperationalError as unavailable:
+            # the driver's own exception need not pickle; its message is what the API logs
+            outcome = OperationalError(unavailable.statement, None, RuntimeError(str(unavailable.orig)))
+        except _REFUSALS as refused:
+            outcome = refused
+        except Exception:  # noqa: BLE001 - reported to the API process, which answers it as a 500
+            outcome = _Crash(traceback.format_exc())
+        try:
+            answer = pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception:  # noqa: BLE001 - an outcome that does not pickle is a bug: reported as one
+            answer = pickle.dumps(_Crash(traceback.format_exc()), protocol=pickle.HIGHEST_PROTOCOL)
+        connection.send_bytes(answer)
