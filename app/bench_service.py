@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import multiprocessing
 import os
 import random
@@ -187,44 +188,81 @@ def _quiet(command: list[str], environment: dict) -> subprocess.Popen:
     return subprocess.Popen(command, env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
+class _KeepAliveConnection:
+    """One HTTP/1.1 keep-alive connection of a benchmark client, on asyncio streams. The load generator
+    runs on the cores it measures: httpx spent 3.8-5 ms of CPU on each 450 kB submission there, this
+    about a tenth of that, so that the figures are the service's."""
+
+    def __init__(self, url: str, headers: dict[str, str]):
+        parsed = httpx.URL(url)
+        self.host, self.port = parsed.host, parsed.port or 80
+        self.headers = "".join(f"{name}: {value}\r\n" for name, value in {"Host": parsed.netloc.decode(), **headers}.items())
+        self.streams: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
+
+    async def post(self, path: str, body: bytes) -> tuple[int, bytes]:
+        """The status and body of the answer; ``OSError`` (or ``asyncio.IncompleteReadError``) when the
+        connection fails, after which the next call opens a new one."""
+        if self.streams is None:
+            self.streams = await asyncio.open_connection(self.host, self.port)
+        reader, writer = self.streams
+        try:
+            writer.write(
+                f"POST {path} HTTP/1.1\r\n{self.headers}Content-Length: {len(body)}\r\n\r\n".encode() + body
+            )
+            await writer.drain()
+            head = (await reader.readuntil(b"\r\n\r\n")).decode("latin-1").split("\r\n")
+            fields = dict(line.split(":", 1) for line in head[1:] if ":" in line)
+            fields = {name.strip().lower(): value.strip() for name, value in fields.items()}
+            answer = await reader.readexactly(int(fields.get("content-length", "0")))
+        except (OSError, asyncio.IncompleteReadError, ValueError):
+            await self.close()
+            raise
+        if fields.get("connection", "").lower() == "close":
+            await self.close()
+        return int(head[0].split()[1]), answer
+
+    async def close(self) -> None:
+        if self.streams is not None:
+            self.streams[1].close()
+            self.streams = None
+
+
 async def submit_all(
     url: str, body: bytes, clients: int, submissions: int, api_key: str, rate_per_second: float | None = None
 ) -> tuple[list[float], list[str], int, float]:
-    """``submissions`` submissions by ``clients`` concurrent clients: back to back, or when
-    ``rate_per_second`` is given at random (Poisson) times at that total rate. Returns the latencies,
-    the job ids, the failures (refusals and connection errors) and the wall time (s)."""
+    """``submissions`` submissions by ``clients`` concurrent clients, each on its own connection: back
+    to back, or when ``rate_per_second`` is given at random (Poisson) times at that total rate. Returns
+    the latencies, the job ids, the failures (refusals and connection errors) and the wall time (s)."""
     latencies_s: list[float] = []
     job_ids: list[str] = []
     failures = 0
     remaining = iter(range(submissions))
-    limits = httpx.Limits(max_connections=clients)
-    headers = {"Authorization": f"Bearer {api_key}"}
+    headers = {"Authorization": f"Bearer {api_key}", "Content-Type": "application/json"}
     randomness = random.Random(1)
-    async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits, headers=headers) as client:
 
-        async def one_client() -> None:
-            nonlocal failures
+    async def one_client() -> None:
+        nonlocal failures
+        connection = _KeepAliveConnection(url, headers)
+        try:
             for _ in remaining:
                 if rate_per_second is not None:
                     await asyncio.sleep(randomness.expovariate(rate_per_second / clients))
                 started = time.perf_counter()
                 try:
-                    response = await client.post(
-                        "/api/v1/submissions?mode=declaration",
-                        content=body,
-                        headers={"content-type": "application/json"},
-                    )
-                except httpx.TransportError:  # counted, so that the run still reports its figures
+                    status, answer = await connection.post("/api/v1/submissions?mode=declaration", body)
+                except (OSError, asyncio.IncompleteReadError, ValueError):  # counted: the run still reports
                     failures += 1
                     continue
                 latencies_s.append(time.perf_counter() - started)
-                if response.status_code == 202:
-                    job_ids.append(response.json()["job_id"])
+                if status == 202:
+                    job_ids.append(json.loads(answer)["job_id"])
                 else:
                     failures += 1
+        finally:
+            await connection.close()
 
-        started = time.perf_counter()
-        await asyncio.gather(*(one_client() for _ in range(clients)))
+    started = time.perf_counter()
+    await asyncio.gather(*(one_client() for _ in range(clients)))
     return latencies_s, job_ids, failures, time.perf_counter() - started
 
 
