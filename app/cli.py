@@ -64,6 +64,8 @@ def serve(host: str, port: int, concurrency: int | None) -> None:
             host=host,
             port=port,
             timeout_keep_alive=settings.keep_alive_seconds,
+            http="httptools",
+            loop="uvloop",
             log_config=None,  # logs go through _service_logging's handler
         )
     finally:
