@@ -1,7 +1,7 @@
 """Service benchmark: submission latency with concurrent clients, and jobs per minute.
 
     python -m app.bench_service [--url URL | --database-url URL] [--clients 50] [--submissions 300]
-        [--rate R [R ...]] [--warm-up 20]
+        [--rate R [R ...]] [--warm-up 20] [--settle 15]
 
 Without ``--url`` it starts its own service on a fresh SQLite database in a temporary folder (or the
 empty database ``--database-url`` names: PostgreSQL, say), on loopback only, in two phases. First the
@@ -15,7 +15,7 @@ and are not counted (a service's first requests load code and caches: 90, 50, 40
   capacity; its latency is mostly waiting in line (Little's law: clients / capacity);
 * ``--clients`` concurrent clients, each on its own connection, submitting at random (Poisson) times at
   a total of ``--rate`` submissions/s (default: half the measured capacity; several rates give one
-  phase each, each after a pause of ``SETTLE_SECONDS``): latency under load without a standing queue.
+  phase each, each after a pause of ``--settle`` s): latency under load without a standing queue.
 
 Then ``co2ta worker`` (``--concurrency`` processes, default one per core) drains the queue, and jobs
 per minute is measured from the first job's start to the last job's end. It is compared with the ideal
@@ -54,9 +54,9 @@ import httpx
 import numpy as np
 
 DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
-# A paced phase starts this long after the phase before it. The saturated phase leaves the service
-# writing its backlog out (on SQLite the WAL checkpoints of 300 x 900 kB): a paced phase started at once
-# had a p99 of 506 ms at 15/s where the same phase 15 s later, or run twice, had 83-96 ms.
+# A paced phase starts this long after the phase before it (``--settle``). The saturated phase leaves
+# the service writing its backlog out (on SQLite the WAL checkpoints of 300 x 900 kB): a paced phase
+# started at once had a p99 of 506 ms at 15/s where the same phase 15 s later, or run twice, had 83-96 ms.
 SETTLE_SECONDS = 15.0
 CO2TA = [sys.executable, "-m", "app.cli"]
 
@@ -337,6 +337,9 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--warm-up", type=int, default=20, help="submissions not counted, before the phases")
     parser.add_argument(
+        "--settle", type=float, default=SETTLE_SECONDS, help="seconds of pause before each paced phase"
+    )
+    parser.add_argument(
         "--concurrency", type=int, default=os.cpu_count() or 1, help="workers of the own service [one per core]"
     )
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the jobs")
@@ -378,7 +381,7 @@ def main(argv: list[str] | None = None) -> None:
         capacity = None
         for what, clients, count, rate in phases:
             if rate is not None:
-                time.sleep(SETTLE_SECONDS)
+                time.sleep(options.settle)
             latencies_s, new_job_ids, failures, wall_seconds = asyncio.run(
                 submit_all(url, body, clients, count, api_key, rate)
             )

@@ -57,7 +57,7 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
     """``python -m app.bench_service`` on its own small service: every phase prints its figures."""
     completed = subprocess.run(
         [sys.executable, "-m", "app.bench_service", "--clients", "2", "--submissions", "10", "--warm-up", "2"]
-        + ["--rate", "4", "6", "--database-url", database_url],
+        + ["--rate", "4", "6", "--settle", "0", "--database-url", database_url],
         capture_output=True,
         text=True,
         timeout=600,
