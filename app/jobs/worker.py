@@ -6,8 +6,10 @@ SIGTERM (or SIGINT) stops the worker: an idle worker exits at once; a running jo
 ``shutdown_grace_seconds``, otherwise it is released back to the queue untouched. Between jobs a worker
 also delivers due EC records from the outbox.
 
-``WorkerPool`` starts N such processes (spawned, so each opens its own database connections) and
-starts a replacement for any that dies unexpectedly.
+``WorkerPool`` starts N such processes and a replacement for any that dies unexpectedly. They are
+forked by a fork server (``multiprocessing``'s forkserver), a clean process that imported the model's
+libraries once and holds no database connection, thread or lock of the pool's: each worker opens its
+own connections, and starts in milliseconds instead of importing numpy, scipy and scikit-learn itself.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import threading
 import time
 import traceback
 from contextlib import contextmanager
+from multiprocessing.connection import Connection
 
 import httpx
 from sqlalchemy import select
@@ -48,7 +51,10 @@ def started_worker_pids(log_text: str) -> set[int]:
     """The processes whose start of the claim loop (an INFO line of ``Worker.run``) ``log_text`` shows."""
     return {int(pid) for pid in _STARTED_PID.findall(log_text)}
 DATABASE_RETRY_SECONDS = 2.0
-_THREAD_COUNT_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+# What the worker processes' fork server imports once, in this order, for every worker it forks (a
+# spawned worker imported them itself: 2-3 s of CPU at each start, and a replacement for a killed
+# worker was that late).
+_FORK_SERVER_PRELOAD = ["app.jobs.one_blas_thread", "app.correlation", "app.jobs.worker"]
 
 
 class JobTimeLimitExceeded(Exception):
@@ -60,9 +66,11 @@ class ShutdownRequested(Exception):
 
 
 class Worker:
-    """One worker process's loop; ``run`` returns when the worker is asked to stop."""
+    """One worker process's loop; ``run`` returns when the worker is asked to stop, or when its pool's
+    process is gone: ``lifeline`` (from ``WorkerPool``) is the read end of a pipe whose write end only the
+    pool's process holds, so it reads as EOF once that process has died, however it died."""
 
-    def __init__(self, settings: Settings, name: str):
+    def __init__(self, settings: Settings, name: str, lifeline: Connection | None = None):
         self.settings = settings
         self.name = name
         self.engine = make_engine(
@@ -71,7 +79,7 @@ class Worker:
         self.session_factory = make_session_factory(self.engine)
         self.key = load_or_create_key(settings.resolved_signing_key_path)
         self.stopping = False
-        self._parent_pid = os.getppid()
+        self._lifeline = lifeline
         self._computing = False
         self._interrupt_pending = False
         self._deadline = 0.0
@@ -99,8 +107,8 @@ class Worker:
 
     def _step(self, client: httpx.Client) -> None:
         """Runs one job, or delivers one due EC record, or waits a poll interval."""
-        if os.getppid() != self._parent_pid:  # the pool's process died (SIGKILL): do not live on as an orphan
-            log.warning("worker %s: pool process %d is gone; stopping", self.name, self._parent_pid)
+        if self._lifeline is not None and self._lifeline.poll():  # never written to: EOF, the pool died
+            log.warning("worker %s: its pool's process is gone; stopping", self.name)
             self.stopping = True
             return
         claimed = self._next_job or queue.claim(self.session_factory, self.name, self.settings.lease_seconds)
@@ -268,17 +276,13 @@ class Worker:
         signal.setitimer(signal.ITIMER_REAL, max(0.001, min(remaining, self.settings.shutdown_grace_seconds)))
 
 
-def worker_process_main(settings_json: str, name: str) -> None:
-    """Entry point of a spawned worker process.
-
-    The pool's processes are the parallelism (one per core), so each runs its numerical libraries on one
-    thread: with a multi-threaded BLAS in every process the cores are oversubscribed and a correlation
-    was measured 15 times slower (3 s instead of 0.2 s on 2 cores)."""
-    for variable in _THREAD_COUNT_VARIABLES:  # read when numpy/scipy load, which has not happened yet here
-        os.environ[variable] = "1"
+def worker_process_main(settings_json: str, name: str, lifeline: Connection | None = None) -> None:
+    """Entry point of a worker process (forked by the pool's fork server, which loaded its libraries
+    with one BLAS thread: ``app.jobs.one_blas_thread``)."""
+    importlib.import_module("app.jobs.one_blas_thread")  # a no-op after the preload; first if it failed
     settings = Settings.model_validate_json(settings_json)
     configure_logging(settings.log_level)
-    Worker(settings, name).run()
+    Worker(settings, name, lifeline).run()
 
 
 class WorkerPool:
@@ -287,7 +291,11 @@ class WorkerPool:
     def __init__(self, settings: Settings, concurrency: int | None = None):
         self.settings = settings
         self.concurrency = concurrency or settings.worker_concurrency
-        self._context = multiprocessing.get_context("spawn")
+        self._context = multiprocessing.get_context("forkserver")
+        self._context.set_forkserver_preload(_FORK_SERVER_PRELOAD)
+        # The workers' parent is the fork server, which outlives the pool: each worker watches the read
+        # end of this pipe instead, whose write end is held here only and never written to.
+        self._lifeline_read, self._lifeline_write = self._context.Pipe(duplex=False)
         self._processes: dict[str, multiprocessing.process.BaseProcess] = {}
         self._stopping = threading.Event()
         self._monitor: threading.Thread | None = None
@@ -319,7 +327,10 @@ class WorkerPool:
 
     def _start_process(self, name: str) -> None:
         process = self._context.Process(
-            target=worker_process_main, args=(self.settings.model_dump_json(), name), name=name, daemon=False
+            target=worker_process_main,
+            args=(self.settings.model_dump_json(), name, self._lifeline_read),
+            name=name,
+            daemon=False,
         )
         process.start()
         self._processes[name] = process

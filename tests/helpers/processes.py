@@ -36,15 +36,10 @@ class ServiceProcess:
         return self.log_path.read_text(errors="replace")[-5000:]
 
     def worker_processes(self) -> list[int]:
-        """Pids of the pool's worker processes: children started by any thread (replacements come from
-        the pool's monitor thread), without multiprocessing's resource tracker."""
-        pids = []
-        for children in Path(f"/proc/{self.process.pid}/task").glob("*/children"):
-            try:
-                pids += [int(pid) for pid in children.read_text().split()]
-            except FileNotFoundError:
-                continue
-        return [pid for pid in pids if b"spawn_main" in _command_line(pid)]
+        """Pids of the pool's worker processes: the children of its fork server (started by the pool's
+        threads), which forks them."""
+        fork_servers = [pid for pid in _children(self.process.pid) if b"forkserver" in _command_line(pid)]
+        return [pid for server in fork_servers for pid in _children(server)]
 
     def kill_group(self) -> None:
         """SIGKILL the whole process tree (the machine lost power, as far as the service can tell)."""
@@ -61,6 +56,17 @@ class ServiceProcess:
                 self.process.wait(timeout_seconds)
             except subprocess.TimeoutExpired:
                 self.kill_group()
+
+
+def _children(pid: int) -> list[int]:
+    """The child processes of ``pid``, started by any of its threads."""
+    pids = []
+    for children in Path(f"/proc/{pid}/task").glob("*/children"):
+        try:
+            pids += [int(child) for child in children.read_text().split()]
+        except FileNotFoundError:
+            continue
+    return pids
 
 
 def _command_line(pid: int) -> bytes:

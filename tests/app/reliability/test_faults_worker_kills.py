@@ -29,10 +29,10 @@ from app.jobs.worker import started_worker_pids
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 KILL_INTERVAL_SECONDS = 1.0
-# Kills counted in jobs, not only in seconds: on a slow machine (a fresh worker needs seconds to start) a
-# kill every second hit nearly every job (60 jobs: 50-56 kills, 190-220 s); one per three jobs keeps
-# the run's length proportional to the jobs' while still killing about 20 workers, most of them mid-job.
-KILL_EVERY_SUCCESSES = 3
+# Kills counted in jobs, not only in seconds: on a slow machine a kill every second hit nearly every job
+# (60 jobs: 50-56 kills, 190-220 s, when a fresh worker needed seconds to import its libraries); one per
+# two jobs keeps the run's length proportional to the jobs'.
+KILL_EVERY_SUCCESSES = 2
 POLL_SECONDS = 0.2
 # 40 jobs on PostgreSQL once took 6.4 s, time for one kill: the count leaves room for several.
 DEFAULT_JOBS = {"sqlite": 60, "postgresql": 60}
