@@ -166,14 +166,19 @@ class MemorySampler(threading.Thread):
             self.api_peak = max(self.api_peak, _rss_bytes(self.api_pid))
 
 
-def _descendants(pid: int) -> list[int]:
+def child_pids(pid: int) -> list[int]:
+    """The child processes of ``pid``, started by any of its threads (Linux ``/proc``)."""
     children = []
     for listing in Path(f"/proc/{pid}/task").glob("*/children"):
         try:
             children += [int(child) for child in listing.read_text().split()]
         except FileNotFoundError:
             continue
-    return [pid for child in children for pid in (child, *_descendants(child))]
+    return children
+
+
+def _descendants(pid: int) -> list[int]:
+    return [pid for child in child_pids(pid) for pid in (child, *_descendants(child))]
 
 
 def _rss_bytes(pid: int) -> int:

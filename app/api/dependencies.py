@@ -29,6 +29,7 @@ class ServiceContext:
     # run in the API's submission processes (a SubmissionPool's), or in the API process itself
     submit: Callable[..., AcceptedSubmission]
 
+
 async def service_context(request: Request) -> ServiceContext:
     # async: FastAPI runs a plain function dependency in a worker thread, a hop for a lookup
     return request.app.state.context

@@ -50,6 +50,8 @@ _STARTED_PID = re.compile(r"worker \S+ started \(pid (\d+)\)")
 def started_worker_pids(log_text: str) -> set[int]:
     """The processes whose start of the claim loop (an INFO line of ``Worker.run``) ``log_text`` shows."""
     return {int(pid) for pid in _STARTED_PID.findall(log_text)}
+
+
 DATABASE_RETRY_SECONDS = 2.0
 # What the worker processes' fork server imports once, in this order, for every worker it forks (a
 # spawned worker imported them itself: 2-3 s of CPU at each start, and a replacement for a killed

@@ -113,7 +113,7 @@ class SubmissionPool:
 
     @property
     def pids(self) -> list[int]:
-        return [worker.process.pid for worker in self._started if worker.process.is_alive()]
+        return [member.process.pid for member in self._started if member.process.is_alive()]
 
     def submit(
         self,
@@ -126,27 +126,27 @@ class SubmissionPool:
     ) -> AcceptedSubmission:
         submission_id = new_id()
         arguments = (submission_id, data, mode, principal, filename, content_type)
-        worker = self._idle.get()  # waits while every process is busy
+        member = self._idle.get()  # waits while every process is busy
         try:
             for attempt in (1, 2):
                 try:
-                    outcome = worker.submit(arguments, self.time_limit_seconds)
+                    outcome = member.submit(arguments, self.time_limit_seconds)
                     break
                 except TimeoutError:
                     log.warning("a submission took longer than %g s; its process is replaced", self.time_limit_seconds)
-                    worker = self._replace(worker)
+                    member = self._replace(member)
                     outcome = self._stored_or(submission_id, self._too_slow(data))
                     break
                 except (EOFError, OSError):  # the process died with the input
-                    log.error("submission process %d died (attempt %d); replacing it", worker.process.pid, attempt)
-                    worker = self._replace(worker)
+                    log.error("submission process %d died (attempt %d); replacing it", member.process.pid, attempt)
+                    member = self._replace(member)
                     outcome = self._stored_or(submission_id, None)
                     if outcome is not None:
                         break
             else:
                 raise SubmissionUnavailable("a submission process stopped while reading the input; try again")
         finally:
-            self._idle.put(worker)
+            self._idle.put(member)
         if isinstance(outcome, Exception):
             raise outcome
         if isinstance(outcome, _Crash):
@@ -174,14 +174,14 @@ class SubmissionPool:
         )
 
     def close(self) -> None:
-        for worker in self._started:
-            worker.stop()
+        for member in self._started:
+            member.stop()
         self._started.clear()
 
     def _new_process(self) -> _SubmissionProcess:
-        worker = _SubmissionProcess(self._context, self.settings)
-        self._started.append(worker)
-        return worker
+        member = _SubmissionProcess(self._context, self.settings)
+        self._started.append(member)
+        return member
 
     def _replace(self, lost: _SubmissionProcess) -> _SubmissionProcess:
         """A new process for ``lost``, which died or is still busy past the time limit (killed here)."""

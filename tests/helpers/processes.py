@@ -13,6 +13,8 @@ from pathlib import Path
 
 import httpx
 
+from app.bench_load import child_pids
+
 CO2TA = [sys.executable, "-m", "app.cli"]
 
 
@@ -38,8 +40,8 @@ class ServiceProcess:
     def worker_processes(self) -> list[int]:
         """Pids of the pool's worker processes: the children of its fork server (started by the pool's
         threads), which forks them."""
-        fork_servers = [pid for pid in _children(self.process.pid) if b"forkserver" in _command_line(pid)]
-        return [pid for server in fork_servers for pid in _children(server)]
+        fork_servers = [pid for pid in child_pids(self.process.pid) if b"forkserver" in _command_line(pid)]
+        return [pid for server in fork_servers for pid in child_pids(server)]
 
     def kill_group(self) -> None:
         """SIGKILL the whole process tree (the machine lost power, as far as the service can tell)."""
@@ -56,17 +58,6 @@ class ServiceProcess:
                 self.process.wait(timeout_seconds)
             except subprocess.TimeoutExpired:
                 self.kill_group()
-
-
-def _children(pid: int) -> list[int]:
-    """The child processes of ``pid``, started by any of its threads."""
-    pids = []
-    for children in Path(f"/proc/{pid}/task").glob("*/children"):
-        try:
-            pids += [int(child) for child in children.read_text().split()]
-        except FileNotFoundError:
-            continue
-    return pids
 
 
 def _command_line(pid: int) -> bytes:
