@@ -13,7 +13,9 @@ from scipy import stats
 from app.ta.sampling import draw_from_signature, draw_record, is_sampled, make_draw, verify_draw
 from app.ta.signing import ServiceKey
 
-KEY = ServiceKey(Ed25519PrivateKey.generate())
+# A fixed key, so that the 100 000-family test judges the draw rule and not the luck of one key: with a
+# fresh key each run, the ±0.3 % bound (3.2 standard deviations) fails one run in about 600 by chance.
+KEY = ServiceKey(Ed25519PrivateKey.from_private_bytes(hashlib.sha256(b"co2ta draw uniformity test").digest()))
 
 
 def a_record(family_id: str, result_id: str = "result-1") -> dict:
