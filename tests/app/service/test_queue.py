@@ -13,17 +13,21 @@ from app.db.models import Job, Submission
 from app.jobs import queue
 
 
+def an_empty_submission(mode: str) -> Submission:
+    return Submission(
+        mode=mode,
+        source_format="json",
+        raw_input=b"{}",
+        canonical_sha256="0" * 64,
+        canonical_json=b"{}",
+        input_sha256="0" * 64,
+        warnings=[],
+    )
+
+
 def add_submission_with_job(session_factory, max_attempts=3) -> str:
     with session_factory.begin() as session:
-        submission = Submission(
-            mode="declaration",
-            source_format="json",
-            raw_input=b"{}",
-            canonical_sha256="0" * 64,
-            canonical_json=b"{}",
-            input_sha256="0" * 64,
-            warnings=[],
-        )
+        submission = an_empty_submission("declaration")
         session.add(submission)
         session.flush()
         return queue.enqueue(session, submission.id, max_attempts)
@@ -36,15 +40,7 @@ def job_row(session_factory, job_id) -> Job:
 
 def test_job_exists_exactly_when_its_submission_does(session_factory):
     with pytest.raises(RuntimeError), session_factory.begin() as session:
-        submission = Submission(
-            mode="ta",
-            source_format="json",
-            raw_input=b"{}",
-            canonical_sha256="0" * 64,
-            canonical_json=b"{}",
-            input_sha256="0" * 64,
-            warnings=[],
-        )
+        submission = an_empty_submission("ta")
         session.add(submission)
         session.flush()
         queue.enqueue(session, submission.id, 3)

@@ -14,6 +14,7 @@ from importlib.resources import files
 
 import httpx
 import pytest
+from helpers.processes import wait_until
 from sqlalchemy import select
 
 from app.db.models import Job, Result, Submission
@@ -51,18 +52,17 @@ def start_worker(settings, name: str) -> multiprocessing.Process:
     return process
 
 
-def wait_until(condition, timeout_seconds: float, what: str):
-    deadline = time.monotonic() + timeout_seconds
-    while time.monotonic() < deadline:
-        if value := condition():
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_seconds} s waiting for {what}")
-
-
 def job(session_factory, job_id) -> Job:
     with session_factory() as session:
         return session.get(Job, job_id)
+
+
+def wait_until_all_succeeded(session_factory, job_ids, timeout_seconds: float) -> None:
+    wait_until(
+        lambda: all(job(session_factory, job_id).status == "succeeded" for job_id in job_ids),
+        timeout_seconds,
+        "all jobs",
+    )
 
 
 def run_until_failed(session_factory, settings, job_id: str, worker_name: str) -> Job:
@@ -95,11 +95,7 @@ def test_two_workers_share_the_queue_and_never_run_one_job(session_factory, sett
     job_ids = [submit_demo(session_factory, settings, demo_workbook) for _ in range(6)]
     workers = [start_worker(settings, f"worker-{name}") for name in "ab"]
     try:
-        wait_until(
-            lambda: all(job(session_factory, job_id).status == "succeeded" for job_id in job_ids),
-            180,
-            "all jobs",
-        )
+        wait_until_all_succeeded(session_factory, job_ids, 180)
     finally:
         stop(workers)
     jobs = [job(session_factory, job_id) for job_id in job_ids]
@@ -183,11 +179,7 @@ def test_a_job_of_a_killed_worker_completes_on_another_worker_exactly_once(
         first.join()
         second = start_worker(settings, "worker-second")
         try:
-            wait_until(
-                lambda: all(job(session_factory, job_id).status == "succeeded" for job_id in job_ids),
-                120,
-                "all jobs",
-            )
+            wait_until_all_succeeded(session_factory, job_ids, 120)
         finally:
             stop([second])
     finally:
