@@ -74,7 +74,9 @@ class LoadReport:
     def lines(self) -> list[str]:
         memory = (
             f"worker memory: peak {self.worker_peak_rss_mib:.0f} MiB per process, "
-            f"{self.worker_peak_rss_total_mib:.0f} MiB all {self.workers}; API {self.api_peak_rss_mib:.0f} MiB"
+            f"{self.worker_peak_rss_total_mib:.0f} MiB summed over the pool's processes (its {self.workers} "
+            "workers, their fork server and resource tracker; the pages they share counted in each); "
+            f"API {self.api_peak_rss_mib:.0f} MiB"
             if self.worker_peak_rss_mib is not None
             else "worker memory: not measured (service not started here)"
         )
