@@ -32,6 +32,7 @@ from simcore.types import (
     CorrelationResult,
     CycleConditions,
     CycleResult,
+    FitQuality,
     RoadLoad,
     WltpMeasurement,
 )
@@ -140,12 +141,16 @@ def deviation_pct(predicted: float, declared: float | None) -> float | None:
 
 
 def _failures(report: CalibrationReport) -> list[str]:
-    return [
-        f"{report.cycle}: {q.submodel} failed its quality limit ({q.metric} = {q.value:.3g}, limit {q.limit:g})"
-        + (f"; {q.detail}" if q.detail else "")
-        for q in report.quality
-        if not q.passed
-    ]
+    return [failure_message(report.cycle, quality) for quality in report.quality if not quality.passed]
+
+
+def failure_message(cycle: str, quality: FitQuality) -> str:
+    """Why a submodel failed its check: its metric against the limit, or first the reason a check with a
+    ``detail`` failed for (the CO2 fit's parameters at their bounds, whatever its phase error)."""
+    measured = f"{quality.metric} = {quality.value:.3g}, limit {quality.limit:g}"
+    if quality.detail:
+        return f"{cycle}: {quality.submodel} failed its quality check: {quality.detail} ({measured})"
+    return f"{cycle}: {quality.submodel} failed its quality limit ({measured})"
 
 
 def correlate(case: CorrelationCase) -> CorrelationResult:

@@ -214,7 +214,7 @@ class FitQuality:
     value: float
     limit: float
     passed: bool
-    detail: str = ""
+    detail: str = ""  # what else failed the check, beyond its metric (the CO2 fit: parameters at their bounds)
 
 
 @dataclass(frozen=True)

@@ -272,7 +272,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         FitQuality("co2_params", "max |phase error| [%]", max(abs(e) for e in co2_fit.phase_errors_pct),
                    CO2_PHASE_ERROR_LIMIT_PCT,
                    max(abs(e) for e in co2_fit.phase_errors_pct) <= CO2_PHASE_ERROR_LIMIT_PCT and not co2_fit.at_bounds,
-                   f"parameters at bounds: {', '.join(co2_fit.at_bounds)}" if co2_fit.at_bounds else ""),
+                   f"parameters at their fitting bounds: {', '.join(co2_fit.at_bounds)}" if co2_fit.at_bounds else ""),
         FitQuality("engine_speed_model", "MAE on the measured trace, identified gears [rpm]", speed_mae,
                    ENGINE_SPEED_MAE_LIMIT_RPM, speed_mae <= ENGINE_SPEED_MAE_LIMIT_RPM),
         FitQuality("engine_coolant_temperature_model", "RMS error of the re-simulated test [K]", coolant_rms, COOLANT_RMS_LIMIT_K,

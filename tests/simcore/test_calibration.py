@@ -19,10 +19,10 @@ from simcore.calibrate.engine_speed import identify_slip
 from simcore.calibrate.vehicle import calibrate_vehicle
 from simcore.clutch_tc import SlipModel
 from simcore.co2 import initial_co2_parameters
-from simcore.correlate import correlate, nedc_conditions, theoretical_wltc_conditions
+from simcore.correlate import correlate, failure_message, nedc_conditions, theoretical_wltc_conditions
 from simcore.gearshift.cvt import CVTModel
 from simcore.simulate import VehicleModel, simulate
-from simcore.types import WLTP_PHASES, CorrelationCase, CycleConditions, RoadLoad, WltpMeasurement
+from simcore.types import WLTP_PHASES, CorrelationCase, CycleConditions, FitQuality, RoadLoad, WltpMeasurement
 
 NEDC_TOLERANCE_PCT = 0.5
 
@@ -312,3 +312,15 @@ def test_calibration_recovers_a_cvt_vehicle(diesel_model, road_loads):
     assert cvt_quality.passed and cvt_quality.value < 60.0
     error_pct = (nedc_g_km(recovered, nedc) / nedc_g_km(known, nedc) - 1.0) * 100.0
     assert abs(error_pct) <= 1.0
+
+
+def test_a_failed_check_names_its_reason_before_its_metric():
+    over_limit = FitQuality("engine_speed_model", "MAE [rpm]", 180.0, 150.0, False)
+    at_bounds = FitQuality("co2_params", "max |phase error| [%]", 0.89, 2.0, False, "parameters at their fitting bounds: t")
+    assert failure_message("wltp_h", over_limit) == (
+        "wltp_h: engine_speed_model failed its quality limit (MAE [rpm] = 180, limit 150)"
+    )
+    assert failure_message("wltp_h", at_bounds) == (
+        "wltp_h: co2_params failed its quality check: parameters at their fitting bounds: t "
+        "(max |phase error| [%] = 0.89, limit 2)"
+    )
