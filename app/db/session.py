@@ -24,7 +24,7 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Engine, Select, create_engine, event
+from sqlalchemy import Engine, Select, create_engine, event, insert
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
@@ -165,6 +165,16 @@ def claim_first(session: Session, statement: Select, parameters: dict | None = N
     if session.bind.dialect.name == "postgresql":
         statement = statement.with_for_update(skip_locked=True)
     return session.execute(statement.limit(1), parameters).first()
+
+
+def insert_row(session: Session, row: object) -> None:
+    """Writes a new ORM object as one INSERT of the columns it sets (the others take their defaults), in
+    the caller's transaction and outside the unit of work: the rows of a job's result, written so, take
+    a few milliseconds less than added and flushed. The object stays transient, with its values as given,
+    so whatever is hashed or signed from it must be set on it before (its id, its ``created_at``)."""
+    table = row.__table__
+    values = {column.key: value for column in table.columns if (value := getattr(row, column.key)) is not None}
+    session.execute(insert(table), values)
 
 
 def alembic_config(url: str) -> Config:

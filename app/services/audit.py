@@ -16,7 +16,7 @@ import statistics
 from dataclasses import asdict, dataclass
 from datetime import datetime
 
-from sqlalchemy import Select, and_, func, or_, select
+from sqlalchemy import Row, Select, and_, func, or_, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import (
@@ -36,12 +36,12 @@ MAX_PAGE = 1000
 MAX_EXPORT_ROWS = 100_000
 
 
-def record_facts(session: Session, submission: Submission, result: Result) -> AuditFact:
-    """The audit row of a result being written (same transaction)."""
+def audit_facts(submission: Row, result: Result, draw: FamilyDraw | Row | None) -> AuditFact:
+    """The audit row of a result being written, from its submission, the result and its family draw
+    (``None`` outside TA mode)."""
     vehicle = result.document.get("vehicle") or {}
     cycles = result.verdict["cycles"]
-    draw = session.get(FamilyDraw, result.draw_id) if result.draw_id else None
-    facts = AuditFact(
+    return AuditFact(
         result_id=result.id,
         created_at=result.created_at,
         mode=submission.mode,
@@ -62,8 +62,6 @@ def record_facts(session: Session, submission: Submission, result: Result) -> Au
             )
         },
     )
-    session.add(facts)
-    return facts
 
 
 @dataclass(frozen=True)

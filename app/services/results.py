@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import orjson
-from sqlalchemy import select, text
+from sqlalchemy import Row, bindparam, select, text
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.canonical import EncodedJSON, PlainJSON, large_canonical_json
@@ -20,9 +20,10 @@ from app.db.models import (
     new_id,
     utc_now,
 )
+from app.db.session import insert_row
 from app.jobs.queue import ClaimedJob, claim_in, complete
 from app.security import Principal
-from app.services.audit import record_facts
+from app.services.audit import audit_facts
 from app.services.lookup import NotFound, get_or_raise
 from app.ta.ledger import append_entries
 from app.ta.policy import decide
@@ -55,32 +56,53 @@ def record_result(
     ``model_seconds``: how long the computation of ``document`` took, kept with the job. With
     ``claim_next_for`` (a worker id) the same transaction claims that worker's next job, if there is one."""
     document = plain_json(document)
+    verdict = decide(document, settings.verdict_policy)
     with session_factory.begin() as session:
         complete(session, claimed, model_seconds)
-        submission = session.get(Submission, claimed.submission_id)
-        verdict = decide(document, settings.verdict_policy)
+        submission = session.execute(_SUBMISSION, {"submission_id": claimed.submission_id}).one()
+        # The rows are written by insert_row, each from an object holding exactly what is stored (ids and
+        # times are given here): the EC record and the ledger entries sign and hash those objects.
         result = Result(
             id=claimed.job_id,
             submission_id=submission.id,
+            created_at=utc_now(),
             family_id=submission.family_id,
             document=document,
             verdict=verdict,
             policy_version=settings.verdict_policy.version,
         )
-        session.add(result)
-        session.flush()
         ledgered: list[tuple[str, object]] = [("result", result)]
+        draw = record = None
         if submission.mode == "ta" and submission.family_id:
             _lock_ledger(session)
             draw, reused = _family_draw(session, key, settings, submission, result)
             result.draw_id, result.draw_reused = draw.id, reused
             if not reused:
                 ledgered.append(("draw", draw))
-            ledgered.append(("record", _append_record(session, key, settings, submission, result, draw, reused)))
-        record_facts(session, submission, result)
+            record = _notification_record(session, key, settings, submission, result, draw, reused)
+            ledgered.append(("record", record))
+        if draw is not None and not reused:
+            insert_row(session, draw)  # before the result, which refers to it
+        insert_row(session, result)
+        if record is not None:
+            insert_row(session, record)
+            insert_row(session, OutboxDelivery(notification_id=record.id, idempotency_key=record.id))
+        insert_row(session, audit_facts(submission, result, draw))
         append_entries(session, key, ledgered)
         next_job = claim_in(session, claim_next_for, settings.lease_seconds) if claim_next_for else None
     return RecordedResult(result.id, next_job)
+
+
+# what writing a result reads of its submission
+_SUBMISSION = select(
+    Submission.id,
+    Submission.created_at,
+    Submission.mode,
+    Submission.family_id,
+    Submission.manufacturer,
+    Submission.manufacturer_org_id,
+    Submission.input_sha256,
+).where(Submission.id == bindparam("submission_id"))
 
 
 def _lock_ledger(session: Session) -> None:
@@ -89,9 +111,10 @@ def _lock_ledger(session: Session) -> None:
 
 
 def _family_draw(
-    session: Session, key: ServiceKey, settings: Settings, submission: Submission, result: Result
-) -> tuple[FamilyDraw, bool]:
-    existing = session.scalars(select(FamilyDraw).where(FamilyDraw.family_id == submission.family_id)).first()
+    session: Session, key: ServiceKey, settings: Settings, submission: Row, result: Result
+) -> tuple[FamilyDraw | Row, bool]:
+    """The family's draw: the one recorded (a row), or a new one for ``result`` (not yet written)."""
+    existing = session.execute(_DRAW_OF_FAMILY, {"family_id": submission.family_id}).first()
     if existing is not None:
         return existing, True
     record = draw_record(
@@ -104,30 +127,34 @@ def _family_draw(
     )
     signed = make_draw(key, record)
     draw = FamilyDraw(
+        id=new_id(),
         family_id=submission.family_id,
         result_id=result.id,
+        created_at=utc_now(),
         record=signed.record,
         signature=signed.signature,
         draw=signed.draw,
         sampled=signed.sampled,
     )
-    session.add(draw)
-    session.flush()
     return draw, False
 
 
-def _append_record(
+_DRAW_OF_FAMILY = select(
+    FamilyDraw.id, FamilyDraw.record, FamilyDraw.signature, FamilyDraw.draw, FamilyDraw.sampled
+).where(FamilyDraw.family_id == bindparam("family_id"))
+
+
+def _notification_record(
     session: Session,
     key: ServiceKey,
     settings: Settings,
-    submission: Submission,
+    submission: Row,
     result: Result,
-    draw: FamilyDraw,
+    draw: FamilyDraw | Row,
     reused: bool,
 ) -> NotificationRecord:
-    previous = session.scalars(
-        select(NotificationRecord).order_by(NotificationRecord.sequence.desc()).limit(1)
-    ).first()
+    """The result's EC record, next in the records' chain (not yet written)."""
+    previous = session.execute(_NEWEST_RECORD).first()
     record_id = new_id()
     record = build_record(
         key=key,
@@ -145,20 +172,24 @@ def _append_record(
         draw=SignedDraw(draw.record, draw.signature, draw.draw, draw.sampled),
         draw_reused=reused,
         submitted_at=submission.created_at,
-        completed_at=result.created_at or utc_now(),
+        completed_at=result.created_at,
     )
-    notification = NotificationRecord(
+    return NotificationRecord(
         id=record_id,
         sequence=record["sequence"],
         result_id=result.id,
+        created_at=utc_now(),
         record=record,
         record_sha256=record_sha256(record),
         previous_sha256=record["previous_record_sha256"],
     )
-    session.add(notification)
-    session.flush()
-    session.add(OutboxDelivery(notification_id=record_id, idempotency_key=record_id))
-    return notification
+
+
+_NEWEST_RECORD = (
+    select(NotificationRecord.sequence, NotificationRecord.record_sha256)
+    .order_by(NotificationRecord.sequence.desc())
+    .limit(1)
+)
 
 
 def plain_json(document: dict) -> EncodedJSON:

@@ -25,11 +25,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
-from sqlalchemy import select, text
+from sqlalchemy import Row, select, text
 from sqlalchemy.orm import Session
 
 from app.canonical import canonical_json, large_canonical_json
 from app.db.models import AuditFact, FamilyDraw, LedgerEntry, NotificationRecord, Result, new_id, utc_now
+from app.db.session import insert_row
 from app.ta.signing import ServiceKey, sha256_hex, verify_signature
 
 # PostgreSQL advisory lock id serialising appends to the chain across processes (SQLite: BEGIN IMMEDIATE).
@@ -134,12 +135,18 @@ def append(
     return _append(session, key, kind, row, _newest_entry(session), corrects, reason)
 
 
-def _newest_entry(session: Session) -> LedgerEntry | None:
-    """The chain's newest entry, the chain locked until the transaction ends."""
+def _newest_entry(session: Session):
+    """The chain's newest entry (its ``sequence`` and ``entry_sha256``), the chain locked until the
+    transaction ends."""
     if session.bind.dialect.name == "postgresql":
         session.execute(text("SELECT pg_advisory_xact_lock(:lock_id)"), {"lock_id": _CHAIN_LOCK_ID})
     session.flush()
-    return session.scalars(select(LedgerEntry).order_by(LedgerEntry.sequence.desc()).limit(1)).first()
+    return session.execute(_NEWEST_ENTRY).first()
+
+
+_NEWEST_ENTRY = (
+    select(LedgerEntry.sequence, LedgerEntry.entry_sha256).order_by(LedgerEntry.sequence.desc()).limit(1)
+)
 
 
 def _append(
@@ -147,7 +154,7 @@ def _append(
     key: ServiceKey,
     kind: str,
     row: object,
-    previous: LedgerEntry | None,
+    previous: LedgerEntry | Row | None,
     corrects: LedgerEntry | None = None,
     reason: str | None = None,
 ) -> LedgerEntry:
@@ -166,7 +173,7 @@ def _append(
     )
     entry.signature = key.sign(canonical_json(_signed_fields(entry)))
     entry.entry_sha256 = _entry_sha256(entry)
-    session.add(entry)
+    insert_row(session, entry)
     return entry
 
 
