@@ -78,11 +78,10 @@ def record_result(
             draw, reused = _family_draw(session, key, settings, submission, result)
             result.draw_id, result.draw_reused = draw.id, reused
             if not reused:
+                insert_row(session, draw)  # before the result, which refers to it
                 ledgered.append(("draw", draw))
             record = _notification_record(session, key, settings, submission, result, draw, reused)
             ledgered.append(("record", record))
-        if draw is not None and not reused:
-            insert_row(session, draw)  # before the result, which refers to it
         insert_row(session, result)
         if record is not None:
             insert_row(session, record)
