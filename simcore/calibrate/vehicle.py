@@ -267,11 +267,11 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     else:
         quality_electrics = []
     resimulation_error = (resimulated.co2_g_km / measured_combined_g_km(test) - 1.0) * 100.0
+    co2_phase_error_pct = max(abs(e) for e in co2_fit.phase_errors_pct)
     quality = [
         kinematics_quality,
-        FitQuality("co2_params", "max |phase error| [%]", max(abs(e) for e in co2_fit.phase_errors_pct),
-                   CO2_PHASE_ERROR_LIMIT_PCT,
-                   max(abs(e) for e in co2_fit.phase_errors_pct) <= CO2_PHASE_ERROR_LIMIT_PCT and not co2_fit.at_bounds,
+        FitQuality("co2_params", "max |phase error| [%]", co2_phase_error_pct, CO2_PHASE_ERROR_LIMIT_PCT,
+                   co2_phase_error_pct <= CO2_PHASE_ERROR_LIMIT_PCT and not co2_fit.at_bounds,
                    f"parameters at their fitting bounds: {', '.join(co2_fit.at_bounds)}" if co2_fit.at_bounds else ""),
         FitQuality("engine_speed_model", "MAE on the measured trace, identified gears [rpm]", speed_mae,
                    ENGINE_SPEED_MAE_LIMIT_RPM, speed_mae <= ENGINE_SPEED_MAE_LIMIT_RPM),
