@@ -35,6 +35,7 @@ import numpy as np
 
 from app.bench_service import demo_case_json
 from app.jobs.worker import started_worker_pids
+from app.procfs import descendant_pids, rss_bytes
 
 CO2TA = [sys.executable, "-m", "app.cli"]
 FINISHED = ("succeeded", "failed")
@@ -162,35 +163,10 @@ class MemorySampler(threading.Thread):
 
     def run(self) -> None:
         while not self.stopping.wait(1.0):
-            workers = [_rss_bytes(pid) for pid in _descendants(self.worker_root)]
+            workers = [rss_bytes(pid) for pid in descendant_pids(self.worker_root)]
             self.worker_peak = max(self.worker_peak, *workers, 0)
             self.worker_total_peak = max(self.worker_total_peak, sum(workers))
-            self.api_peak = max(self.api_peak, _rss_bytes(self.api_pid))
-
-
-def child_pids(pid: int) -> list[int]:
-    """The child processes of ``pid``, started by any of its threads (Linux ``/proc``)."""
-    children = []
-    for listing in Path(f"/proc/{pid}/task").glob("*/children"):
-        try:
-            children += [int(child) for child in listing.read_text().split()]
-        except FileNotFoundError:
-            continue
-    return children
-
-
-def _descendants(pid: int) -> list[int]:
-    return [pid for child in child_pids(pid) for pid in (child, *_descendants(child))]
-
-
-def _rss_bytes(pid: int) -> int:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) * 1024
-    except (FileNotFoundError, ProcessLookupError):
-        pass
-    return 0
+            self.api_peak = max(self.api_peak, rss_bytes(self.api_pid))
 
 
 @contextmanager
@@ -290,7 +266,7 @@ def run_load(
     database_url: str | None = None,
 ) -> LoadReport:
     workers = workers or os.cpu_count() or 1
-    body, _model_seconds = demo_case_json()
+    body = demo_case_json()
     if url is None:
         with own_service(clients, workers, database_url, body) as (base_url, keys, sampler):
             return _measure(base_url, keys, body, duration_seconds, poll_seconds, workers, sampler)

@@ -1,7 +1,7 @@
 """Service benchmark: submission latency with concurrent clients, and jobs per minute.
 
     python -m app.bench_service [--url URL | --database-url URL] [--clients 50] [--submissions 300]
-        [--rate R [R ...]] [--warm-up 20] [--settle 15]
+        [--rate R [R ...]] [--warm-up 20] [--settle 15] [--model-runs N]
 
 Without ``--url`` it starts its own service on a fresh SQLite database in a temporary folder (or the
 empty database ``--database-url`` names: PostgreSQL, say), on loopback only, in two phases. First the
@@ -48,10 +48,11 @@ import time
 from contextlib import contextmanager
 from datetime import datetime
 from importlib.resources import files
-from pathlib import Path
 
 import httpx
 import numpy as np
+
+from app.procfs import tree_cpu_seconds
 
 DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
 # A paced phase starts this long after the phase before it (``--settle``). The saturated phase leaves
@@ -61,19 +62,18 @@ SETTLE_SECONDS = 15.0
 CO2TA = [sys.executable, "-m", "app.cli"]
 
 
-def demo_case_json(runs: int = 5) -> tuple[bytes, float]:
-    """The demo input's canonical JSON and the median time (s) of ``runs`` warm correlations of it here,
-    on one BLAS thread as in a worker process."""
+def demo_case_json() -> bytes:
+    """The demo input's canonical JSON: what each benchmark submission sends."""
     from app.inputs import load_input
 
     data = files("app.data").joinpath(DEMO_INPUT).read_bytes()
-    body = load_input(data, filename=DEMO_INPUT, mode="declaration").canonical_json()
-    return body, _timed_correlations(body, runs)
+    return load_input(data, filename=DEMO_INPUT, mode="declaration").canonical_json()
 
 
-def _timed_correlations(body: bytes, runs: int, barrier=None) -> float:
-    """Median wall time (s) of ``runs`` warm correlations of ``body`` in this process, one BLAS thread;
-    with ``barrier``, timed only once every process waiting on it has warmed up too."""
+def model_seconds_alone(body: bytes, runs: int = 5, barrier=None) -> float:
+    """Median wall time (s) of ``runs`` warm correlations of ``body`` in this process, on one BLAS thread
+    as in a worker process; with ``barrier``, timed only once every process waiting on it has warmed up
+    too."""
     from threadpoolctl import threadpool_limits
 
     from app.bench import median_seconds
@@ -88,8 +88,8 @@ def _timed_correlations(body: bytes, runs: int, barrier=None) -> float:
         return median_seconds(lambda: run_correlation(validated), runs, warm_up=False)
 
 
-def _report_timed_correlations(body: bytes, runs: int, barrier, results) -> None:
-    results.put(_timed_correlations(body, runs, barrier))
+def _report_model_seconds_alone(body: bytes, runs: int, barrier, results) -> None:
+    results.put(model_seconds_alone(body, runs, barrier))
 
 
 def parallel_model_seconds(body: bytes, processes: int, runs: int = 15) -> float:
@@ -100,7 +100,7 @@ def parallel_model_seconds(body: bytes, processes: int, runs: int = 15) -> float
     context = multiprocessing.get_context("spawn")
     barrier, results = context.Barrier(processes), context.SimpleQueue()
     workers = [
-        context.Process(target=_report_timed_correlations, args=(body, runs, barrier, results))
+        context.Process(target=_report_model_seconds_alone, args=(body, runs, barrier, results))
         for _ in range(processes)
     ]
     for worker in workers:
@@ -279,18 +279,6 @@ def _latency_line(what: str, latencies_s: list[float], failures: int, wall_secon
     )
 
 
-def process_tree_cpu_seconds(pid: int) -> float:
-    """CPU time (user + system, s) of a process and its descendants so far (Linux ``/proc``)."""
-    ticks = os.sysconf("SC_CLK_TCK")
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
-    except OSError:  # the process ended
-        return 0.0
-    own = (int(fields[11]) + int(fields[12])) / ticks  # utime, stime
-    return own + sum(process_tree_cpu_seconds(int(child)) for child in children)
-
-
 def wait_for_jobs(
     url: str,
     job_ids: list[str],
@@ -312,9 +300,9 @@ def wait_for_jobs(
             if workers_pid is not None:
                 finished = counts.get("succeeded", 0) + counts.get("failed", 0)
                 if first is None and finished >= 2 * workers:
-                    first = finished, process_tree_cpu_seconds(workers_pid)
+                    first = finished, tree_cpu_seconds(workers_pid)
                 elif first is not None and finished > first[0]:
-                    cpu_per_job = (process_tree_cpu_seconds(workers_pid) - first[1]) / (finished - first[0])
+                    cpu_per_job = (tree_cpu_seconds(workers_pid) - first[1]) / (finished - first[0])
             if counts["queued"] == counts["running"] == 0:
                 break
             time.sleep(1)
@@ -343,12 +331,18 @@ def main(argv: list[str] | None = None) -> None:
         "--concurrency", type=int, default=os.cpu_count() or 1, help="workers of the own service [one per core]"
     )
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the jobs")
+    parser.add_argument(
+        "--model-runs",
+        type=int,
+        help="warm correlations timed for each reference model time [5 alone and for the CPU, 15 at once]",
+    )
     options = parser.parse_args(argv)
 
-    body, model_seconds = demo_case_json()
-    model_cpu_seconds = model_cpu_seconds_per_case(body)
+    body = demo_case_json()
+    model_seconds = model_seconds_alone(body, options.model_runs or 5)
+    model_cpu_seconds = model_cpu_seconds_per_case(body, options.model_runs or 5)
     cores = min(options.concurrency, len(os.sched_getaffinity(0)))
-    busy_model_seconds = parallel_model_seconds(body, cores)
+    busy_model_seconds = parallel_model_seconds(body, cores, options.model_runs or 15)
     print(
         f"input: {DEMO_INPUT} as canonical JSON ({len(body)} bytes); one correlation here "
         f"(median of warm runs, one BLAS thread): {model_seconds:.3f} s alone, {busy_model_seconds:.3f} s with "

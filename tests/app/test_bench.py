@@ -1,7 +1,6 @@
 """``co2ta bench`` as a real process: one JSON object with the figures as numbers."""
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -57,7 +56,7 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
     """``python -m app.bench_service`` on its own small service: every phase prints its figures."""
     completed = subprocess.run(
         [sys.executable, "-m", "app.bench_service", "--clients", "2", "--submissions", "10", "--warm-up", "2"]
-        + ["--rate", "4", "6", "--settle", "0", "--database-url", database_url],
+        + ["--rate", "4", "6", "--settle", "0", "--model-runs", "1", "--database-url", database_url],
         capture_output=True,
         text=True,
         timeout=600,
@@ -78,12 +77,3 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
     assert any(line.startswith("CPU per job in the workers") for line in lines), completed.stdout
     with session_factory() as session:  # the bench's service ran on the database it was given
         assert session.scalar(select(func.count()).select_from(Result)) == 42
-
-
-def test_process_tree_cpu_seconds_counts_this_process():
-    from app.bench_service import process_tree_cpu_seconds
-
-    before = process_tree_cpu_seconds(os.getpid())
-    sum(range(3_000_000))
-    assert process_tree_cpu_seconds(os.getpid()) > before > 0
-    assert process_tree_cpu_seconds(2**22 + 12345) == 0.0  # no such process

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import httpx
 
-from app.bench_load import child_pids
+from app.procfs import child_pids
 
 CO2TA = [sys.executable, "-m", "app.cli"]
 

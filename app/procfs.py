@@ -1,0 +1,49 @@
+"""What Linux's ``/proc`` tells about a process tree: children, CPU time and resident memory. The
+benchmarks use it to measure the service's processes and the tests to find its worker processes. A
+process that has ended reads as having no children, no CPU time and no memory."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def child_pids(pid: int) -> list[int]:
+    """The child processes of ``pid``, started by any of its threads."""
+    children = []
+    for listing in Path(f"/proc/{pid}/task").glob("*/children"):
+        try:
+            children += [int(child) for child in listing.read_text().split()]
+        except FileNotFoundError:  # the thread ended
+            continue
+    return children
+
+
+def descendant_pids(pid: int) -> list[int]:
+    """The children of ``pid``, their children, and so on."""
+    return [pid for child in child_pids(pid) for pid in (child, *descendant_pids(child))]
+
+
+def cpu_seconds(pid: int) -> float:
+    """CPU time (user + system, s) of ``pid`` so far."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (FileNotFoundError, ProcessLookupError):
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
+def tree_cpu_seconds(pid: int) -> float:
+    """CPU time (user + system, s) of ``pid`` and its descendants alive now."""
+    return cpu_seconds(pid) + sum(cpu_seconds(descendant) for descendant in descendant_pids(pid))
+
+
+def rss_bytes(pid: int) -> int:
+    """Resident memory of ``pid`` now."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+    except (FileNotFoundError, ProcessLookupError):
+        pass
+    return 0
