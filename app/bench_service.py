@@ -70,7 +70,7 @@ def demo_case_json() -> bytes:
     return load_input(data, filename=DEMO_INPUT, mode="declaration").canonical_json()
 
 
-def model_seconds_alone(body: bytes, runs: int = 5, barrier=None) -> float:
+def warm_model_seconds(body: bytes, runs: int = 5, barrier=None) -> float:
     """Median wall time (s) of ``runs`` warm correlations of ``body`` in this process, on one BLAS thread
     as in a worker process; with ``barrier``, timed only once every process waiting on it has warmed up
     too."""
@@ -88,8 +88,8 @@ def model_seconds_alone(body: bytes, runs: int = 5, barrier=None) -> float:
         return median_seconds(lambda: run_correlation(validated), runs, warm_up=False)
 
 
-def _report_model_seconds_alone(body: bytes, runs: int, barrier, results) -> None:
-    results.put(model_seconds_alone(body, runs, barrier))
+def _report_warm_model_seconds(body: bytes, runs: int, barrier, results) -> None:
+    results.put(warm_model_seconds(body, runs, barrier))
 
 
 def parallel_model_seconds(body: bytes, processes: int, runs: int = 15) -> float:
@@ -100,7 +100,7 @@ def parallel_model_seconds(body: bytes, processes: int, runs: int = 15) -> float
     context = multiprocessing.get_context("spawn")
     barrier, results = context.Barrier(processes), context.SimpleQueue()
     workers = [
-        context.Process(target=_report_model_seconds_alone, args=(body, runs, barrier, results))
+        context.Process(target=_report_warm_model_seconds, args=(body, runs, barrier, results))
         for _ in range(processes)
     ]
     for worker in workers:
@@ -339,7 +339,7 @@ def main(argv: list[str] | None = None) -> None:
     options = parser.parse_args(argv)
 
     body = demo_case_json()
-    model_seconds = model_seconds_alone(body, options.model_runs or 5)
+    model_seconds = warm_model_seconds(body, options.model_runs or 5)
     model_cpu_seconds = model_cpu_seconds_per_case(body, options.model_runs or 5)
     cores = min(options.concurrency, len(os.sched_getaffinity(0)))
     busy_model_seconds = parallel_model_seconds(body, cores, options.model_runs or 15)
