@@ -1,6 +1,7 @@
-"""What Linux's ``/proc`` tells about a process tree: children, CPU time and resident memory. The
-benchmarks use it to measure the service's processes and the tests to find its worker processes. A
-process that has ended reads as having no children, no CPU time and no memory."""
+"""What Linux's ``/proc`` tells about a process tree: children, command lines, CPU time and resident
+memory. The benchmarks use it to measure the service's processes and the tests to find its worker
+processes. A process that has ended reads as having no children, no command line, no CPU time and no
+memory."""
 
 from __future__ import annotations
 
@@ -22,6 +23,14 @@ def child_pids(pid: int) -> list[int]:
 def descendant_pids(pid: int) -> list[int]:
     """The children of ``pid``, their children, and so on."""
     return [pid for child in child_pids(pid) for pid in (child, *descendant_pids(child))]
+
+
+def command_line(pid: int) -> bytes:
+    """The command line of ``pid``, its arguments separated by NUL bytes."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except (FileNotFoundError, ProcessLookupError):
+        return b""
 
 
 def cpu_seconds(pid: int) -> float:

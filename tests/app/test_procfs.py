@@ -6,7 +6,7 @@ import os
 import subprocess
 import sys
 
-from app.procfs import child_pids, cpu_seconds, descendant_pids, rss_bytes, tree_cpu_seconds
+from app.procfs import child_pids, command_line, cpu_seconds, descendant_pids, rss_bytes, tree_cpu_seconds
 
 NO_SUCH_PROCESS = 2**22 + 12345
 
@@ -31,6 +31,7 @@ def test_a_tree_of_processes_is_found_and_measured():
         assert process.stdout.readline() == "busy\n"
         (grandchild_pid,) = child_pids(process.pid)
         assert child_pids(grandchild_pid) == []
+        assert command_line(grandchild_pid).startswith(sys.executable.encode() + b"\0-c\0import sys; sum(")
         assert descendant_pids(process.pid) == [grandchild_pid]
         assert {process.pid, grandchild_pid} <= set(descendant_pids(os.getpid()))
         assert tree_cpu_seconds(process.pid) >= cpu_seconds(grandchild_pid) > 0.1
@@ -41,6 +42,7 @@ def test_a_tree_of_processes_is_found_and_measured():
 def test_a_process_that_is_gone_reads_as_nothing():
     assert child_pids(NO_SUCH_PROCESS) == []
     assert descendant_pids(NO_SUCH_PROCESS) == []
+    assert command_line(NO_SUCH_PROCESS) == b""
     assert cpu_seconds(NO_SUCH_PROCESS) == 0.0
     assert tree_cpu_seconds(NO_SUCH_PROCESS) == 0.0
     assert rss_bytes(NO_SUCH_PROCESS) == 0

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import httpx
 
-from app.procfs import child_pids
+from app.procfs import child_pids, command_line
 
 CO2TA = [sys.executable, "-m", "app.cli"]
 
@@ -40,7 +40,7 @@ class ServiceProcess:
     def worker_processes(self) -> list[int]:
         """Pids of the pool's worker processes: the children of its fork server (started by the pool's
         threads), which forks them."""
-        fork_servers = [pid for pid in child_pids(self.process.pid) if b"forkserver" in _command_line(pid)]
+        fork_servers = [pid for pid in child_pids(self.process.pid) if b"forkserver" in command_line(pid)]
         return [pid for server in fork_servers for pid in child_pids(server)]
 
     def kill_group(self) -> None:
@@ -58,13 +58,6 @@ class ServiceProcess:
                 self.process.wait(timeout_seconds)
             except subprocess.TimeoutExpired:
                 self.kill_group()
-
-
-def _command_line(pid: int) -> bytes:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes()
-    except (FileNotFoundError, ProcessLookupError):
-        return b""
 
 
 def start_api(
