@@ -13,9 +13,15 @@ and are not counted (a service's first requests load code and caches: 90, 50, 40
 * one client, one submission after another;
 * ``--clients`` clients back to back (closed loop): the API saturated. This gives the submission
   capacity; its latency is mostly waiting in line (Little's law: clients / capacity);
-* ``--clients`` concurrent clients, each on its own connection, submitting at random (Poisson) times at
-  a total of ``--rate`` submissions/s (default: half the measured capacity; several rates give one
-  phase each, each after a pause of ``--settle`` s): latency under load without a standing queue.
+* ``--clients`` concurrent clients, each on its own connection, sending the submissions of one random
+  (Poisson) schedule at a total of ``--rate`` submissions/s (default: half the measured capacity;
+  several rates give one phase each, each after a pause of ``--settle`` s): latency under load without
+  a standing queue, counted from each submission's scheduled time.
+
+Each phase also gives the part of its submissions' time spent in validation + persistence proper, as
+the service's ``Server-Timing`` header states it (from the submission process's receipt of the input
+to its commit): the rest is HTTP, the hand-over to a submission process, and waiting for a free one or
+for a core.
 
 Then ``co2ta worker`` (``--concurrency`` processes, default one per core) drains the queue, and jobs
 per minute is measured from the first job's start to the last job's end. It is compared with the ideal
@@ -36,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import itertools
 import json
 import multiprocessing
 import os
@@ -46,6 +53,7 @@ import sys
 import tempfile
 import time
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from datetime import datetime
 from importlib.resources import files
 
@@ -203,9 +211,10 @@ class _KeepAliveConnection:
         self.headers = "".join(f"{name}: {value}\r\n" for name, value in {"Host": parsed.netloc.decode(), **headers}.items())
         self.streams: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
 
-    async def post(self, path: str, body: bytes) -> tuple[int, bytes]:
-        """The status and body of the answer; ``OSError`` (or ``asyncio.IncompleteReadError``) when the
-        connection fails, after which the next call opens a new one."""
+    async def post(self, path: str, body: bytes) -> tuple[int, bytes, dict[str, str]]:
+        """The status, body and header fields (lower-case names) of the answer; ``OSError`` (or
+        ``asyncio.IncompleteReadError``) when the connection fails, after which the next call opens a
+        new one."""
         if self.streams is None:
             self.streams = await asyncio.open_connection(self.host, self.port)
         reader, writer = self.streams
@@ -223,7 +232,7 @@ class _KeepAliveConnection:
             raise
         if fields.get("connection", "").lower() == "close":
             await self.close()
-        return int(head[0].split()[1]), answer
+        return int(head[0].split()[1]), answer, fields
 
     async def close(self) -> None:
         if self.streams is not None:
@@ -231,52 +240,88 @@ class _KeepAliveConnection:
             self.streams = None
 
 
+@dataclass
+class PhaseOutcome:
+    """What one phase of submissions measured."""
+
+    latencies_s: list[float] = field(default_factory=list)
+    # validation + persistence of each accepted submission, as the service timed it (Server-Timing)
+    in_service_s: list[float] = field(default_factory=list)
+    job_ids: list[str] = field(default_factory=list)
+    failures: int = 0  # refusals and connection errors
+    wall_seconds: float = 0.0
+
+
+def server_timing_seconds(header: str) -> dict[str, float]:
+    """The durations of a ``Server-Timing`` header, in seconds by metric name."""
+    durations = {}
+    for metric in header.split(","):
+        name, *parameters = (part.strip() for part in metric.split(";"))
+        for parameter in parameters:
+            if parameter.startswith("dur="):
+                durations[name] = float(parameter[len("dur=") :]) / 1000
+    return durations
+
+
 async def submit_all(
     url: str, body: bytes, clients: int, submissions: int, api_key: str, rate_per_second: float | None = None
-) -> tuple[list[float], list[str], int, float]:
+) -> PhaseOutcome:
     """``submissions`` submissions by ``clients`` concurrent clients, each on its own connection: back
-    to back, or when ``rate_per_second`` is given at random (Poisson) times at that total rate. Returns
-    the latencies, the job ids, the failures (refusals and connection errors) and the wall time (s)."""
-    latencies_s: list[float] = []
-    job_ids: list[str] = []
-    failures = 0
-    remaining = iter(range(submissions))
+    to back, or when ``rate_per_second`` is given at the random (Poisson) times of one schedule at that
+    total rate, each sent by the next free client. A submission's latency is counted from its scheduled
+    time, so that one kept waiting for a free client counts that wait too."""
+    outcome = PhaseOutcome()
     headers = {"Authorization": f"Bearer {api_key}", "Content-Type": "application/json"}
-    randomness = random.Random(1)
+    if rate_per_second is None:
+        schedule = itertools.repeat(None, submissions)
+    else:
+        randomness = random.Random(1)
+        schedule = itertools.accumulate(randomness.expovariate(rate_per_second) for _ in range(submissions))
+    phase_started = time.perf_counter()
 
     async def one_client() -> None:
-        nonlocal failures
         connection = _KeepAliveConnection(url, headers)
         try:
-            for _ in remaining:
-                if rate_per_second is not None:
-                    await asyncio.sleep(randomness.expovariate(rate_per_second / clients))
-                started = time.perf_counter()
-                try:
-                    status, answer = await connection.post("/api/v1/submissions?mode=declaration", body)
-                except (OSError, asyncio.IncompleteReadError, ValueError):  # counted: the run still reports
-                    failures += 1
-                    continue
-                latencies_s.append(time.perf_counter() - started)
-                if status == 202:
-                    job_ids.append(json.loads(answer)["job_id"])
+            for offset_s in schedule:
+                if offset_s is None:
+                    started = time.perf_counter()
                 else:
-                    failures += 1
+                    started = phase_started + offset_s
+                    await asyncio.sleep(max(0.0, started - time.perf_counter()))
+                try:
+                    status, answer, fields = await connection.post("/api/v1/submissions?mode=declaration", body)
+                except (OSError, asyncio.IncompleteReadError, ValueError):  # counted: the run still reports
+                    outcome.failures += 1
+                    continue
+                outcome.latencies_s.append(time.perf_counter() - started)
+                if status == 202:
+                    outcome.job_ids.append(json.loads(answer)["job_id"])
+                    stages = server_timing_seconds(fields.get("server-timing", ""))
+                    outcome.in_service_s.append(stages["validation"] + stages["persistence"])
+                else:
+                    outcome.failures += 1
         finally:
             await connection.close()
 
-    started = time.perf_counter()
     await asyncio.gather(*(one_client() for _ in range(clients)))
-    return latencies_s, job_ids, failures, time.perf_counter() - started
+    outcome.wall_seconds = time.perf_counter() - phase_started
+    return outcome
 
 
-def _latency_line(what: str, latencies_s: list[float], failures: int, wall_seconds: float) -> str:
-    latencies_ms = np.array(latencies_s) * 1000
-    return (
-        f"{what}: {len(latencies_s)} submissions answered, {failures} refused or failed, "
-        f"{len(latencies_s) / wall_seconds:.1f}/s; "
+def _latency_line(what: str, outcome: PhaseOutcome) -> str:
+    latencies_ms = np.array(outcome.latencies_s) * 1000
+    line = (
+        f"{what}: {len(latencies_ms)} submissions answered, {outcome.failures} refused or failed, "
+        f"{len(latencies_ms) / outcome.wall_seconds:.1f}/s; "
         f"latency p50 {np.percentile(latencies_ms, 50):.1f} ms, p99 {np.percentile(latencies_ms, 99):.1f} ms"
     )
+    if outcome.in_service_s:
+        in_service_ms = np.array(outcome.in_service_s) * 1000
+        line += (
+            f"; of which validation + persistence in the submission process p50 "
+            f"{np.percentile(in_service_ms, 50):.1f} ms, p99 {np.percentile(in_service_ms, 99):.1f} ms"
+        )
+    return line
 
 
 def wait_for_jobs(
@@ -361,7 +406,7 @@ def main(argv: list[str] | None = None) -> None:
         )
         job_ids: list[str] = []
         if options.warm_up:
-            job_ids += asyncio.run(submit_all(url, body, 1, options.warm_up, api_key))[1]
+            job_ids += asyncio.run(submit_all(url, body, 1, options.warm_up, api_key)).job_ids
             print(f"warm-up: {options.warm_up} submissions from one client, not counted")
         phases = [("1 client, back to back", 1, min(options.submissions, 100), None)]
         phases.append(
@@ -376,13 +421,11 @@ def main(argv: list[str] | None = None) -> None:
         for what, clients, count, rate in phases:
             if rate is not None:
                 time.sleep(options.settle)
-            latencies_s, new_job_ids, failures, wall_seconds = asyncio.run(
-                submit_all(url, body, clients, count, api_key, rate)
-            )
-            print(_latency_line(what, latencies_s, failures, wall_seconds))
-            job_ids += new_job_ids
+            outcome = asyncio.run(submit_all(url, body, clients, count, api_key, rate))
+            print(_latency_line(what, outcome))
+            job_ids += outcome.job_ids
             if capacity is None and clients == options.clients:  # the paced phases run at shares of this
-                capacity = len(latencies_s) / wall_seconds
+                capacity = len(outcome.latencies_s) / outcome.wall_seconds
                 phases += [
                     (
                         f"{options.clients} concurrent clients at {rate:.1f}/s in all ({rate / capacity:.0%} of the "

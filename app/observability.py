@@ -29,6 +29,7 @@ from sqlalchemy import Float, case, cast, func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Job, OutboxDelivery
+from app.services.submissions import AcceptedSubmission
 
 _current_job_id: contextvars.ContextVar[str | None] = contextvars.ContextVar("job_id", default=None)
 
@@ -106,6 +107,14 @@ class ServiceMetrics:
             buckets=REQUEST_DURATION_BUCKETS_SECONDS,
             registry=self.registry,
         )
+        self.submission_stage_seconds = Histogram(
+            "co2ta_submission_stage_seconds",
+            "time of an accepted submission's stages in the submission process: validation (reading and "
+            "checking the input, its canonical form) and persistence (the database write and its sync)",
+            ["stage"],
+            buckets=REQUEST_DURATION_BUCKETS_SECONDS,
+            registry=self.registry,
+        )
         self.database_unavailable = Counter(
             "co2ta_database_unavailable",
             "requests answered 503 because the database was locked, full or unreachable",
@@ -116,6 +125,16 @@ class ServiceMetrics:
     def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
         self.requests.labels(method, route, str(status)).inc()
         self.request_seconds.labels(method, route).observe(seconds)
+
+    def observe_submission(self, accepted: AcceptedSubmission) -> None:
+        for stage, seconds in submission_stages(accepted).items():
+            self.submission_stage_seconds.labels(stage).observe(seconds)
+
+
+def submission_stages(accepted: AcceptedSubmission) -> dict[str, float]:
+    """The timed stages of an accepted submission (seconds): none for one recovered from the database."""
+    stages = {"validation": accepted.validation_seconds, "persistence": accepted.persistence_seconds}
+    return {stage: seconds for stage, seconds in stages.items() if seconds is not None}
 
 
 class _DatabaseCollector:

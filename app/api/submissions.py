@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import time
 from functools import partial
 from typing import Literal
 
@@ -15,11 +16,13 @@ from app.api.auth import Submitter
 from app.api.dependencies import Context
 from app.api.errors import invalid_input_response
 from app.inputs.schema import CaseInput
-from app.services.submissions import MODES
+from app.observability import submission_stages
+from app.services.submissions import MODES, AcceptedSubmission
 
 router = APIRouter(prefix="/api/v1", tags=["submissions"])
 log = logging.getLogger("co2ta.api")
 _MODE = TypeAdapter(Literal["ta", "declaration", "engineering"])
+
 
 def case_schema_components() -> dict:
     """The JSON input format (``app.inputs.schema.CaseInput``) and its parts, as OpenAPI components."""
@@ -51,7 +54,21 @@ _REQUEST_BODY = {
     "/submissions",
     status_code=202,
     openapi_extra={"requestBody": _REQUEST_BODY},
-    responses={202: {"description": "accepted and queued"}, 413: {"description": "too large"}, 422: {}},
+    responses={
+        202: {
+            "description": "accepted and queued",
+            "headers": {
+                "Location": {"description": "the job's URL", "schema": {"type": "string"}},
+                "Server-Timing": {
+                    "description": "validation;dur=…, persistence;dur=… (in the submission process) and "
+                    "total;dur=… (the request in the API), in ms",
+                    "schema": {"type": "string"},
+                },
+            },
+        },
+        413: {"description": "too large"},
+        422: {},
+    },
 )
 async def create_submission(
     request: Request,
@@ -62,7 +79,9 @@ async def create_submission(
     ),
 ) -> JSONResponse:
     """Validates the input synchronously. Invalid input gets 422 with every error and nothing is stored;
-    valid input is stored and queued, and the answer names the job to poll."""
+    valid input is stored and queued, and the answer names the job to poll. Its ``Server-Timing``
+    header says where the time went (``server_timing``)."""
+    started = time.perf_counter()
     content_type = request.headers.get("content-type", "")
     filename = None
     if content_type.startswith("multipart/form-data"):
@@ -110,6 +129,7 @@ async def create_submission(
         ),
         limiter=context.submission_slots,
     )
+    request.app.state.metrics.observe_submission(accepted)
     job_url = f"/api/v1/jobs/{accepted.job_id}"
     log.info(
         "submission %s (%s, mode %s, family %s) queued",
@@ -133,5 +153,14 @@ async def create_submission(
             "result_url": f"/api/v1/results/{accepted.job_id}",
         },
         status_code=202,
-        headers={"Location": job_url},
+        headers={"Location": job_url, "Server-Timing": server_timing(accepted, time.perf_counter() - started)},
     )
+
+
+def server_timing(accepted: AcceptedSubmission, total_seconds: float) -> str:
+    """The ``Server-Timing`` header (W3C) of an accepted submission, durations in ms: ``validation`` and
+    ``persistence`` as the submission process timed them (absent for a submission recovered after its
+    process was lost), and ``total``, the request in the API: reading its body, waiting for a free
+    submission process and handing the input over included."""
+    stages = {**submission_stages(accepted), "total": total_seconds}
+    return ", ".join(f"{stage};dur={seconds * 1000:.2f}" for stage, seconds in stages.items())

@@ -316,6 +316,7 @@ async def upload(request: Request, context: Context) -> Response:
         except Forbidden as refused:
             errors = [_field_error("family_id", None, "tenancy", str(refused))]
         else:
+            request.app.state.metrics.observe_submission(accepted)
             return RedirectResponse(f"{PREFIX}/jobs/{accepted.job_id}", status_code=303)
     filename = upload_file.filename if isinstance(upload_file, UploadFile) else None
     return render(

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from typing import Literal
 
 from sqlalchemy import bindparam, insert, select
@@ -28,6 +29,12 @@ class AcceptedSubmission:
     input_sha256: str
     source_format: str
     warnings: list[dict]
+    # Where the submission's time went (wall seconds, in the process that ran ``submit``): reading and
+    # checking the input and writing its canonical form; then the database (rate limit, tenancy, the
+    # write transaction and its sync). None for a submission recovered from the database after the
+    # process that stored it was lost, with its timings. Not part of what was accepted.
+    validation_seconds: float | None = field(default=None, compare=False)
+    persistence_seconds: float | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
@@ -86,6 +93,7 @@ def submit(
     submission processes (``app.services.submission_pool``)."""
     from app.inputs.errors import InputErrors
 
+    started = time.perf_counter()
     limit = (
         None
         if principal.is_service
@@ -94,6 +102,7 @@ def submit(
     if limit:
         with session_factory() as session:
             check_submission_token(session, *limit)
+    validation_started = time.perf_counter()
     try:
         prepared = prepare_input(data, mode=mode, filename=filename, content_type=content_type)
     except InputErrors:
@@ -101,6 +110,7 @@ def submit(
             with session_factory.begin() as session:
                 take_submission_token(session, *limit)
         raise
+    validated = time.perf_counter()
     wmi = manufacturer_of(prepared.family_id)
     # Tenancy is read before the write transaction (on SQLite it holds the database's write lock, which
     # other submissions and the workers wait for), which then runs only prebuilt statements.
@@ -131,6 +141,7 @@ def submit(
             },
         )
         job_id = enqueue(session, submission_id, settings.max_attempts)
+    validation_seconds = validated - validation_started
     return AcceptedSubmission(
         submission_id,
         job_id,
@@ -139,6 +150,8 @@ def submit(
         prepared.input_sha256,
         prepared.source_format,
         prepared.warnings,
+        validation_seconds=validation_seconds,
+        persistence_seconds=time.perf_counter() - started - validation_seconds,
     )
 
 

@@ -9,6 +9,7 @@ import pytest
 from sqlalchemy import func, select
 
 from app.bench import format_table, median_seconds
+from app.bench_service import server_timing_seconds
 from app.db.models import Result
 
 CO2TA = Path(sys.executable).with_name("co2ta")
@@ -51,6 +52,12 @@ def test_median_seconds_times_each_run_after_a_warm_up():
     assert len(calls) == 6
 
 
+def test_the_service_bench_reads_the_durations_of_a_server_timing_header():
+    header = 'validation;dur=4.5, persistence;desc="database";dur=2, cache, total;dur=7.25'
+    assert server_timing_seconds(header) == pytest.approx({"validation": 0.0045, "persistence": 0.002, "total": 0.00725})
+    assert server_timing_seconds("") == {}
+
+
 @pytest.mark.slow
 def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time(database_url, session_factory):
     """``python -m app.bench_service`` on its own small service: every phase prints its figures."""
@@ -72,6 +79,7 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
     assert phases[2].startswith("2 concurrent clients at 4.0/s in all (")
     assert phases[3].startswith("2 concurrent clients at 6.0/s in all (") and len(phases) == 4
     assert all(", 0 refused or failed," in line for line in phases)
+    assert all("; of which validation + persistence in the submission process p50 " in line for line in phases)
     assert "warm-up: 2 submissions from one client, not counted" in lines
     assert any(line.startswith("jobs: 42 succeeded, 0 not;") for line in lines), completed.stdout
     assert any(line.startswith("CPU per job in the workers") for line in lines), completed.stdout

@@ -11,14 +11,17 @@ from importlib.resources import files
 import pytest
 from access_helpers import bearer, organisation_key
 from fastapi.testclient import TestClient
+from prometheus_client.parser import text_string_to_metric_families
 from sqlalchemy import func, select
 
+from app.api.submissions import server_timing
+from app.bench_service import server_timing_seconds
 from app.db.models import Job, Submission
 from app.inputs.errors import InputErrors
 from app.main import create_app
 from app.security import SERVICE, Forbidden, RateLimited, authenticate
 from app.services.submission_pool import SubmissionFailed, SubmissionPool
-from app.services.submissions import prepare_input, stored_submission, submit
+from app.services.submissions import AcceptedSubmission, prepare_input, stored_submission, submit
 
 DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
 XLSX_MEDIA_TYPE = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
@@ -149,10 +152,38 @@ def test_the_api_submits_in_its_processes(settings, session_factory, demo_workbo
         )
         assert accepted.status_code == 202, accepted.text
         assert accepted.json()["source_format"] == "xlsx" and accepted.json()["warnings"]
+        # where its time went, as the submission process timed it, and the whole request in the API
+        stages = server_timing_seconds(accepted.headers["server-timing"])
+        assert list(stages) == ["validation", "persistence", "total"]
+        assert all(seconds > 0 for seconds in stages.values())
+        assert stages["validation"] + stages["persistence"] < stages["total"] < 60
         refused = client.post(
             "/api/v1/submissions?mode=ta",
             content=b'{"vehicle_family_id": 7}',
             headers={"content-type": "application/json"},
         )
         assert refused.status_code == 422 and refused.json()["errors"]
+        assert "server-timing" not in refused.headers
         assert client.get("/readyz").json()["jobs"]["queued"] == 1
+        scraped = client.get("/metrics", headers=bearer(organisation_key(session_factory, "EC", "commission", "auditor")))
+        metrics = {
+            (sample.name, tuple(sample.labels.values())): sample.value
+            for family in text_string_to_metric_families(scraped.text)
+            for sample in family.samples
+        }
+    for stage in ("validation", "persistence"):  # the accepted submission's, not the refused one's
+        assert metrics[("co2ta_submission_stage_seconds_count", (stage,))] == 1
+        assert metrics[("co2ta_submission_stage_seconds_sum", (stage,))] == pytest.approx(stages[stage], abs=1e-5)
+
+
+def test_the_timing_header_of_a_submission_recovered_after_its_process_was_lost_has_only_the_total():
+    recovered = AcceptedSubmission("submission", "job", "ta", None, "0" * 64, "json", [])
+    assert server_timing(recovered, 0.0123) == "total;dur=12.30"
+    timed = AcceptedSubmission(
+        "submission", "job", "ta", None, "0" * 64, "json", [], validation_seconds=0.004, persistence_seconds=0.002
+    )
+    assert server_timing(timed, 0.0075) == "validation;dur=4.00, persistence;dur=2.00, total;dur=7.50"
+    # the timings are not part of what was accepted: the recovered submission equals the answered one
+    assert AcceptedSubmission("s", "j", "ta", None, "", "json", [], 1.0, 2.0) == AcceptedSubmission(
+        "s", "j", "ta", None, "", "json", []
+    )
