@@ -34,6 +34,9 @@ worker process, alone and with one process per core at once (from a common start
 overlap): a core of this kind of virtual machine is much slower when the other is busy too, and its
 speed drifts by 10-30 % within minutes, so a model time measured at another moment does not judge the
 service. The workers' CPU time per job is printed too.
+The figures the issue sets targets for say whether they meet them: the p99 of the one-client and paced
+phases (≤ 50 ms; not the saturated phase, whose latency is the length of its line) and jobs per minute
+(≥ 90 % of the in-run ideal).
 With ``--url`` everything happens at once on the given service. Each submission is the shipped CO2MPAS
 TA demo input in its canonical JSON form (no workbook parsing).
 """
@@ -68,6 +71,10 @@ DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
 # started at once had a p99 of 506 ms at 15/s where the same phase 15 s later, or run twice, had 83-96 ms.
 SETTLE_SECONDS = 15.0
 CO2TA = [sys.executable, "-m", "app.cli"]
+# Issue targets: a submission's p99 (validation + persistence through HTTP) with 50 concurrent clients,
+# and jobs per minute within 10 % of workers x 60 / the per-case model time.
+P99_TARGET_MS = 50.0
+JOBS_TARGET_SHARE = 0.90
 
 
 def demo_case_json() -> bytes:
@@ -308,13 +315,18 @@ async def submit_all(
     return outcome
 
 
-def _latency_line(what: str, outcome: PhaseOutcome) -> str:
+def _latency_line(what: str, outcome: PhaseOutcome, judged: bool) -> str:
+    """The phase's figures; ``judged`` adds whether its p99 meets ``P99_TARGET_MS`` (not for a saturated
+    phase, whose latency is waiting in line)."""
     latencies_ms = np.array(outcome.latencies_s) * 1000
+    p99_ms = np.percentile(latencies_ms, 99)
     line = (
         f"{what}: {len(latencies_ms)} submissions answered, {outcome.failures} refused or failed, "
         f"{len(latencies_ms) / outcome.wall_seconds:.1f}/s; "
-        f"latency p50 {np.percentile(latencies_ms, 50):.1f} ms, p99 {np.percentile(latencies_ms, 99):.1f} ms"
+        f"latency p50 {np.percentile(latencies_ms, 50):.1f} ms, p99 {p99_ms:.1f} ms"
     )
+    if judged:
+        line += f" (target p99 ≤ {P99_TARGET_MS:g} ms: {_verdict(p99_ms <= P99_TARGET_MS)})"
     if outcome.in_service_s:
         in_service_ms = np.array(outcome.in_service_s) * 1000
         line += (
@@ -422,7 +434,7 @@ def main(argv: list[str] | None = None) -> None:
             if rate is not None:
                 time.sleep(options.settle)
             outcome = asyncio.run(submit_all(url, body, clients, count, api_key, rate))
-            print(_latency_line(what, outcome))
+            print(_latency_line(what, outcome, judged=clients == 1 or rate is not None))
             job_ids += outcome.job_ids
             if capacity is None and clients == options.clients:  # the paced phases run at shares of this
                 capacity = len(outcome.latencies_s) / outcome.wall_seconds
@@ -458,7 +470,7 @@ def main(argv: list[str] | None = None) -> None:
         f"jobs: {len(done)} succeeded, {len(jobs) - len(done)} not; {rate:.1f} jobs/min with "
         f"{options.concurrency} workers = {rate / in_run_ideal:.0%} of the ideal {in_run_ideal:.1f} "
         f"({options.concurrency} workers x 60 / {in_run_model_seconds:.3f} s, the mean model time in the "
-        f"workers during the run); "
+        f"workers during the run; target ≥ {JOBS_TARGET_SHARE:.0%}: {_verdict(rate >= JOBS_TARGET_SHARE * in_run_ideal)}); "
         f"{rate / busy_ideal:.0%} of {busy_ideal:.1f} with the "
         f"model time of {cores} correlations at once before ({busy_model_seconds:.3f} s), "
         f"{rate / alone_ideal:.0%} of {alone_ideal:.1f} with one alone "
@@ -473,6 +485,10 @@ def main(argv: list[str] | None = None) -> None:
             f"{cores * 60 / cpu_per_job:.0f} jobs/min on {cores} free cores = "
             f"{model_cpu_seconds / cpu_per_job:.0%} of {cores} x 60 / model CPU"
         )
+
+
+def _verdict(met: bool) -> str:
+    return "met" if met else "missed"
 
 
 def _ideal(processes: int, model_seconds: float) -> float:

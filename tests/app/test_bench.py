@@ -80,8 +80,12 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
     assert phases[3].startswith("2 concurrent clients at 6.0/s in all (") and len(phases) == 4
     assert all(", 0 refused or failed," in line for line in phases)
     assert all("; of which validation + persistence in the submission process p50 " in line for line in phases)
+    judged = [line for line in phases if " (target p99 ≤ 50 ms: " in line]
+    assert judged == [phases[0], *phases[2:]]  # not the saturated phase: its latency is the line's length
+    assert all(line.split("(target p99 ≤ 50 ms: ")[1].startswith(("met)", "missed)")) for line in judged)
     assert "warm-up: 2 submissions from one client, not counted" in lines
-    assert any(line.startswith("jobs: 42 succeeded, 0 not;") for line in lines), completed.stdout
+    (jobs,) = [line for line in lines if line.startswith("jobs: 42 succeeded, 0 not;")]
+    assert "; target ≥ 90%: met);" in jobs or "; target ≥ 90%: missed);" in jobs
     assert any(line.startswith("CPU per job in the workers") for line in lines), completed.stdout
     with session_factory() as session:  # the bench's service ran on the database it was given
         assert session.scalar(select(func.count()).select_from(Result)) == 42
