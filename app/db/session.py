@@ -106,8 +106,18 @@ def _begin_immediate(connection, timeout_seconds: float) -> None:
         connection.exec_driver_sql(f"PRAGMA busy_timeout={busy_timeout_ms}")
 
 
+WAL_CHECKPOINT_INTERVAL_SECONDS = 0.2
+"""Checkpoints copy the WAL into the database file and sync that file, and the disk's syncs are what
+the commits wait for. Small copies often keep that disk work in short bursts: at 15 submissions/s
+(900 kB each), a round every 0.2 s instead of every 1 s halved the p99 of a submission's persistence
+(24 against 49 ms, the mean of five pairs of runs) and cut its p99 through HTTP from 90 to 62 ms.
+Every 0.1 s did no better. A round with nothing to copy costs a connection's opening."""
+
+
 @contextmanager
-def background_wal_checkpoints(engine: Engine, interval_seconds: float = 1.0) -> Iterator[None]:
+def background_wal_checkpoints(
+    engine: Engine, interval_seconds: float = WAL_CHECKPOINT_INTERVAL_SECONDS
+) -> Iterator[None]:
     """While in the block, a thread checkpoints a SQLite file database's WAL every ``interval_seconds``
     (passive: it waits for no reader or writer, and does what it can). Nothing on other databases."""
     database = engine.url.database
