@@ -1,12 +1,13 @@
-"""What routes take from the application: its settings, session factory and signing key."""
+"""What routes take from the application: its settings, session factory and signing key, and how they submit an input."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Annotated
 
-from anyio import CapacityLimiter
+from anyio import CapacityLimiter, to_thread
 from fastapi import Depends, Request
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
@@ -36,3 +37,11 @@ async def service_context(request: Request) -> ServiceContext:
 
 
 Context = Annotated[ServiceContext, Depends(service_context)]
+
+
+async def submit_input(request: Request, context: ServiceContext, data: bytes, **arguments) -> AcceptedSubmission:
+    """``context.submit(data, **arguments)`` off the event loop, within ``context.submission_slots``; an
+    accepted submission's stage times go to the API's metrics. What the API and the portal call."""
+    accepted = await to_thread.run_sync(partial(context.submit, data, **arguments), limiter=context.submission_slots)
+    request.app.state.metrics.observe_submission(accepted)
+    return accepted

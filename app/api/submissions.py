@@ -4,16 +4,14 @@ from __future__ import annotations
 
 import logging
 import time
-from functools import partial
 from typing import Literal
 
-from anyio import to_thread
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import JSONResponse
 from pydantic import TypeAdapter, ValidationError
 
 from app.api.auth import Submitter
-from app.api.dependencies import Context
+from app.api.dependencies import Context, submit_input
 from app.api.errors import invalid_input_response
 from app.inputs.schema import CaseInput
 from app.observability import submission_stages
@@ -118,18 +116,9 @@ async def create_submission(
         data = await request.body()
     if len(data) > context.settings.max_upload_bytes:
         raise HTTPException(413, f"input larger than the limit of {context.settings.max_upload_bytes} bytes")
-    accepted = await to_thread.run_sync(
-        partial(
-            context.submit,
-            data,
-            mode=mode,
-            principal=principal,
-            filename=filename,
-            content_type=content_type or None,
-        ),
-        limiter=context.submission_slots,
+    accepted = await submit_input(
+        request, context, data, mode=mode, principal=principal, filename=filename, content_type=content_type or None
     )
-    request.app.state.metrics.observe_submission(accepted)
     job_url = f"/api/v1/jobs/{accepted.job_id}"
     log.info(
         "submission %s (%s, mode %s, family %s) queued",

@@ -31,7 +31,7 @@ from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
 from starlette.middleware.sessions import SessionMiddleware
 
-from app.api.dependencies import Context, ServiceContext
+from app.api.dependencies import Context, ServiceContext, submit_input
 from app.config import Settings
 from app.inputs.errors import InputErrors
 from app.portal.plots import TEST_NAMES, histogram, result_figures
@@ -297,16 +297,14 @@ async def upload(request: Request, context: Context) -> Response:
                                        f"the file is larger than the limit of {settings.max_upload_bytes} bytes"))  # fmt: skip
     if not errors:
         try:
-            accepted = await to_thread.run_sync(
-                partial(
-                    context.submit,
-                    data,
-                    mode=mode,
-                    filename=upload_file.filename,
-                    content_type=upload_file.content_type or None,
-                    principal=principal,
-                ),
-                limiter=context.submission_slots,
+            accepted = await submit_input(
+                request,
+                context,
+                data,
+                mode=mode,
+                filename=upload_file.filename,
+                content_type=upload_file.content_type or None,
+                principal=principal,
             )
         except InputErrors as invalid:
             errors = invalid.as_list()
@@ -316,7 +314,6 @@ async def upload(request: Request, context: Context) -> Response:
         except Forbidden as refused:
             errors = [_field_error("family_id", None, "tenancy", str(refused))]
         else:
-            request.app.state.metrics.observe_submission(accepted)
             return RedirectResponse(f"{PREFIX}/jobs/{accepted.job_id}", status_code=303)
     filename = upload_file.filename if isinstance(upload_file, UploadFile) else None
     return render(

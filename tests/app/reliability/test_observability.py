@@ -8,7 +8,7 @@ import logging
 
 import pytest
 from fastapi.testclient import TestClient
-from prometheus_client.parser import text_string_to_metric_families
+from helpers.metrics import samples
 from reliability_helpers import auditor_headers, manufacturer_headers, submit_demo
 
 from app.config import Settings
@@ -37,14 +37,6 @@ def test_logfmt_lines_carry_the_job_id_and_quote_what_needs_quoting():
     assert "level=WARNING logger=co2ta.test.logfmt" in first
     assert first.endswith('job_id=job-42 msg="said \\"hello\\"\\nand left"')
     assert "job_id=" not in second and second.endswith("msg=plain")
-
-
-def samples(text: str) -> dict[tuple[str, tuple], float]:
-    return {
-        (sample.name, tuple(sorted(sample.labels.items()))): sample.value
-        for family in text_string_to_metric_families(text)
-        for sample in family.samples
-    }
 
 
 def test_metrics_and_worker_logs_follow_jobs_through_the_queue(database_url, session_factory, tmp_path):

@@ -11,7 +11,7 @@ from importlib.resources import files
 import pytest
 from access_helpers import bearer, organisation_key
 from fastapi.testclient import TestClient
-from prometheus_client.parser import text_string_to_metric_families
+from helpers.metrics import samples
 from sqlalchemy import func, select
 
 from app.api.submissions import server_timing
@@ -166,14 +166,12 @@ def test_the_api_submits_in_its_processes(settings, session_factory, demo_workbo
         assert "server-timing" not in refused.headers
         assert client.get("/readyz").json()["jobs"]["queued"] == 1
         scraped = client.get("/metrics", headers=bearer(organisation_key(session_factory, "EC", "commission", "auditor")))
-        metrics = {
-            (sample.name, tuple(sample.labels.values())): sample.value
-            for family in text_string_to_metric_families(scraped.text)
-            for sample in family.samples
-        }
+    metrics = samples(scraped.text)
     for stage in ("validation", "persistence"):  # the accepted submission's, not the refused one's
-        assert metrics[("co2ta_submission_stage_seconds_count", (stage,))] == 1
-        assert metrics[("co2ta_submission_stage_seconds_sum", (stage,))] == pytest.approx(stages[stage], abs=1e-5)
+        assert metrics[("co2ta_submission_stage_seconds_count", (("stage", stage),))] == 1
+        assert metrics[("co2ta_submission_stage_seconds_sum", (("stage", stage),))] == pytest.approx(
+            stages[stage], abs=1e-5
+        )
 
 
 def test_the_timing_header_of_a_submission_recovered_after_its_process_was_lost_has_only_the_total():
