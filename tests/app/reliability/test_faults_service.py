@@ -181,12 +181,13 @@ def small_filesystem(tmp_path):
 
 
 def fill(directory: Path) -> Path:
-    """Writes a file until the filesystem has no space left."""
+    """Writes a file until the filesystem has no space left. Unbuffered: a buffered file keeps what the
+    last write could not store and fails again when it is closed (seen once in CI, while the service's
+    WAL checkpoints wrote to the same filesystem)."""
     filler = directory / "filler"
-    with filler.open("wb") as out, contextlib.suppress(OSError):
+    with filler.open("wb", buffering=0) as out, contextlib.suppress(OSError):
         while True:
             out.write(b"\0" * 65536)
-            out.flush()
     return filler
 
 
