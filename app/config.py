@@ -31,10 +31,11 @@ class Settings(BaseSettings):
 
     worker_concurrency: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=1)
     validation_processes: int = Field(
-        default_factory=lambda: os.cpu_count() or 1,
+        default_factory=lambda: 2 * (os.cpu_count() or 1),
         ge=0,
-        description="processes of the API that validate and store submissions beside its event loop; 0: in the "
-        "API process itself",
+        description="processes of the API that validate and store submissions beside its event loop (at most "
+        "one per core validates at a time, the others write validated inputs to the database); 0: in the API "
+        "process itself",
     )
     validation_time_limit_seconds: float = Field(
         120.0, gt=0, description="an input that takes longer to validate is refused (submission processes)"

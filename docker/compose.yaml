@@ -1,7 +1,7 @@
 # The scaled-out deployment: one API process, a pool of worker containers, one PostgreSQL.
 #   docker compose -f docker/compose.yaml up --build --scale worker=2
 # The API runs the migrations at start (`co2ta migrate`), then serves without embedded workers (it
-# validates and stores submissions in one submission process per core of its container);
+# validates and stores submissions in two submission processes per core of its container);
 # workers run `co2ta worker` against the same database. The signing key lives on a volume shared by
 # the API (which publishes its public half at /api/v1/keys) and the workers (which sign).
 x-co2ta: &co2ta

@@ -12,6 +12,13 @@ process to the database. One pipe per process and no helper threads:
 ``concurrent.futures.ProcessPoolExecutor`` passes each call through two queues and two helper threads,
 measured at 4 ms more per call than this on a 450 kB case.
 
+Inputs are validated at most ``validating_at_once`` at a time (one per core), but there are more
+processes than that. A process says when its input is judged, before it writes to the database, and
+hands its validation slot on: the next input is validated while this one waits for the write lock and
+the sync of its commit (p50 8, p99 20-30 ms at 15 submissions/s), instead of waiting for it. With four
+processes and two slots on two cores, the p99 of the wait for a process fell from 26 to 17 ms (the mean
+of ten runs each, alternated, 50 clients at 15/s); more processes validating at once only share the cores.
+
 The submission's id is chosen here, before the input is sent, so that a process lost with an input
 (killed, out of memory, or stopped at the time limit) can be asked after: the database says whether it
 stored that submission (then it is accepted, exactly once) or not. If not, a process that died is
@@ -27,7 +34,10 @@ import logging
 import multiprocessing
 import pickle
 import queue
+import threading
+import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 
@@ -43,6 +53,7 @@ from app.services.submissions import AcceptedSubmission, Mode, stored_submission
 
 log = logging.getLogger("co2ta.submissions")
 _READY = b"ready"
+_VALIDATED = b"validated"  # sent before the outcome, once the input is judged
 # what ``submit`` raises for a refused input: raised in the API process as it is
 _REFUSALS = (InputErrors, Forbidden, RateLimited)
 
@@ -62,7 +73,7 @@ class _Crash:
 
 
 class _SubmissionProcess:
-    """One submission process and the API's end of its pipe."""
+    """One submission process and the API's end of its pipe; it serves once ``wait_ready`` returns."""
 
     def __init__(self, context, settings: Settings):
         self.connection, child_end = context.Pipe()
@@ -71,15 +82,25 @@ class _SubmissionProcess:
         )
         self.process.start()
         child_end.close()  # the child's copy is its own: a dead child then reads as EOF here
+
+    def wait_ready(self) -> None:
         if self.connection.recv_bytes() != _READY:
             raise RuntimeError("a submission process did not start")
 
-    def submit(self, arguments: tuple, time_limit_seconds: float) -> AcceptedSubmission | Exception | _Crash:
-        """The outcome, or ``TimeoutError`` when there is none within ``time_limit_seconds``."""
+    def submit(
+        self, arguments: tuple, time_limit_seconds: float, on_validated: Callable[[], None]
+    ) -> AcceptedSubmission | Exception | _Crash:
+        """The outcome, or ``TimeoutError`` when there is none within ``time_limit_seconds``;
+        ``on_validated`` is called when the process says the input is judged."""
+        deadline = time.monotonic() + time_limit_seconds
         self.connection.send_bytes(pickle.dumps(arguments, protocol=pickle.HIGHEST_PROTOCOL))
-        if not self.connection.poll(time_limit_seconds):
-            raise TimeoutError
-        return pickle.loads(self.connection.recv_bytes())
+        while True:
+            if not self.connection.poll(max(0.0, deadline - time.monotonic())):
+                raise TimeoutError
+            answer = self.connection.recv_bytes()
+            if answer != _VALIDATED:
+                return pickle.loads(answer)
+            on_validated()
 
     def stop(self) -> None:
         self.connection.close()  # its process reads EOF and exits
@@ -89,17 +110,41 @@ class _SubmissionProcess:
             self.process.join()
 
 
+class _ValidationSlot:
+    """One of the pool's validation slots, taken when made (waiting while none is free) and held until
+    ``release``, which gives it back once however often it is called."""
+
+    def __init__(self, slots: threading.Semaphore):
+        slots.acquire()
+        self._slots = slots
+        self._held = True
+
+    def release(self) -> None:
+        if self._held:
+            self._held = False
+            self._slots.release()
+
+
 class SubmissionPool:
-    """``processes`` submission processes on the database of ``settings``; ``submit`` is
+    """``processes`` submission processes on the database of ``settings``, of which at most
+    ``validating_at_once`` (default: all) validate at a time; ``submit`` is
     ``app.services.submissions.submit`` run in one of them, refusing an input that takes longer than
     ``settings.validation_time_limit_seconds``. ``session_factory`` (on the same database) is how the
     pool learns whether a lost process stored its input."""
 
-    def __init__(self, settings: Settings, session_factory: sessionmaker[Session], processes: int):
+    def __init__(
+        self,
+        settings: Settings,
+        session_factory: sessionmaker[Session],
+        processes: int,
+        validating_at_once: int | None = None,
+    ):
         if processes < 1:
             raise ValueError("a submission pool needs at least one process")
         self.settings = settings
         self.processes = processes
+        self.validating_at_once = min(validating_at_once or processes, processes)
+        self._validation_slots = threading.Semaphore(self.validating_at_once)
         self.time_limit_seconds = settings.validation_time_limit_seconds
         self._session_factory = session_factory
         self._context = multiprocessing.get_context("spawn")
@@ -107,9 +152,12 @@ class SubmissionPool:
         self._started: list[_SubmissionProcess] = []
 
     def start(self) -> None:
-        """Starts the processes and waits until each has imported the input layer (a second or two)."""
-        for _ in range(self.processes):
-            self._idle.put(self._new_process())
+        """Starts the processes and waits until each has imported the input layer (a second or two;
+        they start side by side)."""
+        members = [self._new_process() for _ in range(self.processes)]
+        for member in members:
+            member.wait_ready()
+            self._idle.put(member)
 
     @property
     def pids(self) -> list[int]:
@@ -126,11 +174,14 @@ class SubmissionPool:
     ) -> AcceptedSubmission:
         submission_id = new_id()
         arguments = (submission_id, data, mode, principal, filename, content_type)
+        # Taken before a process and never while one is held, so that no two requests wait on each other
+        # (a second attempt after a lost process validates without one: a rare, short excess).
+        slot = _ValidationSlot(self._validation_slots)  # waits while every slot validates an input
         member = self._idle.get()  # waits while every process is busy
         try:
             for attempt in (1, 2):
                 try:
-                    outcome = member.submit(arguments, self.time_limit_seconds)
+                    outcome = member.submit(arguments, self.time_limit_seconds, slot.release)
                     break
                 except TimeoutError:
                     log.warning("a submission took longer than %g s; its process is replaced", self.time_limit_seconds)
@@ -146,6 +197,7 @@ class SubmissionPool:
             else:
                 raise SubmissionUnavailable("a submission process stopped while reading the input; try again")
         finally:
+            slot.release()
             self._idle.put(member)
         if isinstance(outcome, Exception):
             raise outcome
@@ -188,7 +240,9 @@ class SubmissionPool:
         lost.process.kill()
         lost.stop()
         self._started.remove(lost)
-        return self._new_process()
+        member = self._new_process()
+        member.wait_ready()
+        return member
 
 
 def _serve(connection: Connection, settings: Settings) -> None:
@@ -213,6 +267,7 @@ def _serve(connection: Connection, settings: Settings) -> None:
             outcome = submit(
                 session_factory, settings, data, mode=mode, principal=principal, filename=filename,
                 content_type=content_type, submission_id=submission_id,
+                on_validated=lambda: connection.send_bytes(_VALIDATED),
             )  # fmt: skip
         except OperationalError as unavailable:
             # the driver's own exception need not pickle; its message is what the API logs

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -80,10 +81,13 @@ def submit(
     filename: str | None = None,
     content_type: str | None = None,
     submission_id: str | None = None,
+    on_validated: Callable[[], None] | None = None,
 ) -> AcceptedSubmission:
     """Validates ``data`` (raising ``app.inputs.errors.InputErrors`` with every problem) and, when valid,
     stores it exactly as received with its canonical form and queues its job in the same transaction,
-    as submission ``submission_id`` (default: a new id).
+    as submission ``submission_id`` (default: a new id). ``on_validated`` is called once the input is
+    judged, valid or not, before the database is written: from then on this submission needs little
+    CPU, mostly waiting for the write lock and the sync.
 
     The input belongs to the manufacturer that owns its WMI; ``app.security.Forbidden`` when
     ``principal`` may not submit for that manufacturer (see ``app.services.access.submission_owner``).
@@ -106,11 +110,15 @@ def submit(
     try:
         prepared = prepare_input(data, mode=mode, filename=filename, content_type=content_type)
     except InputErrors:
+        if on_validated:
+            on_validated()
         if limit:
             with session_factory.begin() as session:
                 take_submission_token(session, *limit)
         raise
     validated = time.perf_counter()
+    if on_validated:
+        on_validated()
     wmi = manufacturer_of(prepared.family_id)
     # Tenancy is read before the write transaction (on SQLite it holds the database's write lock, which
     # other submissions and the workers wait for), which then runs only prebuilt statements.

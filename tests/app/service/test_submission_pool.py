@@ -6,13 +6,15 @@ from __future__ import annotations
 
 import os
 import signal
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from importlib.resources import files
 
 import pytest
 from access_helpers import bearer, organisation_key
 from fastapi.testclient import TestClient
 from helpers.metrics import samples
-from sqlalchemy import func, select
+from sqlalchemy import func, select, text
 
 from app.api.submissions import server_timing
 from app.bench_service import server_timing_seconds
@@ -128,7 +130,40 @@ def test_a_killed_process_is_replaced_and_the_input_stored_once(pool, session_fa
         os.kill(pid, signal.SIGKILL)
     accepted = pool.submit(demo_workbook, mode="declaration", principal=SERVICE, filename=DEMO_INPUT)
     assert accepted.input_sha256 == prepare_input(demo_workbook, mode="declaration").input_sha256
-    assert _stored(session_factory) == (1, 1)
+    # the lost attempt gave its validation slot back: the pool's one slot serves the next input
+    assert pool.submit(demo_workbook, mode="declaration", principal=SERVICE, filename=DEMO_INPUT).job_id
+    assert _stored(session_factory) == (2, 2)
+
+
+@contextmanager
+def write_lock_held_by_another_program(session_factory):
+    """While in the block, no submission can be written: another connection holds the write lock
+    (SQLite) or an exclusive lock on the submissions table (PostgreSQL; reads go on)."""
+    with session_factory.begin() as session:  # on SQLite a write transaction: it holds the lock
+        if session.bind.dialect.name == "postgresql":
+            session.execute(text("LOCK TABLE submissions IN EXCLUSIVE MODE"))
+        yield
+
+
+def test_an_input_is_judged_while_validated_ones_wait_for_the_database(settings, session_factory, demo_workbook):
+    pool = SubmissionPool(settings, session_factory, 3, validating_at_once=1)
+    pool.start()
+    try:
+        with ThreadPoolExecutor(3) as threads, write_lock_held_by_another_program(session_factory):
+            waiting = [
+                threads.submit(pool.submit, demo_workbook, mode="ta", principal=SERVICE, filename=DEMO_INPUT)
+                for _ in range(2)
+            ]
+            # The one validation slot is handed on by each input once judged: an invalid input is
+            # answered while both valid ones wait for the lock (without that it would wait behind them).
+            invalid = threads.submit(pool.submit, b'{"vehicle_family_id": 7}', mode="ta", principal=SERVICE)
+            with pytest.raises(InputErrors):
+                invalid.result(timeout=60)
+            assert not any(submission.done() for submission in waiting)
+        assert len({submission.result(timeout=60).submission_id for submission in waiting}) == 2
+    finally:
+        pool.close()
+    assert _stored(session_factory) == (2, 2)
 
 
 def test_a_process_lost_after_it_stored_the_input_answers_with_that_submission(
