@@ -70,6 +70,7 @@ class LoadReport:
     worker_peak_rss_mib: float | None
     worker_peak_rss_total_mib: float | None
     api_peak_rss_mib: float | None
+    api_peak_rss_total_mib: float | None  # with its submission processes and resource tracker
     first_errors: list[str]
 
     def lines(self) -> list[str]:
@@ -77,7 +78,8 @@ class LoadReport:
             f"worker memory: peak {self.worker_peak_rss_mib:.0f} MiB per process, "
             f"{self.worker_peak_rss_total_mib:.0f} MiB summed over the pool's processes (its {self.workers} "
             "workers, their fork server and resource tracker; the pages they share counted in each); "
-            f"API {self.api_peak_rss_mib:.0f} MiB"
+            f"API {self.api_peak_rss_mib:.0f} MiB, {self.api_peak_rss_total_mib:.0f} MiB with its submission "
+            "processes"
             if self.worker_peak_rss_mib is not None
             else "worker memory: not measured (service not started here)"
         )
@@ -158,7 +160,7 @@ class MemorySampler(threading.Thread):
     def __init__(self, worker_root: int, api_pid: int):
         super().__init__(daemon=True)
         self.worker_root, self.api_pid = worker_root, api_pid
-        self.worker_peak = self.worker_total_peak = self.api_peak = 0
+        self.worker_peak = self.worker_total_peak = self.api_peak = self.api_total_peak = 0
         self.stopping = threading.Event()
 
     def run(self) -> None:
@@ -166,7 +168,11 @@ class MemorySampler(threading.Thread):
             workers = [rss_bytes(pid) for pid in descendant_pids(self.worker_root)]
             self.worker_peak = max(self.worker_peak, *workers, 0)
             self.worker_total_peak = max(self.worker_total_peak, sum(workers))
-            self.api_peak = max(self.api_peak, rss_bytes(self.api_pid))
+            api = rss_bytes(self.api_pid)
+            self.api_peak = max(self.api_peak, api)
+            self.api_total_peak = max(
+                self.api_total_peak, api + sum(rss_bytes(pid) for pid in descendant_pids(self.api_pid))
+            )
 
 
 @contextmanager
@@ -314,6 +320,7 @@ def _measure(
         worker_peak_rss_mib=sampler.worker_peak / mib if sampler else None,
         worker_peak_rss_total_mib=sampler.worker_total_peak / mib if sampler else None,
         api_peak_rss_mib=sampler.api_peak / mib if sampler else None,
+        api_peak_rss_total_mib=sampler.api_total_peak / mib if sampler else None,
         first_errors=errors[:5],
     )
 

@@ -13,7 +13,8 @@ from app.bench_load import run_load
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 
-def test_a_short_load_run_fails_no_request_and_loses_no_job():
+def test_a_short_load_run_fails_no_request_and_loses_no_job(monkeypatch):
+    monkeypatch.delenv("CO2TA_VALIDATION_PROCESSES", raising=False)  # the service's own submission processes
     report = run_load(
         clients=int(os.environ.get("CO2TA_LOAD_CLIENTS", "10")),
         duration_seconds=float(os.environ.get("CO2TA_LOAD_SECONDS", "10")),
@@ -23,3 +24,4 @@ def test_a_short_load_run_fails_no_request_and_loses_no_job():
     assert report.lost == 0
     assert report.submissions >= report.clients and report.jobs_succeeded_in_window > 0
     assert report.worker_peak_rss_mib and report.worker_peak_rss_mib > 50
+    assert report.api_peak_rss_mib and report.api_peak_rss_total_mib > report.api_peak_rss_mib + 50
