@@ -106,12 +106,14 @@ def _begin_immediate(connection, timeout_seconds: float) -> None:
         connection.exec_driver_sql(f"PRAGMA busy_timeout={busy_timeout_ms}")
 
 
-WAL_CHECKPOINT_INTERVAL_SECONDS = 0.2
+WAL_CHECKPOINT_INTERVAL_SECONDS = 0.05
 """Checkpoints copy the WAL into the database file and sync that file, and the disk's syncs are what
-the commits wait for. Small copies often keep that disk work in short bursts: at 15 submissions/s
-(900 kB each), a round every 0.2 s instead of every 1 s halved the p99 of a submission's persistence
-(24 against 49 ms, the mean of five pairs of runs) and cut its p99 through HTTP from 90 to 62 ms.
-Every 0.1 s did no better. A round with nothing to copy costs a connection's opening."""
+the commits wait for: what counts is how much one round copies. At 15 submissions/s (900 kB each) a
+round every 0.2 s instead of every 1 s halved the p99 of a submission's persistence (24 against 49 ms,
+the mean of five pairs of runs) and cut its p99 through HTTP from 90 to 62 ms. One client sending back
+to back (~45/s) makes 0.2 s rounds of ~9 MB: persistence p99 47-53 ms, max 107-110 ms, against 15-20 ms,
+max 16-23 ms every 0.05 s (on 2026-12-18); at 15/s 0.05 s is no worse (p99 18.5 against 18.3 ms, six
+runs each). An idle round only looks at the WAL's index (the idle API: 0.55 % of a core)."""
 
 
 @contextmanager
@@ -125,18 +127,24 @@ def background_wal_checkpoints(
         yield
         return
 
+    # One connection for every round, opened by the thread's first round: opening one reads the schema.
+    # The block's end closes it, once the thread has stopped.
+    connections: list[sqlite3.Connection] = []
+
     def checkpoint() -> None:
-        # its own connection, outside any transaction; opened per round, so that the thread owns it
-        connection = sqlite3.connect(database, timeout=0)
+        if not connections:
+            connections.append(sqlite3.connect(database, timeout=0, check_same_thread=False))
         try:
-            connection.execute("PRAGMA wal_checkpoint(PASSIVE)")
+            connections[0].execute("PRAGMA wal_checkpoint(PASSIVE)")
         except sqlite3.OperationalError as error:  # busy now: the next round does it
             log.debug("WAL checkpoint skipped: %s", error)
-        finally:
-            connection.close()
 
-    with every(interval_seconds, checkpoint, name="wal-checkpoints"):
-        yield
+    try:
+        with every(interval_seconds, checkpoint, name="wal-checkpoints"):
+            yield
+    finally:
+        for connection in connections:
+            connection.close()
 
 
 def _json_text(value) -> str:

@@ -26,7 +26,7 @@ from reliability_helpers import (
 )
 from sqlalchemy import select
 
-from app.db.models import NotificationRecord, OutboxDelivery, Submission
+from app.db.models import Job, NotificationRecord, OutboxDelivery, Submission
 from app.db.session import make_engine, make_session_factory, upgrade
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
@@ -203,9 +203,14 @@ def test_a_full_disk_is_a_503_with_retry_after_and_nothing_is_lost(small_filesys
         with httpx.Client(base_url=base_url, timeout=60) as client:
             before = accepted_job_ids(client, headers, 2)
             filler = fill(small_filesystem)
-            refusals = [post_demo(client, headers) for _ in range(3)]
-            assert [response.status_code for response in refusals] == [503] * 3, refusals[0].text
-            assert all(int(response.headers["Retry-After"]) > 0 for response in refusals)
+            while_full = [post_demo(client, headers) for _ in range(8)]
+            statuses = [response.status_code for response in while_full]
+            # A commit may still overwrite the part of the WAL that its last checkpoint copied out (synced
+            # like any other: accepted); once that is used, every write needs space the disk lacks.
+            assert statuses == sorted(statuses) and set(statuses) <= {202, 503}, statuses
+            refusals = [response for response in while_full if response.status_code == 503]
+            assert len(refusals) >= 3 and all(int(response.headers["Retry-After"]) > 0 for response in refusals)
+            accepted_while_full = [response.json()["job_id"] for response in while_full if response.status_code == 202]
             filler.unlink()
             time.sleep(0.1)
             after = accepted_job_ids(client, headers, 1)
@@ -213,6 +218,6 @@ def test_a_full_disk_is_a_503_with_retry_after_and_nothing_is_lost(small_filesys
     finally:
         service.stop()
     with session_factory() as session:
-        stored = session.scalars(select(Submission.id)).all()
-    assert len(stored) == len(before + after) == 3
+        stored = session.scalars(select(Job.id)).all()
+    assert sorted(stored) == sorted(before + accepted_while_full + after)
     engine.dispose()
