@@ -35,8 +35,8 @@ overlap): a core of this kind of virtual machine is much slower when the other i
 speed drifts by 10-30 % within minutes, so a model time measured at another moment does not judge the
 service. The workers' CPU time per job is printed too.
 The figures the issue sets targets for say whether they meet them: the p99 of the one-client and paced
-phases (≤ 50 ms; not the saturated phase, whose latency is the length of its line) and jobs per minute
-(≥ 90 % of the in-run ideal).
+phases (≤ 50 ms; not the saturated phase, whose latency is the length of its line), both through HTTP
+and of validation + persistence alone, and jobs per minute (≥ 90 % of the in-run ideal).
 With ``--url`` everything happens at once on the given service. Each submission is the shipped CO2MPAS
 TA demo input in its canonical JSON form (no workbook parsing).
 """
@@ -71,8 +71,9 @@ DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
 # started at once had a p99 of 506 ms at 15/s where the same phase 15 s later, or run twice, had 83-96 ms.
 SETTLE_SECONDS = 15.0
 CO2TA = [sys.executable, "-m", "app.cli"]
-# Issue targets: a submission's p99 (validation + persistence through HTTP) with 50 concurrent clients,
-# and jobs per minute within 10 % of workers x 60 / the per-case model time.
+# Issue targets: a submission's p99 with 50 concurrent clients ("for validation + persistence": judged
+# both through HTTP and in the submission process), and jobs per minute within 10 % of workers x 60 /
+# the per-case model time.
 P99_TARGET_MS = 50.0
 JOBS_TARGET_SHARE = 0.90
 
@@ -329,10 +330,13 @@ def _latency_line(what: str, outcome: PhaseOutcome, judged: bool) -> str:
         line += f" (target p99 ≤ {P99_TARGET_MS:g} ms: {_verdict(p99_ms <= P99_TARGET_MS)})"
     if outcome.in_service_s:
         in_service_ms = np.array(outcome.in_service_s) * 1000
+        in_service_p99_ms = np.percentile(in_service_ms, 99)
         line += (
             f"; of which validation + persistence in the submission process p50 "
-            f"{np.percentile(in_service_ms, 50):.1f} ms, p99 {np.percentile(in_service_ms, 99):.1f} ms"
+            f"{np.percentile(in_service_ms, 50):.1f} ms, p99 {in_service_p99_ms:.1f} ms"
         )
+        if judged:  # the issue's words: "p99 ≤ 50 ms for validation + persistence"
+            line += f" (target p99 ≤ {P99_TARGET_MS:g} ms: {_verdict(in_service_p99_ms <= P99_TARGET_MS)})"
     return line
 
 

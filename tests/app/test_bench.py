@@ -82,7 +82,9 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
     assert all("; of which validation + persistence in the submission process p50 " in line for line in phases)
     judged = [line for line in phases if " (target p99 ≤ 50 ms: " in line]
     assert judged == [phases[0], *phases[2:]]  # not the saturated phase: its latency is the line's length
-    assert all(line.split("(target p99 ≤ 50 ms: ")[1].startswith(("met)", "missed)")) for line in judged)
+    # each judged through HTTP, and its validation + persistence alone
+    verdicts = [part for line in judged for part in line.split(" (target p99 ≤ 50 ms: ")[1:]]
+    assert len(verdicts) == 2 * len(judged) and all(part.startswith(("met)", "missed)")) for part in verdicts)
     assert "warm-up: 2 submissions from one client, not counted" in lines
     (jobs,) = [line for line in lines if line.startswith("jobs: 42 succeeded, 0 not;")]
     assert "; target ≥ 90%: met);" in jobs or "; target ≥ 90%: missed);" in jobs
