@@ -127,15 +127,16 @@ def background_wal_checkpoints(
         yield
         return
 
-    # One connection for every round, opened by the thread's first round: opening one reads the schema.
-    # The block's end closes it, once the thread has stopped.
-    connections: list[sqlite3.Connection] = []
+    # One connection for every round, opened by the thread's first round (opening one reads the schema)
+    # and closed by the block's end, once the thread has stopped.
+    connection: sqlite3.Connection | None = None
 
     def checkpoint() -> None:
-        if not connections:
-            connections.append(sqlite3.connect(database, timeout=0, check_same_thread=False))
+        nonlocal connection
+        if connection is None:
+            connection = sqlite3.connect(database, timeout=0, check_same_thread=False)
         try:
-            connections[0].execute("PRAGMA wal_checkpoint(PASSIVE)")
+            connection.execute("PRAGMA wal_checkpoint(PASSIVE)")
         except sqlite3.OperationalError as error:  # busy now: the next round does it
             log.debug("WAL checkpoint skipped: %s", error)
 
@@ -143,7 +144,7 @@ def background_wal_checkpoints(
         with every(interval_seconds, checkpoint, name="wal-checkpoints"):
             yield
     finally:
-        for connection in connections:
+        if connection is not None:
             connection.close()
 
 

@@ -136,9 +136,9 @@ def test_a_killed_process_is_replaced_and_the_input_stored_once(pool, session_fa
 
 
 @contextmanager
-def write_lock_held_by_another_program(session_factory):
-    """While in the block, no submission can be written: another connection holds the write lock
-    (SQLite) or an exclusive lock on the submissions table (PostgreSQL; reads go on)."""
+def submissions_locked_by_another_connection(session_factory):
+    """While in the block no submission can be written: this connection holds the write lock (SQLite)
+    or an exclusive lock on the submissions table (PostgreSQL; reads go on)."""
     with session_factory.begin() as session:  # on SQLite a write transaction: it holds the lock
         if session.bind.dialect.name == "postgresql":
             session.execute(text("LOCK TABLE submissions IN EXCLUSIVE MODE"))
@@ -149,7 +149,7 @@ def test_an_input_is_judged_while_validated_ones_wait_for_the_database(settings,
     pool = SubmissionPool(settings, session_factory, 3, validating_at_once=1)
     pool.start()
     try:
-        with ThreadPoolExecutor(3) as threads, write_lock_held_by_another_program(session_factory):
+        with ThreadPoolExecutor(3) as threads, submissions_locked_by_another_connection(session_factory):
             waiting = [
                 threads.submit(pool.submit, demo_workbook, mode="ta", principal=SERVICE, filename=DEMO_INPUT)
                 for _ in range(2)
