@@ -327,7 +327,7 @@ def _latency_line(what: str, outcome: PhaseOutcome, judged: bool) -> str:
         f"latency p50 {np.percentile(latencies_ms, 50):.1f} ms, p99 {p99_ms:.1f} ms"
     )
     if judged:
-        line += f" (target p99 ≤ {P99_TARGET_MS:g} ms: {_verdict(p99_ms <= P99_TARGET_MS)})"
+        line += _p99_verdict(p99_ms)
     if outcome.in_service_s:
         in_service_ms = np.array(outcome.in_service_s) * 1000
         in_service_p99_ms = np.percentile(in_service_ms, 99)
@@ -336,7 +336,7 @@ def _latency_line(what: str, outcome: PhaseOutcome, judged: bool) -> str:
             f"{np.percentile(in_service_ms, 50):.1f} ms, p99 {in_service_p99_ms:.1f} ms"
         )
         if judged:  # the words: "p99 ≤ 50 ms for validation + persistence"
-            line += f" (target p99 ≤ {P99_TARGET_MS:g} ms: {_verdict(in_service_p99_ms <= P99_TARGET_MS)})"
+            line += _p99_verdict(in_service_p99_ms)
     return line
 
 
@@ -493,6 +493,10 @@ def main(argv: list[str] | None = None) -> None:
 
 def _verdict(met: bool) -> str:
     return "met" if met else "missed"
+
+
+def _p99_verdict(p99_ms: float) -> str:
+    return f" (target p99 ≤ {P99_TARGET_MS:g} ms: {_verdict(p99_ms <= P99_TARGET_MS)})"
 
 
 def _ideal(processes: int, model_seconds: float) -> float:
