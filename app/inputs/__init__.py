@@ -19,7 +19,7 @@ from app.inputs.excel import read_workbook
 from app.inputs.jsonform import build_case, parse_json, parse_valid_case
 from app.inputs.quality import check_quality
 from app.inputs.rules import Findings, check_raw_time_bases, validate_case
-from app.inputs.schema import STORED_CANONICAL, CaseInput
+from app.inputs.schema import CaseInput
 from simcore.types import CorrelationCase
 
 Mode = Literal["ta", "declaration", "engineering"]
@@ -84,7 +84,7 @@ class ValidatedInput:
                     )
                 ]
             )
-        case = CaseInput.model_validate_json(canonical, context=STORED_CANONICAL)
+        case = CaseInput.model_validate_json(canonical)
         return cls(
             mode=mode,
             case=case,

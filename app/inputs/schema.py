@@ -19,15 +19,13 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import (
     BaseModel,
-    BeforeValidator,
     ConfigDict,
     Field,
     JsonValue,
-    PlainSerializer,
-    ValidationInfo,
     WithJsonSchema,
     field_validator,
 )
+from pydantic_core import core_schema
 
 from simcore.fuels import canonical_fuel_type
 from simcore.wheels import TyreCodeError, parse_tyre_code
@@ -47,40 +45,42 @@ FAMILY_ID_FORMAT = "IP-nn-XXX-yyyy-nnnn (or RL/RM/PR-…), or IP-<2-15 chars>-<3
 _FUEL_ALIASES = {"biomethane": "NG", "ng or biomethane": "NG", "e85": "ethanol", "ethanol(e85)": "ethanol"}
 
 
-_PLAIN_NUMBER_TYPES = frozenset((float, int))  # exact types: bool, a subclass of int, is not a number here
+_PLAIN_NUMBER_TYPES = frozenset((float, int))
 
 
-STORED_CANONICAL = {"stored_canonical": True}
-"""Validation context of a case parsed from its stored canonical form (``ValidatedInput.from_canonical``):
-bytes this layer wrote from checked arrays, their SHA-256 verified before parsing."""
-
-
-def _as_float_array(value: Any, info: ValidationInfo) -> np.ndarray:
-    """A 1-D float array from a list of numbers or a numeric numpy array; a clear error otherwise.
+def _as_float_array(value: Any) -> np.ndarray:
+    """A 1-D float array from a list of numbers or a numeric numpy array (the readers' and Python
+    callers' form); a clear error otherwise.
 
     Booleans and strings are refused even though numpy would convert them: a "1" in a speed column
     is a broken file, not a speed. NaN and inf pass here and are reported with their index by the
-    series rules. A stored canonical form's lists are not checked element by element again (0.5 ms
-    of each job).
+    series rules.
     """
     if isinstance(value, np.ndarray):
         if value.ndim != 1:
             raise ValueError(f"must be a 1-D series, got an array of shape {value.shape}")
         if value.dtype.kind not in "iuf":
             raise ValueError(f"must hold numbers, got an array of {value.dtype}")
-        array = value.astype(float, copy=False)
-    elif isinstance(value, list | tuple):
-        # A JSON list holds only floats and ints: checking the set of element types is >10 times faster
-        # than isinstance on each element (a case has ~40 000 samples); anything else gets the full check.
-        if info.context is not STORED_CANONICAL and not set(map(type, value)) <= _PLAIN_NUMBER_TYPES:
+        return _within_length(value.astype(float, copy=False))
+    if isinstance(value, list | tuple):
+        # checking the set of element types is >10 times faster than isinstance on each element (a case
+        # has ~40 000 samples); anything but floats and ints (bool is an int) gets the full check
+        if not set(map(type, value)) <= _PLAIN_NUMBER_TYPES:
             for index, item in enumerate(value):
                 if isinstance(item, bool) or not isinstance(item, numbers.Real):
                     raise ValueError(f"element [{index}] = {item!r} is not a number")
         array = np.asarray(value, dtype=float)
         if array.ndim != 1:
             raise ValueError("must be a flat list of numbers")
-    else:
-        raise ValueError(f"must be a list of numbers, got {type(value).__name__}")
+        return _within_length(array)
+    raise ValueError(f"must be a list of numbers, got {type(value).__name__}")
+
+
+def _json_numbers_as_array(values: list[float]) -> np.ndarray:
+    return _within_length(np.asarray(values, dtype=float))
+
+
+def _within_length(array: np.ndarray) -> np.ndarray:
     if array.size > MAX_SERIES_LENGTH:
         raise ValueError(f"has {array.size} samples, more than the limit of {MAX_SERIES_LENGTH}")
     return array
@@ -90,11 +90,31 @@ def _array_to_list(array: np.ndarray) -> list[float]:
     return array.tolist()
 
 
+class _SeriesSchema:
+    """How pydantic reads and writes a ``Series``.
+
+    From JSON, pydantic-core checks the numbers itself while it parses them (strict: a boolean or a
+    string is no number; NaN and inf pass, as above), about 1 ms less per case than checking the
+    parsed list in Python; an input refused this way is read again from Python objects
+    (``jsonform.build_case``), where ``_as_float_array`` says what is wrong in one message a series.
+    """
+
+    @classmethod
+    def __get_pydantic_core_schema__(cls, source: Any, handler: Any) -> core_schema.CoreSchema:
+        json_numbers = core_schema.list_schema(core_schema.float_schema(strict=True, allow_inf_nan=True))
+        return core_schema.json_or_python_schema(
+            json_schema=core_schema.no_info_after_validator_function(_json_numbers_as_array, json_numbers),
+            python_schema=core_schema.no_info_plain_validator_function(_as_float_array),
+            # a Python dump keeps the arrays (written by orjson's numpy encoder, ~10 times faster than lists)
+            serialization=core_schema.plain_serializer_function_ser_schema(
+                _array_to_list, return_schema=core_schema.list_schema(core_schema.float_schema()), when_used="json"
+            ),
+        )
+
+
 Series = Annotated[
     np.ndarray,
-    BeforeValidator(_as_float_array),
-    # a Python dump keeps the arrays (written by orjson's numpy encoder, ~10 times faster than lists)
-    PlainSerializer(_array_to_list, return_type=list[float], when_used="json"),
+    _SeriesSchema,
     WithJsonSchema({"type": "array", "items": {"type": "number"}, "maxItems": MAX_SERIES_LENGTH}),
 ]
 """A 1 Hz time series: a numpy float array in Python (also in ``model_dump()``), an array of numbers in JSON."""
