@@ -23,10 +23,12 @@ Each finding is a warning with its number, or an error where the run cannot be t
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from app.inputs.rules import Findings, expected_wltc_class
-from app.inputs.schema import CaseInput, WltpTest
+from app.inputs.schema import CaseInput, WltpBagCo2, WltpTest
 from simcore import cycles
 from simcore.fuels import fuel_properties
 
@@ -216,9 +218,21 @@ def _check_flat(cycle: str, key: str, test: WltpTest, findings: Findings) -> Non
 
 
 def _robust_mean(values: np.ndarray) -> float:
-    low, high = np.percentile(values, [5, 95])
-    inside = values[(values >= low) & (values <= high)]
+    """Mean of the values between their 5th and 95th percentiles (linear interpolation, as
+    ``np.percentile``), from one sort: the values inside are one slice of it."""
+    ordered = np.sort(values)
+    positions = np.array([0.05, 0.95]) * (ordered.size - 1)
+    below = positions.astype(int)
+    above = np.minimum(below + 1, ordered.size - 1)
+    low, high = ordered[below] + (positions - below) * (ordered[above] - ordered[below])
+    inside = ordered[np.searchsorted(ordered, low, "left"):np.searchsorted(ordered, high, "right")]
     return float(inside.mean()) if inside.size else float(values.mean())
+
+
+def _correlation(x: np.ndarray, y: np.ndarray) -> float:
+    """Pearson's correlation coefficient of two series that are not constant."""
+    x_centred, y_centred = x - x.mean(), y - y.mean()
+    return float(x_centred @ y_centred / np.sqrt((x_centred @ x_centred) * (y_centred @ y_centred)))
 
 
 def _check_currents(cycle: str, key: str, test: WltpTest, findings: Findings) -> None:
@@ -236,7 +250,7 @@ def _check_currents(cycle: str, key: str, test: WltpTest, findings: Findings) ->
             findings.warn(f"{key}.series.alternator_current_a", "flat_signal",
                           f"{cycle}: the alternator current is constant ({alternator[0]:g} A) throughout.")
     if alternator is not None and battery is not None and np.ptp(alternator) > 0 and np.ptp(battery) > 0:
-        correlation = float(np.corrcoef(alternator_sign * alternator, battery)[0, 1])
+        correlation = _correlation(alternator_sign * alternator, battery)
         if correlation > CURRENT_CORRELATION_LIMIT:
             findings.error(f"{key}.series.battery_current_a", round(correlation, 2), "current_sign",
                            f"{cycle}: the battery current rises with the alternator current magnitude falling "
@@ -252,9 +266,21 @@ def combined_bag_co2_g_km(case: CaseInput, test: WltpTest) -> float | None:
     if velocity is None or len(wltc.phase_names) != 4 or series.times_s.size != wltc.times_s.size:
         return None
     distances_km = cycles.phase_distances_km(series.times_s, velocity, wltc.phase_bounds_s)
-    bags = test.bag_co2_g_km
+    return _distance_weighted_g_km(test.bag_co2_g_km, distances_km)
+
+
+def _distance_weighted_g_km(bags: WltpBagCo2, phase_distances_km: np.ndarray) -> float:
     values = np.array([bags.low, bags.medium, bags.high, bags.extra_high])
-    return float((values * distances_km).sum() / distances_km.sum())
+    return float((values * phase_distances_km).sum() / phase_distances_km.sum())
+
+
+@functools.cache
+def _wltc_phase_distances_km(wltc_class: str) -> np.ndarray:
+    """The theoretical distance of each phase of a WLTC class [km]."""
+    wltc = cycles.wltc(wltc_class)
+    distances_km = cycles.phase_distances_km(wltc.times_s, wltc.velocity_kmh, wltc.phase_bounds_s)
+    distances_km.flags.writeable = False
+    return distances_km
 
 
 def _check_bag_consistency(case: CaseInput, cycle: str, key: str, test: WltpTest, wltc: cycles.Cycle,
@@ -264,7 +290,7 @@ def _check_bag_consistency(case: CaseInput, cycle: str, key: str, test: WltpTest
     if velocity is None or len(wltc.phase_names) != 4:
         return
     measured_km = cycles.phase_distances_km(series.times_s, velocity, wltc.phase_bounds_s)
-    theoretical_km = cycles.phase_distances_km(wltc.times_s, wltc.velocity_kmh, wltc.phase_bounds_s)
+    theoretical_km = _wltc_phase_distances_km(expected_wltc_class(case, test))
     for phase, measured, theoretical in zip(wltc.phase_names, measured_km, theoretical_km, strict=True):
         deviation = measured / theoretical - 1
         if abs(deviation) > DISTANCE_WARNING:
@@ -272,7 +298,7 @@ def _check_bag_consistency(case: CaseInput, cycle: str, key: str, test: WltpTest
                           f"{cycle}: the {phase} phase covers {measured:.2f} km, {deviation:+.1%} off the theoretical "
                           f"{theoretical:.2f} km; its bag g/km value may not fit the driven trace.",
                           round(deviation * 100, 2))
-    combined = combined_bag_co2_g_km(case, test)
+    combined = _distance_weighted_g_km(test.bag_co2_g_km, measured_km)
     targets = test.targets
     if targets.co2_emission_value_g_km is not None:
         deviation = targets.co2_emission_value_g_km / combined - 1

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from app.inputs import InputErrors, load_input
+from app.inputs.quality import _correlation, _robust_mean
 from tests.app.inputs.conftest import mutated_json
 
 
@@ -117,3 +120,20 @@ def test_bag_phase_distance_off_the_cycle_is_a_warning(dev_case_json):
         return velocity
     _, warnings = outcome(dev_case_json, series_update("velocity_kmh", slow_extra_high))
     assert found(warnings, "bag_co2_g_km.extra_high", "phase_distance").value == pytest.approx(-20, abs=1)
+
+
+@given(st.lists(st.floats(-500, 500), min_size=1, max_size=400), st.booleans())
+def test_the_outlier_robust_mean_of_a_current_is_the_mean_between_its_5th_and_95th_percentiles(values, repeated):
+    currents = np.round(values) if repeated else np.array(values)  # ties at the percentiles too
+    low, high = np.percentile(currents, [5, 95])
+    inside = currents[(currents >= low) & (currents <= high)]
+    expected = inside.mean() if inside.size else currents.mean()  # [0, 1]: no value lies within 0.05 … 0.95
+    assert _robust_mean(currents) == pytest.approx(expected, rel=1e-12, abs=1e-9)
+
+
+@given(st.lists(st.tuples(st.floats(-50, 50), st.floats(-50, 50)), min_size=3, max_size=400))
+def test_the_correlation_of_two_currents_is_pearsons(pairs):
+    alternator, battery = np.array(pairs).T
+    if np.ptp(alternator) < 1e-3 or np.ptp(battery) < 1e-3:
+        return  # the check correlates only currents that vary
+    assert _correlation(alternator, battery) == pytest.approx(np.corrcoef(alternator, battery)[0, 1], abs=1e-9)
