@@ -1,6 +1,6 @@
 """The API's submission processes: ``app.services.submissions.submit`` run beside the event loop.
 
-A submission is CPU-bound Python (validation and the canonical form: ~10 ms for a JSON case, ~250 ms
+A submission is CPU-bound Python (validation and the canonical form: ~8 ms for a JSON case, ~250 ms
 for a workbook) and a database write of two copies of its input (~450 kB each for a JSON case). In the
 API process it would hold its one interpreter lock: every other request waits, and one core is used
 however many there are. A ``SubmissionPool`` keeps ``processes`` spawned processes, each with its own
