@@ -107,18 +107,19 @@ def submit(
         with session_factory() as session:
             check_submission_token(session, *limit)
     validation_started = time.perf_counter()
+    refusal: InputErrors | None = None
     try:
         prepared = prepare_input(data, mode=mode, filename=filename, content_type=content_type)
-    except InputErrors:
-        if on_validated:
-            on_validated()
-        if limit:
-            with session_factory.begin() as session:
-                take_submission_token(session, *limit)
-        raise
+    except InputErrors as errors:
+        refusal = errors
     validated = time.perf_counter()
     if on_validated:
         on_validated()
+    if refusal is not None:
+        if limit:
+            with session_factory.begin() as session:
+                take_submission_token(session, *limit)
+        raise refusal
     wmi = manufacturer_of(prepared.family_id)
     # Tenancy is read before the write transaction (on SQLite it holds the database's write lock, which
     # other submissions and the workers wait for), which then runs only prebuilt statements.
