@@ -58,7 +58,8 @@ def check_quality(case: CaseInput, findings: Findings) -> None:
     """Run every data-quality check on every WLTP test of ``case``."""
     for cycle, test in case.wltp_tests().items():
         key = cycle.lower().replace("-", "_")
-        wltc = cycles.wltc(expected_wltc_class(case, test))
+        wltc_class = expected_wltc_class(case, test)
+        wltc = cycles.wltc(wltc_class)
         series = test.series
         if (
             series.times_s.size != wltc.times_s.size
@@ -70,7 +71,7 @@ def check_quality(case: CaseInput, findings: Findings) -> None:
         _check_time_shift(cycle, key, test, case.drivetrain.gearbox_type, findings)
         _check_flat(cycle, key, test, findings)
         _check_currents(cycle, key, test, findings)
-        _check_bag_consistency(case, cycle, key, test, wltc, findings)
+        _check_bag_consistency(case, cycle, key, test, wltc, _wltc_phase_distances_km(wltc_class), findings)
 
 
 def _all_finite(series) -> bool:
@@ -284,13 +285,12 @@ def _wltc_phase_distances_km(wltc_class: str) -> np.ndarray:
 
 
 def _check_bag_consistency(case: CaseInput, cycle: str, key: str, test: WltpTest, wltc: cycles.Cycle,
-                           findings: Findings) -> None:
+                           theoretical_km: np.ndarray, findings: Findings) -> None:
     series = test.series
     velocity = series.velocity_kmh if series.velocity_kmh is not None else series.obd_velocity_kmh
     if velocity is None or len(wltc.phase_names) != 4:
         return
     measured_km = cycles.phase_distances_km(series.times_s, velocity, wltc.phase_bounds_s)
-    theoretical_km = _wltc_phase_distances_km(expected_wltc_class(case, test))
     for phase, measured, theoretical in zip(wltc.phase_names, measured_km, theoretical_km, strict=True):
         deviation = measured / theoretical - 1
         if abs(deviation) > DISTANCE_WARNING:

@@ -175,7 +175,8 @@ class SubmissionPool:
         submission_id = new_id()
         arguments = (submission_id, data, mode, principal, filename, content_type)
         # Taken before a process and never while one is held, so that no two requests wait on each other
-        # (a second attempt after a lost process validates without one: a rare, short excess).
+        # (a second attempt, after a process lost once it had judged the input, validates without one: a
+        # rare, short excess).
         slot = _ValidationSlot(self._validation_slots)  # waits while every slot validates an input
         member = self._idle.get()  # waits while every process is busy
         try:
