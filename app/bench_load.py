@@ -35,7 +35,7 @@ import numpy as np
 
 from app.bench_service import demo_case_json
 from app.jobs.worker import started_worker_pids
-from app.procfs import descendant_pids, rss_bytes
+from app.procfs import descendant_pids, pss_bytes, rss_bytes
 
 CO2TA = [sys.executable, "-m", "app.cli"]
 FINISHED = ("succeeded", "failed")
@@ -70,7 +70,9 @@ class LoadReport:
     worker_peak_rss_mib: float | None
     worker_peak_rss_total_mib: float | None
     api_peak_rss_mib: float | None
-    api_peak_rss_total_mib: float | None  # with its submission processes and resource tracker
+    api_peak_rss_total_mib: float | None  # with its fork server, submission processes and resource tracker
+    worker_peak_pss_total_mib: float | None  # the same sums, each shared page counted once in all
+    api_peak_pss_total_mib: float | None
     first_errors: list[str]
 
     def lines(self) -> list[str]:
@@ -78,8 +80,10 @@ class LoadReport:
             f"worker memory: peak {self.worker_peak_rss_mib:.0f} MiB per process, "
             f"{self.worker_peak_rss_total_mib:.0f} MiB summed over the pool's processes (its {self.workers} "
             "workers, their fork server and resource tracker; the pages they share counted in each); "
-            f"API {self.api_peak_rss_mib:.0f} MiB, {self.api_peak_rss_total_mib:.0f} MiB with its submission "
-            "processes"
+            f"API {self.api_peak_rss_mib:.0f} MiB, {self.api_peak_rss_total_mib:.0f} MiB with its fork server "
+            "and submission processes; each shared page counted once (PSS), the pool "
+            f"{self.worker_peak_pss_total_mib:.0f} MiB and the API with its processes "
+            f"{self.api_peak_pss_total_mib:.0f} MiB"
             if self.worker_peak_rss_mib is not None
             else "worker memory: not measured (service not started here)"
         )
@@ -161,18 +165,20 @@ class MemorySampler(threading.Thread):
         super().__init__(daemon=True)
         self.worker_root, self.api_pid = worker_root, api_pid
         self.worker_peak = self.worker_total_peak = self.api_peak = self.api_total_peak = 0
+        self.worker_pss_peak = self.api_pss_peak = 0
         self.stopping = threading.Event()
 
     def run(self) -> None:
         while not self.stopping.wait(1.0):
-            workers = [rss_bytes(pid) for pid in descendant_pids(self.worker_root)]
+            worker_pids = descendant_pids(self.worker_root)
+            workers = [rss_bytes(pid) for pid in worker_pids]
             self.worker_peak = max(self.worker_peak, *workers, 0)
             self.worker_total_peak = max(self.worker_total_peak, sum(workers))
-            api = rss_bytes(self.api_pid)
-            self.api_peak = max(self.api_peak, api)
-            self.api_total_peak = max(
-                self.api_total_peak, api + sum(rss_bytes(pid) for pid in descendant_pids(self.api_pid))
-            )
+            self.worker_pss_peak = max(self.worker_pss_peak, sum(pss_bytes(pid) for pid in worker_pids))
+            api_tree = [self.api_pid, *descendant_pids(self.api_pid)]
+            self.api_peak = max(self.api_peak, rss_bytes(self.api_pid))
+            self.api_total_peak = max(self.api_total_peak, sum(rss_bytes(pid) for pid in api_tree))
+            self.api_pss_peak = max(self.api_pss_peak, sum(pss_bytes(pid) for pid in api_tree))
 
 
 @contextmanager
@@ -321,6 +327,8 @@ def _measure(
         worker_peak_rss_total_mib=sampler.worker_total_peak / mib if sampler else None,
         api_peak_rss_mib=sampler.api_peak / mib if sampler else None,
         api_peak_rss_total_mib=sampler.api_total_peak / mib if sampler else None,
+        worker_peak_pss_total_mib=sampler.worker_pss_peak / mib if sampler else None,
+        api_peak_pss_total_mib=sampler.api_pss_peak / mib if sampler else None,
         first_errors=errors[:5],
     )
 

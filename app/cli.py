@@ -40,6 +40,9 @@ def migrate() -> None:
 @click.option("--concurrency", type=click.IntRange(min=0), help="embedded worker processes [one per core]; 0: none")
 def serve(host: str, port: int, concurrency: int | None) -> None:
     """Run the API with an embedded pool of worker processes."""
+    from app.forkserver import start_fork_server
+
+    start_fork_server()
     import uvicorn
 
     from app.config import Settings
@@ -77,6 +80,9 @@ def serve(host: str, port: int, concurrency: int | None) -> None:
 @click.option("--concurrency", type=click.IntRange(min=1), help="worker processes [CO2TA_WORKER_CONCURRENCY]")
 def worker(concurrency: int | None) -> None:
     """Run worker processes against the configured (shared) database until SIGTERM or Ctrl-C."""
+    from app.forkserver import start_fork_server
+
+    start_fork_server()
     import signal
     import threading
 

@@ -1,5 +1,5 @@
 """What Linux's ``/proc`` tells about a process tree: children, command lines, CPU time and resident
-memory. The benchmarks use it to measure the service's processes and the tests to find its worker
+memory, whole or proportional. The benchmarks use it to measure the service's processes and the tests to find its worker
 processes. A process that has ended reads as having no children, no command line, no CPU time and no
 memory."""
 
@@ -47,12 +47,23 @@ def tree_cpu_seconds(pid: int) -> float:
     return cpu_seconds(pid) + sum(cpu_seconds(descendant) for descendant in descendant_pids(pid))
 
 
-def rss_bytes(pid: int) -> int:
-    """Resident memory of ``pid`` now."""
+def _kib_field(path: str, field: str) -> int:
     try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
+        for line in Path(path).read_text().splitlines():
+            if line.startswith(field):
                 return int(line.split()[1]) * 1024
     except (FileNotFoundError, ProcessLookupError):
         pass
     return 0
+
+
+def rss_bytes(pid: int) -> int:
+    """Resident memory of ``pid`` now, each page it shares with other processes counted whole."""
+    return _kib_field(f"/proc/{pid}/status", "VmRSS:")
+
+
+def pss_bytes(pid: int) -> int:
+    """Proportional resident memory of ``pid`` now: each page it shares divided by the number of processes
+    sharing it, so that the figures of a process tree add up to the memory it occupies (processes forked
+    from one fork server share the libraries it loaded)."""
+    return _kib_field(f"/proc/{pid}/smaps_rollup", "Pss:")

@@ -7,9 +7,8 @@ SIGTERM (or SIGINT) stops the worker: an idle worker exits at once; a running jo
 also delivers due EC records from the outbox.
 
 ``WorkerPool`` starts N such processes and a replacement for any that dies unexpectedly. They are
-forked by a fork server (``multiprocessing``'s forkserver), a clean process that imported the model's
-libraries once and holds no database connection, thread or lock of the pool's: each worker opens its
-own connections, and starts in milliseconds instead of importing numpy, scipy and scikit-learn itself.
+forked by the service process's fork server (``app.forkserver``), which imported the model's libraries
+once: a worker starts in milliseconds and opens its own database connections.
 """
 
 from __future__ import annotations
@@ -34,6 +33,7 @@ from sqlalchemy.exc import DBAPIError
 from app.config import Settings
 from app.db.models import Submission
 from app.db.session import background_wal_checkpoints, make_engine, make_session_factory
+from app.forkserver import fork_server_context
 from app.jobs import queue
 from app.memory import freeze_loaded_objects
 from app.observability import configure_logging, job_context
@@ -53,10 +53,6 @@ def started_worker_pids(log_text: str) -> set[int]:
 
 
 DATABASE_RETRY_SECONDS = 2.0
-# What the worker processes' fork server imports once, in this order, for every worker it forks (a
-# spawned worker imported them itself: 2-3 s of CPU at each start, and a replacement for a killed
-# worker was that late).
-_FORK_SERVER_PRELOAD = ["app.jobs.one_blas_thread", "app.correlation", "app.jobs.worker"]
 
 
 class JobTimeLimitExceeded(Exception):
@@ -293,8 +289,7 @@ class WorkerPool:
     def __init__(self, settings: Settings, concurrency: int | None = None):
         self.settings = settings
         self.concurrency = concurrency or settings.worker_concurrency
-        self._context = multiprocessing.get_context("forkserver")
-        self._context.set_forkserver_preload(_FORK_SERVER_PRELOAD)
+        self._context = fork_server_context()
         # The workers' parent is the fork server, which outlives the pool: each worker watches the read
         # end of this pipe instead, whose write end is held here only and never written to.
         self._lifeline_read, self._lifeline_write = self._context.Pipe(duplex=False)

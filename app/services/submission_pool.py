@@ -3,7 +3,8 @@
 A submission is CPU-bound Python (validation and the canonical form: ~8 ms for a JSON case, ~250 ms
 for a workbook) and a database write of two copies of its input (~450 kB each for a JSON case). In the
 API process it would hold its one interpreter lock: every other request waits, and one core is used
-however many there are. A ``SubmissionPool`` keeps ``processes`` spawned processes, each with its own
+however many there are. A ``SubmissionPool`` keeps ``processes`` processes, forked by the service
+process's fork server (``app.forkserver``, which imported the input layer once), each with its own
 database engine and its own pipe: a request takes an idle process, sends it the input and the caller,
 and waits (the lock released) for the accepted submission, or for the refusal ``submit`` raises
 (``InputErrors``, ``Forbidden``, ``RateLimited``, a database ``OperationalError``), which is raised here
@@ -31,7 +32,6 @@ process exits when the API process closes its pipe, or dies with it.
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import pickle
 import queue
 import threading
@@ -46,6 +46,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
 from app.db.models import new_id
+from app.forkserver import fork_server_context
 from app.inputs.errors import InputError, InputErrors
 from app.memory import freeze_loaded_objects
 from app.security import Forbidden, Principal, RateLimited
@@ -147,13 +148,13 @@ class SubmissionPool:
         self._validation_slots = threading.Semaphore(self.validating_at_once)
         self.time_limit_seconds = settings.validation_time_limit_seconds
         self._session_factory = session_factory
-        self._context = multiprocessing.get_context("spawn")
+        self._context = fork_server_context()
         self._idle: queue.SimpleQueue[_SubmissionProcess] = queue.SimpleQueue()
         self._started: list[_SubmissionProcess] = []
 
     def start(self) -> None:
-        """Starts the processes and waits until each has imported the input layer (a second or two;
-        they start side by side)."""
+        """Starts the processes and waits until each has opened its database engine (the first start of
+        the fork server imports the libraries, a second or two; then a process starts in milliseconds)."""
         members = [self._new_process() for _ in range(self.processes)]
         for member in members:
             member.wait_ready()
@@ -248,7 +249,7 @@ class SubmissionPool:
 
 def _serve(connection: Connection, settings: Settings) -> None:
     """A submission process: submits each input it is sent until its pipe closes."""
-    import app.inputs  # noqa: F401 - loaded before the first input, so that it does not wait for it
+    import app.inputs  # noqa: F401 - preloaded by the fork server; else now, not with the first input
     from app.db.session import make_engine, make_session_factory
 
     # the API process checkpoints the WAL in the background: commits here never do

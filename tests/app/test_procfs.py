@@ -6,7 +6,15 @@ import os
 import subprocess
 import sys
 
-from app.procfs import child_pids, command_line, cpu_seconds, descendant_pids, rss_bytes, tree_cpu_seconds
+from app.procfs import (
+    child_pids,
+    command_line,
+    cpu_seconds,
+    descendant_pids,
+    pss_bytes,
+    rss_bytes,
+    tree_cpu_seconds,
+)
 
 NO_SUCH_PROCESS = 2**22 + 12345
 
@@ -36,6 +44,8 @@ def test_a_tree_of_processes_is_found_and_measured():
         assert {process.pid, grandchild_pid} <= set(descendant_pids(os.getpid()))
         assert tree_cpu_seconds(process.pid) >= cpu_seconds(grandchild_pid) > 0.1
         assert rss_bytes(grandchild_pid) > 1_000_000
+        # the interpreter's pages are shared with the other Pythons running: a share of each is its own
+        assert 0 < pss_bytes(grandchild_pid) <= rss_bytes(grandchild_pid)
         process.stdin.close()
 
 
@@ -46,3 +56,4 @@ def test_a_process_that_is_gone_reads_as_nothing():
     assert cpu_seconds(NO_SUCH_PROCESS) == 0.0
     assert tree_cpu_seconds(NO_SUCH_PROCESS) == 0.0
     assert rss_bytes(NO_SUCH_PROCESS) == 0
+    assert pss_bytes(NO_SUCH_PROCESS) == 0

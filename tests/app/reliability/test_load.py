@@ -25,3 +25,6 @@ def test_a_short_load_run_fails_no_request_and_loses_no_job(monkeypatch):
     assert report.submissions >= report.clients and report.jobs_succeeded_in_window > 0
     assert report.worker_peak_rss_mib and report.worker_peak_rss_mib > 50
     assert report.api_peak_rss_mib and report.api_peak_rss_total_mib > report.api_peak_rss_mib + 50
+    # forked from one fork server, the processes share its libraries' pages: counted once, they add up to less
+    assert 50 < report.worker_peak_pss_total_mib < report.worker_peak_rss_total_mib
+    assert report.api_peak_rss_mib < report.api_peak_pss_total_mib < report.api_peak_rss_total_mib
