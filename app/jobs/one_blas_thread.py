@@ -1,5 +1,6 @@
-"""Imported before numpy and scipy in a worker process (first in the worker processes' fork server):
-their numerical libraries then run on one thread each, as they read these variables when they load.
+"""Imported before numpy and scipy, first in the fork server (``app.forkserver``) that forks the worker
+and submission processes: their numerical libraries then run on one thread each, as they read these
+variables when they load.
 
 The pool's processes are the parallelism (one per core): with a multi-threaded BLAS in every process
 the cores are oversubscribed, and a correlation was measured 15 times slower (3 s instead of 0.2 s on
