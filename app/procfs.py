@@ -1,7 +1,7 @@
 """What Linux's ``/proc`` tells about a process tree: children, command lines, CPU time and resident
-memory, whole or proportional. The benchmarks use it to measure the service's processes and the tests to find its worker
-processes. A process that has ended reads as having no children, no command line, no CPU time and no
-memory."""
+memory, whole or proportional. The benchmarks use it to measure the service's processes and the tests
+to find its worker processes. A process that has ended reads as having no children, no command line,
+no CPU time and no memory."""
 
 from __future__ import annotations
 
