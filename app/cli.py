@@ -40,18 +40,19 @@ def migrate() -> None:
 @click.option("--concurrency", type=click.IntRange(min=0), help="embedded worker processes [one per core]; 0: none")
 def serve(host: str, port: int, concurrency: int | None) -> None:
     """Run the API with an embedded pool of worker processes."""
+    from app.config import Settings
     from app.forkserver import start_fork_server
 
-    start_fork_server()
+    settings = Settings()
+    if concurrency != 0 or settings.validation_processes:  # else no child process is ever forked
+        start_fork_server()
     import uvicorn
 
-    from app.config import Settings
     from app.db.session import DatabaseNotMigrated
     from app.jobs.worker import WorkerPool
     from app.main import create_app
     from app.memory import freeze_loaded_objects
 
-    settings = Settings()
     _service_logging(settings.log_level)
     try:
         app = create_app(settings)
