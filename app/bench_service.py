@@ -253,8 +253,10 @@ class PhaseOutcome:
     """What one phase of submissions measured."""
 
     latencies_s: list[float] = field(default_factory=list)
-    # validation + persistence of each accepted submission, as the service timed it (Server-Timing)
+    # validation + persistence of each accepted submission, and validation alone, as the service timed
+    # them (Server-Timing)
     in_service_s: list[float] = field(default_factory=list)
+    validation_s: list[float] = field(default_factory=list)
     job_ids: list[str] = field(default_factory=list)
     failures: int = 0  # refusals and connection errors
     wall_seconds: float = 0.0
@@ -306,6 +308,7 @@ async def submit_all(
                     outcome.job_ids.append(json.loads(answer)["job_id"])
                     stages = server_timing_seconds(fields.get("server-timing", ""))
                     outcome.in_service_s.append(stages["validation"] + stages["persistence"])
+                    outcome.validation_s.append(stages["validation"])
                 else:
                     outcome.failures += 1
         finally:
@@ -337,7 +340,14 @@ def _latency_line(what: str, outcome: PhaseOutcome, judged: bool) -> str:
         )
         if judged:  # the issue's words: "p99 ≤ 50 ms for validation + persistence"
             line += _p99_verdict(in_service_p99_ms)
+        validation_ms = np.array(outcome.validation_s) * 1000
+        persistence_ms = in_service_ms - validation_ms
+        line += f": validation {_p50_p99(validation_ms)}, persistence {_p50_p99(persistence_ms)}"
     return line
+
+
+def _p50_p99(durations_ms: np.ndarray) -> str:
+    return f"p50 {np.percentile(durations_ms, 50):.1f} / p99 {np.percentile(durations_ms, 99):.1f} ms"
 
 
 def wait_for_jobs(

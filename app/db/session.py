@@ -24,6 +24,7 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
+from psycopg import pq
 from sqlalchemy import Engine, Select, create_engine, event, insert
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import OperationalError
@@ -35,6 +36,11 @@ from app.periodic import every
 log = logging.getLogger("co2ta.db")
 WRITE_LOCK_FIRST_PAUSE_SECONDS, WRITE_LOCK_LONGEST_PAUSE_SECONDS = 0.0005, 0.002
 _WRITES = "co2ta_writes"  # the execution option that marks a write transaction's connection (_Session)
+# A statement's execution options for its results in PostgreSQL's binary format (psycopg): a ``bytea``
+# value comes as its bytes instead of as hex text twice its length, which the server writes and the
+# client parses (a stored 450 kB input: 4.1 ms to fetch as text, 0.8 ms in binary, on two cores). Not
+# the default: SQLAlchemy reads some catalog types (reflection, migrations) as text only.
+BINARY_RESULTS = {"co2ta_binary_results": True}
 MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
 
 
@@ -50,9 +56,12 @@ def make_engine(
     SQLite, commits never checkpoint the WAL; the caller runs ``background_wal_checkpoints``."""
     parsed = make_url(url)
     if parsed.get_backend_name() != "sqlite":
-        return create_engine(
+        engine = create_engine(
             url, pool_pre_ping=True, pool_size=10, max_overflow=20, json_serializer=_json_text
         )
+        if parsed.get_driver_name() == "psycopg":
+            event.listen(engine, "before_cursor_execute", _binary_results_when_asked)
+        return engine
     if parsed.database and parsed.database != ":memory:":
         Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
     engine = create_engine(
@@ -81,6 +90,11 @@ def make_engine(
             connection.exec_driver_sql("BEGIN")
 
     return engine
+
+
+def _binary_results_when_asked(_connection, cursor, _statement, _parameters, context, _executemany) -> None:
+    if context is not None and context.execution_options.get("co2ta_binary_results"):
+        cursor.format = pq.Format.BINARY
 
 
 def _begin_immediate(connection, timeout_seconds: float) -> None:
@@ -192,7 +206,9 @@ def insert_row(session: Session, row: object) -> None:
     a few milliseconds less than added and flushed. The object stays transient, with its values as given,
     so whatever is hashed or signed from it must be set on it before (its id, its ``created_at``)."""
     table = row.__table__
-    values = {column.key: value for column in table.columns if (value := getattr(row, column.key)) is not None}
+    values = {
+        column.key: value for column in table.columns if (value := getattr(row, column.key)) is not None
+    }
     session.execute(insert(table), values)
 
 

@@ -32,7 +32,7 @@ from sqlalchemy.exc import DBAPIError
 
 from app.config import Settings
 from app.db.models import Submission
-from app.db.session import background_wal_checkpoints, make_engine, make_session_factory
+from app.db.session import BINARY_RESULTS, background_wal_checkpoints, make_engine, make_session_factory
 from app.forkserver import fork_server_context
 from app.jobs import queue
 from app.memory import freeze_loaded_objects
@@ -188,7 +188,9 @@ class Worker:
                     Submission.warnings,
                     Submission.source_format,
                     Submission.input_sha256,
-                ).where(Submission.id == claimed.submission_id)
+                )
+                .where(Submission.id == claimed.submission_id)
+                .execution_options(**BINARY_RESULTS)
             ).one()
         validated = ValidatedInput.from_canonical(
             stored.canonical_json,

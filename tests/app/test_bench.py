@@ -1,6 +1,7 @@
 """``co2ta bench`` as a real process: one JSON object with the figures as numbers."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -80,6 +81,8 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
     assert phases[3].startswith("2 concurrent clients at 6.0/s in all (") and len(phases) == 4
     assert all(", 0 refused or failed," in line for line in phases)
     assert all("; of which validation + persistence in the submission process p50 " in line for line in phases)
+    assert all(re.search(r": validation p50 [\d.]+ / p99 [\d.]+ ms, persistence p50 [\d.]+ / p99 [\d.]+ ms$", line)
+               for line in phases)  # fmt: skip
     judged = [line for line in phases if " (target p99 ≤ 50 ms: " in line]
     assert judged == [phases[0], *phases[2:]]  # not the saturated phase: its latency is the line's length
     # each judged through HTTP, and its validation + persistence alone
