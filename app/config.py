@@ -37,6 +37,12 @@ class Settings(BaseSettings):
         "one per core validates at a time, the others write validated inputs to the database); 0: in the API "
         "process itself",
     )
+    validating_at_once: int = Field(
+        default_factory=lambda: os.cpu_count() or 1,
+        ge=1,
+        description="how many of the submission processes validate an input at a time (default one per "
+        "core: more would only share the cores); the others meanwhile store inputs already validated",
+    )
     validation_time_limit_seconds: float = Field(
         120.0, gt=0, description="an input that takes longer to validate is refused (submission processes)"
     )

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from contextlib import asynccontextmanager
 from functools import partial
 
@@ -36,7 +35,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     session_factory = make_session_factory(engine)
     submission_pool = (
         SubmissionPool(
-            settings, session_factory, settings.validation_processes, validating_at_once=os.cpu_count() or 1
+            settings,
+            session_factory,
+            settings.validation_processes,
+            validating_at_once=settings.validating_at_once,
         )
         if settings.validation_processes
         else None

@@ -14,10 +14,12 @@ import pytest
 from access_helpers import bearer, organisation_key
 from fastapi.testclient import TestClient
 from helpers.metrics import samples
+from pydantic import ValidationError
 from sqlalchemy import func, select, text
 
 from app.api.submissions import server_timing
 from app.bench_service import server_timing_seconds
+from app.config import Settings
 from app.db.models import Job, Submission
 from app.inputs.errors import InputErrors
 from app.main import create_app
@@ -173,6 +175,14 @@ def test_a_process_lost_after_it_stored_the_input_answers_with_that_submission(
     stored = submit(session_factory, settings, demo_workbook, mode="ta", principal=SERVICE, filename=DEMO_INPUT)
     assert pool._stored_or(stored.submission_id, None) == stored
     assert pool._stored_or("never-sent", "not stored") == "not stored"
+
+
+def test_the_api_sizes_its_pool_from_the_settings(settings):
+    app = create_app(settings.model_copy(update={"validation_processes": 3, "validating_at_once": 2}))
+    pool = app.state.context.submit.__self__  # made, not started: the app's lifespan starts it
+    assert (pool.processes, pool.validating_at_once) == (3, 2)
+    with pytest.raises(ValidationError, match="validating_at_once"):
+        Settings(validating_at_once=0)
 
 
 def test_the_api_submits_in_its_processes(settings, session_factory, demo_workbook):
