@@ -34,8 +34,7 @@ class Settings(BaseSettings):
         default_factory=lambda: 2 * (os.cpu_count() or 1),
         ge=0,
         description="processes of the API that validate and store submissions beside its event loop (at most "
-        "one per core validates at a time, the others write validated inputs to the database); 0: in the API "
-        "process itself",
+        "validating_at_once of them validate at a time); 0: in the API process itself",
     )
     validating_at_once: int = Field(
         default_factory=lambda: os.cpu_count() or 1,

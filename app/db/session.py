@@ -36,11 +36,12 @@ from app.periodic import every
 log = logging.getLogger("co2ta.db")
 WRITE_LOCK_FIRST_PAUSE_SECONDS, WRITE_LOCK_LONGEST_PAUSE_SECONDS = 0.0005, 0.002
 _WRITES = "co2ta_writes"  # the execution option that marks a write transaction's connection (_Session)
+_BINARY = "co2ta_binary_results"
 # A statement's execution options for its results in PostgreSQL's binary format (psycopg): a ``bytea``
 # value comes as its bytes instead of as hex text twice its length, which the server writes and the
-# client parses (a stored 450 kB input: 4.1 ms to fetch as text, 0.8 ms in binary, on two cores). Not
-# the default: SQLAlchemy reads some catalog types (reflection, migrations) as text only.
-BINARY_RESULTS = {"co2ta_binary_results": True}
+# client parses (a stored 450 kB input through SQLAlchemy: 6.1 ms as text, 1.9 ms in binary, on two
+# cores). Not the default: SQLAlchemy reads some catalog types (reflection, migrations) as text only.
+BINARY_RESULTS = {_BINARY: True}
 MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
 
 
@@ -93,7 +94,7 @@ def make_engine(
 
 
 def _binary_results_when_asked(_connection, cursor, _statement, _parameters, context, _executemany) -> None:
-    if context is not None and context.execution_options.get("co2ta_binary_results"):
+    if context is not None and context.execution_options.get(_BINARY):
         cursor.format = pq.Format.BINARY
 
 
