@@ -176,8 +176,9 @@ class MemorySampler(threading.Thread):
             self.worker_total_peak = max(self.worker_total_peak, sum(workers))
             self.worker_pss_peak = max(self.worker_pss_peak, sum(pss_bytes(pid) for pid in worker_pids))
             api_tree = [self.api_pid, *descendant_pids(self.api_pid)]
-            self.api_peak = max(self.api_peak, rss_bytes(self.api_pid))
-            self.api_total_peak = max(self.api_total_peak, sum(rss_bytes(pid) for pid in api_tree))
+            api = [rss_bytes(pid) for pid in api_tree]
+            self.api_peak = max(self.api_peak, api[0])
+            self.api_total_peak = max(self.api_total_peak, sum(api))
             self.api_pss_peak = max(self.api_pss_peak, sum(pss_bytes(pid) for pid in api_tree))
 
 
