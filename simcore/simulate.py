@@ -244,14 +244,21 @@ def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged
     recuperating = braking & electrics.has_energy_recuperation
     running = np.where(recuperating, electrics.recuperation_current_a, electrics.running_current_a)
     speed, power = engine_power_and_speed(warm, on, running)
-    fuel_warm = fuel_rate_at_friction_g_s(power, speed, 1.0, model.co2, model.engine_map)
-    fuel_per_friction = fuel_rate_at_friction_g_s(power, speed, 2.0, model.co2, model.engine_map) - fuel_warm
     idle_step_rpm = 100.0
     raised = np.where(drive.disengaged, speed + idle_step_rpm, speed)
     raised_power = power + np.where(
         drive.disengaged, auxiliary_power_kw(raised, capacity) - auxiliary_power_kw(speed, capacity), 0.0
     )
-    fuel_raised = fuel_rate_at_friction_g_s(raised_power, raised, 1.0, model.co2, model.engine_map)
+    # Warm, at twice the warm friction, and at a raised idle: one evaluation of the three stacked series
+    # (on a cycle's length numpy's cost is mostly per call).
+    fuel_warm, fuel_double_friction, fuel_raised = fuel_rate_at_friction_g_s(
+        np.stack((power, power, raised_power)),
+        np.stack((speed, speed, raised)),
+        np.array([[1.0], [2.0], [1.0]]),
+        model.co2,
+        model.engine_map,
+    )
+    fuel_per_friction = fuel_double_friction - fuel_warm
     fuel_per_idle_rpm = (fuel_raised - fuel_warm) / idle_step_rpm
     temperature, on, delivered, soc = _engine_state_loop(
         model, conditions, fuel_warm, fuel_per_friction, fuel_per_idle_rpm, power, braking, standstill, leaving

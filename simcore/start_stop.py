@@ -24,23 +24,6 @@ class StartStopModel:
     min_on_time_s: float = MIN_ON_TIME_S
 
 
-def engine_should_run(
-    model: StartStopModel,
-    time_s: float,
-    standstill_s: float,
-    moving_off: bool,
-    coolant_c: float,
-    on_time_s: float,
-    currently_on: bool,
-) -> bool:
-    """Decision for one second (called once per second by the state loop of ``simulate``)."""
-    if not model.enabled or time_s < model.activation_time_s or moving_off:
-        return True
-    if currently_on and on_time_s < model.min_on_time_s:
-        return True
-    return not (standstill_s >= model.stop_delay_s and coolant_c >= model.min_coolant_c)
-
-
 def engine_step(
     model: StartStopModel,
     time_s: float,
@@ -50,8 +33,12 @@ def engine_step(
     on: bool,
     on_time_s: float,
 ) -> tuple[bool, float]:
-    """The engine state machine for one second: (engine on, seconds it has been on)."""
-    now_on = engine_should_run(model, time_s, standstill_s, moving_off, coolant_c, on_time_s, on)
+    """The engine state machine for one second (called once per second by the state loop of ``simulate``):
+    (engine on, seconds it has been on)."""
+    if not model.enabled or time_s < model.activation_time_s or moving_off or (on and on_time_s < model.min_on_time_s):
+        now_on = True
+    else:
+        now_on = not (standstill_s >= model.stop_delay_s and coolant_c >= model.min_coolant_c)
     return now_on, (on_time_s + 1.0 if (now_on and on) else 0.0)
 
 

@@ -101,24 +101,28 @@ def predict_gears(
 def _walk_gears(limits: ShiftLimits, velocity_kmh, wheel_power_kw, feasible, initial_gear: int) -> np.ndarray:
     """The shift decisions second by second (the state is the current gear: hysteresis)."""
     # Index by the 1-based gear number: position 0 is never read.
-    up = np.insert(np.asarray(limits.up_kmh, dtype=float), 0, np.inf).tolist()
-    down = np.insert(np.asarray(limits.down_kmh, dtype=float), 0, -np.inf).tolist()
-    up_slope, down_slope = (np.insert(x, 0, 0.0).tolist() for x in limits.slopes())
+    up = [np.inf, *map(float, limits.up_kmh)]
+    down = [-np.inf, *map(float, limits.down_kmh)]
+    up_slope, down_slope = ([0.0, *x.tolist()] for x in limits.slopes())
     top = limits.n_gears
     velocity = np.asarray(velocity_kmh, dtype=float).tolist()
     power = np.maximum(np.asarray(wheel_power_kw, dtype=float), 0.0).tolist()
-    feasible_rows = np.asarray(feasible).tolist()
+    # Each second's feasible gears as the bits of one integer: building a list per second took a quarter
+    # of a NEDC's walk (0.13 of 0.51 ms).
+    feasible = np.asarray(feasible)
+    feasible_bits = (feasible @ (1 << np.arange(feasible.shape[1]))).tolist()
+    bit = [1 << g for g in range(top + 2)]
     gears = [1] * len(velocity)
     gear = initial_gear
     for i, v in enumerate(velocity):
         if v <= 0.0:
             gear = 1
         else:
-            row = feasible_rows[i]
+            allowed = feasible_bits[i]
             p = power[i]
-            while gear < top and v > up[gear] + up_slope[gear] * p and row[gear + 1]:
+            while gear < top and v > up[gear] + up_slope[gear] * p and allowed & bit[gear + 1]:
                 gear += 1
-            while gear > 1 and (v < down[gear] + down_slope[gear] * p or not row[gear]):
+            while gear > 1 and (v < down[gear] + down_slope[gear] * p or not allowed & bit[gear]):
                 gear -= 1
         gears[i] = gear
     return np.asarray(gears, dtype=int)

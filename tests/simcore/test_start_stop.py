@@ -2,13 +2,13 @@
 
 import pytest
 
-from simcore.start_stop import StartStopModel, engine_should_run
+from simcore.start_stop import StartStopModel, engine_step
 
 MODEL = StartStopModel(enabled=True, activation_time_s=30.0, stop_delay_s=2.0, min_coolant_c=20.0, min_on_time_s=4.0)
 
 
 def decide(model=MODEL, time_s=100.0, standstill_s=5.0, moving_off=False, coolant_c=60.0, on_time_s=10.0, currently_on=True):
-    return engine_should_run(model, time_s, standstill_s, moving_off, coolant_c, on_time_s, currently_on)
+    return engine_step(model, time_s, standstill_s, moving_off, coolant_c, currently_on, on_time_s)[0]
 
 
 def test_stops_at_standstill_after_the_delay_once_active():
@@ -47,10 +47,10 @@ def test_sequence_of_a_stop_and_restart(standstill_s):
     history = []
     for second in range(standstill_s + 1):
         still = second < standstill_s
-        was_on = on
-        on = decide(time_s=100.0 + second, standstill_s=float(second + 1) if still else 0.0,
-                    moving_off=not still, on_time_s=on_time, currently_on=on)
-        on_time = on_time + 1.0 if (on and was_on) else 0.0
-        history.append(on)
-    # On for the first standstill second (below the 2 s delay), off from the second one, on when moving off.
-    assert history == [True] + [False] * (standstill_s - 1) + [True]
+        on, on_time = engine_step(MODEL, 100.0 + second, float(second + 1) if still else 0.0, not still, 60.0, on, on_time)
+        history.append((on, on_time))
+    # On for the first standstill second (below the 2 s delay), off from the second one, on when moving off;
+    # the on-time counts on while the engine runs and starts again from 0 at a restart.
+    assert [state for state, _ in history] == [True] + [False] * (standstill_s - 1) + [True]
+    restarted = standstill_s > 1
+    assert [seconds for _, seconds in history] == [11.0] + [0.0] * (standstill_s - 1) + [0.0 if restarted else 12.0]
