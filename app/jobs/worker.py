@@ -1,7 +1,8 @@
 """Worker processes: each claims jobs from the queue, runs the correlation and writes the result.
 
-A worker process runs one job at a time. While it runs, a heartbeat thread renews the lease; the job
-runs under a per-job time limit (SIGALRM interrupts a runaway simulation between Python statements).
+A worker process runs one job at a time. While it runs, the worker's heartbeat thread renews its lease;
+the job runs under a per-job time limit (SIGALRM interrupts a runaway simulation between Python
+statements).
 SIGTERM (or SIGINT) stops the worker: an idle worker exits at once; a running job may finish within
 ``shutdown_grace_seconds``, otherwise it is released back to the queue untouched. Between jobs a worker
 also delivers due EC records from the outbox.
@@ -27,7 +28,7 @@ from contextlib import contextmanager
 from multiprocessing.connection import Connection
 
 import httpx
-from sqlalchemy import select
+from sqlalchemy import Row, bindparam, select
 from sqlalchemy.exc import DBAPIError
 
 from app.config import Settings
@@ -38,7 +39,7 @@ from app.jobs import queue
 from app.memory import freeze_loaded_objects
 from app.observability import configure_logging, job_context
 from app.periodic import every
-from app.services.results import record_result
+from app.services.results import SUBMISSION_FACTS, record_result
 from app.ta import outbox
 from app.ta.signing import load_or_create_key
 
@@ -82,6 +83,8 @@ class Worker:
         self._interrupt_pending = False
         self._deadline = 0.0
         self._next_job: queue.ClaimedJob | None = None  # claimed with the last result
+        self._running: queue.ClaimedJob | None = None  # the job whose lease ``keeping_leases`` renews
+        self._running_lock = threading.Lock()
 
     def run(self) -> None:
         signal.signal(signal.SIGTERM, self._on_stop_signal)
@@ -92,7 +95,7 @@ class Worker:
         importlib.import_module("app.correlation")
         freeze_loaded_objects()  # 4-5 ms per job on average were full collections traversing the libraries
         log.info(_STARTED, self.name, os.getpid())
-        with httpx.Client() as client, background_wal_checkpoints(self.engine):
+        with httpx.Client() as client, background_wal_checkpoints(self.engine), self.keeping_leases():
             while not self.stopping:
                 try:
                     self._step(client)
@@ -132,11 +135,11 @@ class Worker:
     def run_job(self, claimed: queue.ClaimedJob, *, claim_next: bool = False) -> queue.ClaimedJob | None:
         """Runs ``claimed`` to its end; with ``claim_next`` (and the worker not stopping) the transaction
         that writes its result also claims the next job, which is returned."""
-        with job_context(claimed.job_id), self._heartbeat(claimed):
+        with job_context(claimed.job_id), self._running_job(claimed):
             log.info("job %s: attempt %d claimed by %s", claimed.job_id, claimed.attempt, self.name)
             try:
                 self._arm_time_limit()
-                document, model_seconds = self._compute(claimed)
+                document, model_seconds, submission = self._compute(claimed)
                 self._disarm_time_limit()
                 recorded = record_result(
                     self.session_factory,
@@ -145,6 +148,7 @@ class Worker:
                     claimed,
                     document,
                     model_seconds,
+                    submission=submission,
                     claim_next_for=self.name if claim_next and not self.stopping else None,
                 )
                 log.info("job %s: succeeded", claimed.job_id)
@@ -169,9 +173,10 @@ class Worker:
                 log.error("job %s: attempt %d failed: %s", claimed.job_id, claimed.attempt, summary)
         return None
 
-    def _compute(self, claimed: queue.ClaimedJob) -> tuple[dict, float]:
+    def _compute(self, claimed: queue.ClaimedJob) -> tuple[dict, float, Row]:
         """Rebuilds the input the API validated from its stored canonical form and runs the correlation;
-        returns the result document and the correlation's wall time (s).
+        returns the result document, the correlation's wall time (s) and the submission's facts that
+        writing the result needs (read with its input: one query fewer per job).
 
         The input is not judged again: its rules and data-quality checks ran when it was accepted (that
         outcome is the stored warnings), and its canonical form, written by the input layer itself, must
@@ -180,18 +185,7 @@ class Worker:
         from app.inputs import ValidatedInput
 
         with self.session_factory() as session:
-            stored = session.execute(
-                select(
-                    Submission.canonical_json,
-                    Submission.canonical_sha256,
-                    Submission.mode,
-                    Submission.warnings,
-                    Submission.source_format,
-                    Submission.input_sha256,
-                )
-                .where(Submission.id == claimed.submission_id)
-                .execution_options(**BINARY_RESULTS)
-            ).one()
+            stored = session.execute(_STORED_INPUT, {"submission_id": claimed.submission_id}).one()
         validated = ValidatedInput.from_canonical(
             stored.canonical_json,
             canonical_sha256=stored.canonical_sha256,
@@ -203,7 +197,7 @@ class Worker:
         with self._interruptible():
             started = time.perf_counter()
             document = run_correlation(validated)
-            return document, time.perf_counter() - started
+            return document, time.perf_counter() - started, stored
 
     def _fail(self, claimed: queue.ClaimedJob, error: str, permanent: bool) -> None:
         try:
@@ -218,17 +212,37 @@ class Worker:
         except queue.LeaseLost:
             log.warning("job %s: lease lost before its failure could be recorded", claimed.job_id)
 
-    def _heartbeat(self, claimed: queue.ClaimedJob):
-        def beat() -> bool:
+    def keeping_leases(self):
+        """While in the block, renews the lease of the job this worker runs every ``heartbeat_seconds``,
+        from one thread (``run`` keeps it for the worker's life: a thread started and joined for each job
+        cost 0.4 % of a job's time on PostgreSQL, waiting for a busy core to run it)."""
+        return every(self.settings.heartbeat_seconds, self._renew_lease, name=f"heartbeat-{self.name}")
+
+    @contextmanager
+    def _running_job(self, claimed: queue.ClaimedJob):
+        with self._running_lock:
+            self._running = claimed
+        try:
+            yield
+        finally:
+            with self._running_lock:
+                self._running = None
+
+    def _renew_lease(self) -> None:
+        claimed = self._running
+        if claimed is None:
+            return
+        with job_context(claimed.job_id):
             try:
-                if not queue.heartbeat(self.session_factory, claimed, self.settings.lease_seconds):
-                    log.warning("job %s: lease lost", claimed.job_id)
-                    return False
+                if queue.heartbeat(self.session_factory, claimed, self.settings.lease_seconds):
+                    return
             except Exception:  # noqa: BLE001 - a failed beat is retried at the next interval
                 log.exception("job %s: heartbeat failed", claimed.job_id)
-            return True
-
-        return every(self.settings.heartbeat_seconds, beat, name=f"heartbeat-{claimed.job_id}")
+                return
+            with self._running_lock:
+                if self._running is claimed:  # not a job that ended while its lease was being renewed
+                    self._running = None
+                    log.warning("job %s: lease lost", claimed.job_id)
 
     def _arm_time_limit(self) -> None:
         self._deadline = time.monotonic() + self.settings.job_time_limit_seconds
@@ -274,6 +288,20 @@ class Worker:
     def _limit_to_grace(self) -> None:
         remaining = self._deadline - time.monotonic()
         signal.setitimer(signal.ITIMER_REAL, max(0.001, min(remaining, self.settings.shutdown_grace_seconds)))
+
+
+# a job's stored input and what writing its result reads of its submission, in one query
+_STORED_INPUT = (
+    select(
+        Submission.canonical_json,
+        Submission.canonical_sha256,
+        Submission.warnings,
+        Submission.source_format,
+        *SUBMISSION_FACTS,
+    )
+    .where(Submission.id == bindparam("submission_id"))
+    .execution_options(**BINARY_RESULTS)
+)
 
 
 def worker_process_main(settings_json: str, name: str, lifeline: Connection | None = None) -> None:

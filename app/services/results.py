@@ -49,17 +49,21 @@ def record_result(
     document: dict,
     model_seconds: float | None = None,
     *,
+    submission: Row | None = None,
     claim_next_for: str | None = None,
 ) -> RecordedResult:
     """Writes the result and completes the job in one transaction (raises ``LeaseLost`` and writes nothing
     when the job is no longer held). TA results also get the family draw, an EC record and its delivery.
-    ``model_seconds``: how long the computation of ``document`` took, kept with the job. With
-    ``claim_next_for`` (a worker id) the same transaction claims that worker's next job, if there is one."""
+    ``model_seconds``: how long the computation of ``document`` took, kept with the job. ``submission``:
+    the job's submission's ``SUBMISSION_FACTS`` when the caller has read them (a submission never
+    changes), else they are read here. With ``claim_next_for`` (a worker id) the same transaction claims
+    that worker's next job, if there is one."""
     document = plain_json(document)
     verdict = decide(document, settings.verdict_policy)
     with session_factory.begin() as session:
         complete(session, claimed, model_seconds)
-        submission = session.execute(_SUBMISSION, {"submission_id": claimed.submission_id}).one()
+        if submission is None:
+            submission = session.execute(_SUBMISSION, {"submission_id": claimed.submission_id}).one()
         # The rows are written by insert_row, each from an object holding exactly what is stored (ids and
         # times are given here): the EC record and the ledger entries sign and hash those objects.
         result = Result(
@@ -86,14 +90,15 @@ def record_result(
         if record is not None:
             insert_row(session, record)
             insert_row(session, OutboxDelivery(notification_id=record.id, idempotency_key=record.id))
-        insert_row(session, audit_facts(submission, result, draw))
-        append_entries(session, key, ledgered)
+        facts = audit_facts(submission, result, draw)
+        insert_row(session, facts)
+        append_entries(session, key, ledgered, result_facts=facts)
         next_job = claim_in(session, claim_next_for, settings.lease_seconds) if claim_next_for else None
     return RecordedResult(result.id, next_job)
 
 
 # what writing a result reads of its submission
-_SUBMISSION = select(
+SUBMISSION_FACTS = (
     Submission.id,
     Submission.created_at,
     Submission.mode,
@@ -101,7 +106,8 @@ _SUBMISSION = select(
     Submission.manufacturer,
     Submission.manufacturer_org_id,
     Submission.input_sha256,
-).where(Submission.id == bindparam("submission_id"))
+)
+_SUBMISSION = select(*SUBMISSION_FACTS).where(Submission.id == bindparam("submission_id"))
 
 
 def _lock_ledger(session: Session) -> None:

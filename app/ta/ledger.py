@@ -41,8 +41,9 @@ def _iso(moment) -> str | None:
     return moment.isoformat() if moment is not None else None
 
 
-def _result_content(session: Session, result: Result) -> dict:
-    facts = session.get(AuditFact, result.id)
+def _result_content(session: Session, result: Result, facts: AuditFact | None = None) -> dict:
+    """``facts``: the result's audit row when the caller is writing it (else it is read)."""
+    facts = facts or session.get(AuditFact, result.id)
     return {
         "id": result.id,
         "submission_id": result.submission_id,
@@ -100,8 +101,9 @@ CONTENT_FORMS: dict[int, Callable[[object], bytes]] = {1: canonical_json, 2: lar
 CONTENT_FORM = 2  # of new entries
 
 
-def content_sha256(session: Session, kind: str, row: object, form: int = CONTENT_FORM) -> str:
-    return sha256_hex(CONTENT_FORMS[form](CONTENT[kind][1](session, row)))
+def content_sha256(session: Session, kind: str, row: object, form: int = CONTENT_FORM, **known) -> str:
+    """``known``: rows of the content that the caller is writing (a result's ``facts``)."""
+    return sha256_hex(CONTENT_FORMS[form](CONTENT[kind][1](session, row, **known)))
 
 
 def _signed_fields(entry: LedgerEntry) -> dict:
@@ -157,6 +159,7 @@ def _append(
     previous: LedgerEntry | Row | None,
     corrects: LedgerEntry | None = None,
     reason: str | None = None,
+    **known,
 ) -> LedgerEntry:
     entry = LedgerEntry(
         id=new_id(),
@@ -165,7 +168,7 @@ def _append(
         kind=kind,
         object_id=row.id,
         content_form=CONTENT_FORM,
-        content_sha256=content_sha256(session, kind, row),
+        content_sha256=content_sha256(session, kind, row, **known),
         corrects_entry_id=corrects.id if corrects else None,
         reason=reason,
         previous_entry_sha256=previous.entry_sha256 if previous else None,
@@ -177,12 +180,15 @@ def _append(
     return entry
 
 
-def append_entries(session: Session, key: ServiceKey, rows: list[tuple[str, object]]) -> None:
+def append_entries(
+    session: Session, key: ServiceKey, rows: list[tuple[str, object]], result_facts: AuditFact | None = None
+) -> None:
     """Entries for ``rows`` (kind, row), chained in that order: a freshly written result, its new draw,
-    its EC record."""
+    its EC record. ``result_facts``: the result's audit row, written with it (not read back)."""
     previous = _newest_entry(session)
     for kind, row in rows:
-        previous = _append(session, key, kind, row, previous)
+        known = {"facts": result_facts} if kind == "result" and result_facts is not None else {}
+        previous = _append(session, key, kind, row, previous, **known)
 
 
 class NotInLedger(LookupError):

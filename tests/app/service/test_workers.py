@@ -107,6 +107,21 @@ def test_two_workers_share_the_queue_and_never_run_one_job(session_factory, sett
         assert sorted(session.scalars(select(Result.id)).all()) == sorted(job_ids)
 
 
+def test_a_worker_renews_the_lease_of_each_job_it_runs(session_factory, settings, demo_workbook):
+    """One heartbeat thread for the worker's life renews the lease of whichever job runs: the second job
+    here was claimed with the first one's result. A claim stamps ``heartbeat_at`` with ``started_at``;
+    only a renewal moves it on, and none comes after the job's end."""
+    settings = settings.model_copy(update={"heartbeat_seconds": 0.02})
+    job_ids = [submit_demo(session_factory, settings, demo_workbook) for _ in range(2)]
+    worker = start_worker(settings, "worker-renewing")
+    try:
+        wait_until_all_succeeded(session_factory, job_ids, 120)
+    finally:
+        stop([worker])
+    for one in (job(session_factory, job_id) for job_id in job_ids):
+        assert one.started_at < one.heartbeat_at <= one.finished_at
+
+
 def test_the_worker_computes_from_the_stored_canonical_form_what_the_raw_input_gives(
     session_factory, settings, demo_workbook
 ):
