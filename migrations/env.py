@@ -5,14 +5,24 @@ from __future__ import annotations
 from alembic import context
 
 from app.config import Settings
-from app.db.models import Base
+from app.db.models import ONLY_ON, Base
 from app.db.session import make_engine
 
 config = context.config
 
 
 def run_migrations(connection) -> None:
-    context.configure(connection=connection, target_metadata=Base.metadata, render_as_batch=True)
+    def on_this_database(item, _name, _kind, reflected, _compare_to) -> bool:
+        """Whether the schema comparison (``alembic check``) expects ``item`` on this database."""
+        only_on = None if reflected else item.info.get(ONLY_ON)
+        return only_on is None or only_on == connection.dialect.name
+
+    context.configure(
+        connection=connection,
+        target_metadata=Base.metadata,
+        render_as_batch=True,
+        include_object=on_this_database,
+    )
     with context.begin_transaction():
         context.run_migrations()
 

@@ -21,6 +21,7 @@ from sqlalchemy import (
     String,
     Text,
     TypeDecorator,
+    text,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
@@ -81,11 +82,28 @@ class Submission(Base):
     raw_input: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
 
 
+# ``info`` key of a schema object that exists on one database kind only (the migrations create it there)
+ONLY_ON = "co2ta_only_on"
+# The jobs a claim looks at, as SQL with its values written out: a planner uses a partial index only for
+# a query whose condition implies the index's, which a bound parameter never does.
+OPEN_JOBS = "status IN ('queued', 'running')"
+
+
 class Job(Base):
-    """One queued correlation; this table is the queue (states queued → running → succeeded | failed)."""
+    """One queued correlation; this table is the queue (states queued → running → succeeded | failed).
+
+    On PostgreSQL ``ix_jobs_open`` holds only the open jobs, in the order claims take them, and a claim
+    walks it to the first claimable one. Through ``ix_jobs_claimable`` a claim read every open job and
+    every index entry PostgreSQL keeps for a superseded version of a job until a vacuum (920 of them
+    after 1 000 jobs, each checked against its row: 30 pages read where it now reads 3), and the plan
+    PostgreSQL may keep for a prepared claim, made for any parameters, read the whole table. SQLite
+    keeps no superseded versions, and its planner stays with ``ix_jobs_claimable``."""
 
     __tablename__ = "jobs"
-    __table_args__ = (Index("ix_jobs_claimable", "status", "available_at"),)
+    __table_args__ = (
+        Index("ix_jobs_claimable", "status", "available_at"),
+        Index("ix_jobs_open", "available_at", postgresql_where=text(OPEN_JOBS), info={ONLY_ON: "postgresql"}),
+    )
 
     id: Mapped[str] = mapped_column(String(36), primary_key=True, default=new_id)
     submission_id: Mapped[str] = mapped_column(ForeignKey("submissions.id"), unique=True)

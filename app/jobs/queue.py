@@ -18,10 +18,10 @@ import uuid
 from dataclasses import dataclass
 from datetime import timedelta
 
-from sqlalchemy import and_, bindparam, func, insert, or_, select, update
+from sqlalchemy import and_, bindparam, func, insert, or_, select, text, update
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.db.models import Job, new_id, utc_now
+from app.db.models import OPEN_JOBS, Job, new_id, utc_now
 from app.db.session import claim_first
 
 QUEUED, RUNNING, SUCCEEDED, FAILED = "queued", "running", "succeeded", "failed"
@@ -57,6 +57,7 @@ _ENQUEUE = insert(Job.__table__).values(status=QUEUED)
 _CLAIMABLE = (
     select(Job.id, Job.submission_id, Job.status, Job.attempts, Job.max_attempts, Job.lease_owner)
     .where(
+        text(OPEN_JOBS),  # implies ix_jobs_open's condition: the claim walks that index in order
         or_(
             and_(Job.status == QUEUED, Job.available_at <= bindparam("now")),
             and_(Job.status == RUNNING, Job.lease_expires_at < bindparam("now")),

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import json
+import re
 import threading
 import time
 from collections import Counter
 
 import pytest
-from sqlalchemy import func, select
+from psycopg.sql import Literal
+from sqlalchemy import func, select, text, update
 
-from app.db.models import Job, Submission
+from app.db.models import Job, Submission, utc_now
 from app.jobs import queue
 
 
@@ -135,3 +138,34 @@ def test_concurrent_claimers_never_share_a_job(session_factory):
     for thread in threads:
         thread.join()
     assert Counter(claims) == Counter(job_ids)
+
+
+def test_a_claim_on_postgresql_walks_the_index_of_open_jobs(session_factory, database_url):
+    """With 1 000 jobs run and 1 000 waiting, the plan PostgreSQL makes for a prepared claim for any
+    parameters (the one it may keep once psycopg has prepared the statement, after 5 runs) walks
+    ``ix_jobs_open`` to the oldest claimable job; and the claim takes that job."""
+    if not database_url.startswith("postgresql"):
+        pytest.skip("a PostgreSQL plan (SQLite has no index of open jobs)")
+    with session_factory.begin() as session:
+        submissions = [an_empty_submission("declaration") for _ in range(2000)]
+        session.add_all(submissions)
+        session.flush()
+        job_ids = [queue.enqueue(session, submission.id, 3) for submission in submissions]
+    with session_factory.begin() as session:
+        session.execute(update(Job).where(Job.id.in_(job_ids[:1000])).values(status=queue.SUCCEEDED))
+    with session_factory() as session:
+        session.execute(text("ANALYZE jobs"))
+        session.commit()
+        claim = queue._CLAIMABLE.limit(1).with_for_update(skip_locked=True)
+        compiled = claim.compile(dialect=session.bind.dialect)
+        parameters = {**compiled.params, "now": utc_now()}
+        names = list(dict.fromkeys(re.findall(r"%\((\w+)\)s", str(compiled))))
+        positional = re.sub(r"%\((\w+)\)s", lambda name: f"${names.index(name[1]) + 1}", str(compiled))
+        connection = session.connection()
+        connection.exec_driver_sql("SET plan_cache_mode = force_generic_plan")
+        connection.exec_driver_sql(f"PREPARE claim AS {positional}")
+        driver = connection.connection.driver_connection
+        values = ", ".join(Literal(parameters[name]).as_string(driver) for name in names)
+        plan = connection.exec_driver_sql(f"EXPLAIN (FORMAT JSON) EXECUTE claim({values})").scalar()
+    assert "ix_jobs_open" in json.dumps(plan)
+    assert queue.claim(session_factory, "worker-a", 30).job_id == job_ids[1000]
