@@ -34,11 +34,16 @@ def engine_step(
     on_time_s: float,
 ) -> tuple[bool, float]:
     """The engine state machine for one second (called once per second by the state loop of ``simulate``):
-    (engine on, seconds it has been on)."""
-    if not model.enabled or time_s < model.activation_time_s or moving_off or (on and on_time_s < model.min_on_time_s):
-        now_on = True
-    else:
-        now_on = not (standstill_s >= model.stop_delay_s and coolant_c >= model.min_coolant_c)
+    (engine on, seconds it has been on). The engine runs while the system is off or not yet active, when
+    the vehicle moves off, and for the minimum on-time after a start; otherwise it stops once the vehicle
+    has stood still for the delay with the coolant warm enough."""
+    must_run = (
+        not model.enabled
+        or time_s < model.activation_time_s
+        or moving_off
+        or (on and on_time_s < model.min_on_time_s)
+    )
+    now_on = must_run or not (standstill_s >= model.stop_delay_s and coolant_c >= model.min_coolant_c)
     return now_on, (on_time_s + 1.0 if (now_on and on) else 0.0)
 
 
