@@ -67,11 +67,12 @@ def check_quality(case: CaseInput, findings: Findings) -> None:
             or not np.allclose(series.times_s, wltc.times_s)
         ):
             continue  # the series rules already reported why the signals cannot be compared
-        _check_units(cycle, key, test, wltc, findings)
+        theoretical_km = _wltc_phase_distances_km(wltc_class)
+        _check_units(cycle, key, test, wltc, float(theoretical_km.sum()), findings)
         _check_time_shift(cycle, key, test, case.drivetrain.gearbox_type, findings)
         _check_flat(cycle, key, test, findings)
         _check_currents(cycle, key, test, findings)
-        _check_bag_consistency(case, cycle, key, test, wltc, _wltc_phase_distances_km(wltc_class), findings)
+        _check_bag_consistency(case, cycle, key, test, wltc, theoretical_km, findings)
 
 
 def _all_finite(series) -> bool:
@@ -147,7 +148,10 @@ def _check_time_shift(cycle: str, key: str, test: WltpTest, gearbox_type: str, f
             _report_shift(findings, f"{key}.series.engine_speed_rpm", cycle, "the engine speed", shift)
 
 
-def _check_units(cycle: str, key: str, test: WltpTest, wltc: cycles.Cycle, findings: Findings) -> None:
+def _check_units(cycle: str, key: str, test: WltpTest, wltc: cycles.Cycle, theoretical_km: float,
+                 findings: Findings) -> None:
+    """Coolant in kelvin, velocities in m/s or mph (their distance against ``theoretical_km``, the
+    WLTC's), engine speed not in rpm."""
     series = test.series
     coolant = series.coolant_temperature_c
     median = float(np.median(coolant))
@@ -160,7 +164,6 @@ def _check_units(cycle: str, key: str, test: WltpTest, wltc: cycles.Cycle, findi
         findings.error(path, float(coolant.max()), "coolant_range",
                        f"{cycle}: a coolant temperature of {coolant.max():.1f} °C is not plausible (limit "
                        f"{COOLANT_MAX_C:g} °C).")
-    theoretical_km = np.trapezoid(wltc.velocity_kmh, wltc.times_s) / 3600.0
     for name in ("velocity_kmh", "obd_velocity_kmh"):
         velocity = getattr(series, name)
         if velocity is None:
