@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import random
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -13,10 +14,10 @@ from access_helpers import bearer
 from access_world import case_for, world_of
 from click.testing import CliRunner
 from fastapi.testclient import TestClient
-from sqlalchemy import select, text
+from sqlalchemy import func, select, text
 
 from app.cli import main as co2ta
-from app.db.models import ApiKey, Base, SubmissionBucket
+from app.db.models import ApiKey, Base, Job, Submission, SubmissionBucket
 from app.main import create_app
 from app.security import RateLimited, key_sha256, take_submission_token
 from app.services.access import create_key
@@ -124,6 +125,11 @@ def test_submissions_are_rate_limited_per_key_by_every_api_process_together(sett
             assert refused.status_code == 429 and 1 <= int(refused.headers["retry-after"]) <= 61
             assert "CO2TA_SUBMISSION_RATE_PER_MINUTE" in refused.json()["detail"]
         assert submit(first, other).status_code == 422  # another key has its own bucket
+        refused_valid = submit(second, world.keys["manufacturer"], case_for("AAA"))
+        assert refused_valid.status_code == 429
+        with session_factory() as session:  # the refused valid input's rows were rolled back
+            assert session.scalar(select(func.count()).select_from(Submission)) == 1
+            assert session.scalar(select(func.count()).select_from(Job)) == 1
         assert first.get(NO_SUCH_JOB, headers=bearer(world.keys["manufacturer"])).status_code == 404  # reads: free
     with TestClient(create_app(limited)) as restarted:
         assert submit(restarted, world.keys["manufacturer"]).status_code == 429
@@ -188,6 +194,55 @@ def test_processes_racing_for_a_new_keys_bucket_take_exactly_the_burst(session_f
     with ThreadPoolExecutor(8) as pool:
         granted = list(pool.map(lambda _: take(), range(16)))
     assert sum(granted) == 5
+
+
+@pytest.mark.postgres
+def test_on_postgresql_a_submission_waits_for_its_keys_bucket_only_once_its_input_is_written(
+    settings, session_factory, keys_world
+):
+    """Every submission of a key updates the key's bucket row, locked until its commit. A submission
+    takes its token last in its write transaction, so that one waiting for another of its key's waits
+    for that one's commit only, not for its 900 kB insert as well: seen here as the waiting submission
+    already holding its insert's lock on ``submissions``."""
+    if session_factory.kw["bind"].dialect.name != "postgresql":
+        pytest.skip("row locks of concurrent writers: PostgreSQL (SQLite has one writer at a time)")
+    key = keys_world.keys["manufacturer"]
+    headers = {**bearer(key), "content-type": "application/json"}
+    with TestClient(create_app(settings)) as client, ThreadPoolExecutor(1) as pool:
+        assert client.post("/api/v1/submissions", content=case_for("AAA"), headers=headers).status_code == 202
+        with session_factory.begin() as holder:  # another submission of the key, between token and commit
+            holder.execute(
+                select(SubmissionBucket).where(SubmissionBucket.key_id == key.split("_", 2)[1]).with_for_update()
+            )
+            waiting = pool.submit(client.post, "/api/v1/submissions", content=case_for("AAA"), headers=headers)
+            blocked = _backend_waiting_for_a_lock(session_factory)
+            holds_insert = holder.scalar(
+                text(
+                    "SELECT count(*) FROM pg_locks WHERE pid = :pid AND granted"
+                    " AND relation = 'submissions'::regclass AND mode = 'RowExclusiveLock'"
+                ),
+                {"pid": blocked.pid},
+            )
+            assert "UPDATE submission_buckets" in blocked.query and holds_insert == 1
+        assert waiting.result(timeout=30).status_code == 202
+
+
+def _backend_waiting_for_a_lock(session_factory, timeout_seconds: float = 20.0):
+    """A backend of this database that waits for a lock (its pid and query), once there is one. Each
+    look is a transaction of its own: within one, PostgreSQL shows the activity as first read."""
+    deadline = time.monotonic() + timeout_seconds
+    while time.monotonic() < deadline:
+        with session_factory() as session:
+            row = session.execute(
+                text(
+                    "SELECT pid, query FROM pg_stat_activity WHERE datname = current_database()"
+                    " AND pid <> pg_backend_pid() AND wait_event_type = 'Lock'"
+                )
+            ).first()
+        if row is not None:
+            return row
+        time.sleep(0.02)
+    raise AssertionError(f"no backend waited for a lock within {timeout_seconds:g} s")
 
 
 def test_keys_never_appear_in_logs_answers_or_the_database(world, caplog):
