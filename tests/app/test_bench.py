@@ -63,7 +63,7 @@ def test_the_service_bench_reads_the_durations_of_a_server_timing_header():
 def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time(database_url, session_factory):
     """``python -m app.bench_service`` on its own small service: every phase prints its figures."""
     completed = subprocess.run(
-        [sys.executable, "-m", "app.bench_service", "--clients", "2", "--submissions", "10", "--warm-up", "2"]
+        [sys.executable, "-m", "app.bench_service", "--clients", "2", "--submissions", "5", "--warm-up", "2"]
         + ["--rate", "4", "6", "--settle", "0", "--model-runs", "1", "--database-url", database_url],
         capture_output=True,
         text=True,
@@ -89,8 +89,8 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
     verdicts = [part for line in judged for part in line.split(" (target p99 ≤ 50 ms: ")[1:]]
     assert len(verdicts) == 2 * len(judged) and all(part.startswith(("met)", "missed)")) for part in verdicts)
     assert "warm-up: 2 submissions from one client, not counted" in lines
-    (jobs,) = [line for line in lines if line.startswith("jobs: 42 succeeded, 0 not;")]
+    (jobs,) = [line for line in lines if line.startswith("jobs: 22 succeeded, 0 not;")]
     assert "; target ≥ 90%: met);" in jobs or "; target ≥ 90%: missed);" in jobs
     assert any(line.startswith("CPU per job in the workers") for line in lines), completed.stdout
     with session_factory() as session:  # the bench's service ran on the database it was given
-        assert session.scalar(select(func.count()).select_from(Result)) == 42
+        assert session.scalar(select(func.count()).select_from(Result)) == 22

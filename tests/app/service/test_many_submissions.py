@@ -1,8 +1,11 @@
 """1 000 accepted submissions → 1 000 results, none lost, none duplicated (SQLite and PostgreSQL), with
 the real input layer and real correlations run by a pool of worker processes.
 
-The input is the demo's vehicle H alone (a family of one vehicle, which the regulation allows): its
-correlation takes half the time of an H + L family, and the queue's work is the same.
+The input is the vehicle H alone (a family of one vehicle, which the regulation allows) of a dev case
+with a manual gearbox, whose calibration fits no automatic shift model, and the queue's work is the
+same as for any case: its correlation took 0.11 s, the demo's vehicle H alone 0.18 s and the demo's
+H + L family 0.36 s (2026-12-18, one BLAS thread). With the demo's vehicle H these 2 000 correlations
+were a third of the suite's CPU.
 
 ``CO2TA_TEST_MANY_SUBMISSIONS`` lowers the count for a quick local run; CI uses the default."""
 
@@ -12,13 +15,13 @@ import json
 import os
 import time
 from collections import Counter
-from importlib.resources import files
+from pathlib import Path
 
 import pytest
 from sqlalchemy import func, select
 
 from app.db.models import Job, Result
-from app.inputs import load_input
+from app.inputs import load_input, load_input_path
 from app.jobs.worker import WorkerPool
 from app.security import SERVICE
 from app.services.submissions import submit
@@ -27,10 +30,14 @@ pytestmark = pytest.mark.slow
 SUBMISSIONS = int(os.environ.get("CO2TA_TEST_MANY_SUBMISSIONS", "1000"))
 
 
+# shared/ lies beside the repository (in a session and in CI alike)
+MANUAL_CASE = Path(__file__).resolve().parents[4] / "shared" / "data" / "dev-cases" / "case-006" / "case.xlsx"
+
+
 @pytest.fixture(scope="module")
 def case_json() -> bytes:
-    demo = files("app.data").joinpath("co2mpas_conventional_ta.xlsx").read_bytes()
-    case = json.loads(load_input(demo, filename="co2mpas_conventional_ta.xlsx", mode="declaration").canonical_json())
+    case = json.loads(load_input_path(MANUAL_CASE, mode="declaration").canonical_json())
+    assert case["drivetrain"]["gearbox_type"] == "manual"
     case["wltp_l"] = case["nedc_l"] = None
     return load_input(json.dumps(case).encode(), mode="declaration").canonical_json()
 
