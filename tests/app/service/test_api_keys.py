@@ -19,8 +19,9 @@ from sqlalchemy import func, select, text
 from app.cli import main as co2ta
 from app.db.models import ApiKey, Base, Job, Submission, SubmissionBucket
 from app.main import create_app
-from app.security import RateLimited, key_sha256, take_submission_token
+from app.security import RateLimited, authenticate, key_sha256, take_submission_token
 from app.services.access import create_key
+from app.services.submissions import submit
 
 
 @pytest.fixture
@@ -127,7 +128,7 @@ def test_submissions_are_rate_limited_per_key_by_every_api_process_together(sett
         assert submit(first, other).status_code == 422  # another key has its own bucket
         refused_valid = submit(second, world.keys["manufacturer"], case_for("AAA"))
         assert refused_valid.status_code == 429
-        with session_factory() as session:  # the refused valid input's rows were rolled back
+        with session_factory() as session:  # a valid input refused for want of a token: nothing stored
             assert session.scalar(select(func.count()).select_from(Submission)) == 1
             assert session.scalar(select(func.count()).select_from(Job)) == 1
         assert first.get(NO_SUCH_JOB, headers=bearer(world.keys["manufacturer"])).status_code == 404  # reads: free
@@ -194,6 +195,28 @@ def test_processes_racing_for_a_new_keys_bucket_take_exactly_the_burst(session_f
     with ThreadPoolExecutor(8) as pool:
         granted = list(pool.map(lambda _: take(), range(16)))
     assert sum(granted) == 5
+
+
+def test_a_valid_input_whose_last_token_went_meanwhile_is_refused_and_stores_nothing(
+    settings, session_factory, keys_world
+):
+    """Another submission of the key takes the last token while this input is validated: this one's write
+    transaction, which takes its token after inserting the input and its job, is rolled back."""
+    with session_factory() as session:
+        principal = authenticate(session, keys_world.keys["manufacturer"])
+    limited = settings.model_copy(update={"submission_burst": 1, "submission_rate_per_minute": 1e-6})
+
+    def another_submission_takes_the_last_token() -> None:
+        with session_factory.begin() as session:
+            take_submission_token(session, principal.key_id, limited.submission_rate_per_minute, 1)
+
+    with pytest.raises(RateLimited):
+        submit(session_factory, limited, case_for("AAA"), mode="declaration", principal=principal,
+               on_validated=another_submission_takes_the_last_token)  # fmt: skip
+    with session_factory() as session:
+        assert session.scalar(select(func.count()).select_from(Submission)) == 0
+        assert session.scalar(select(func.count()).select_from(Job)) == 0
+        assert session.get(SubmissionBucket, principal.key_id).tokens == pytest.approx(0.0, abs=1e-6)
 
 
 @pytest.mark.postgres
