@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import logging
 import random
-import time
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -14,6 +13,7 @@ from access_helpers import bearer
 from access_world import case_for, world_of
 from click.testing import CliRunner
 from fastapi.testclient import TestClient
+from helpers.processes import wait_until
 from sqlalchemy import func, select, text
 
 from app.cli import main as co2ta
@@ -230,15 +230,17 @@ def test_on_postgresql_a_submission_waits_for_its_keys_bucket_only_once_its_inpu
     if session_factory.kw["bind"].dialect.name != "postgresql":
         pytest.skip("row locks of concurrent writers: PostgreSQL (SQLite has one writer at a time)")
     key = keys_world.keys["manufacturer"]
+    with session_factory() as session:
+        key_id = authenticate(session, key).key_id
     headers = {**bearer(key), "content-type": "application/json"}
     with TestClient(create_app(settings)) as client, ThreadPoolExecutor(1) as pool:
         assert client.post("/api/v1/submissions", content=case_for("AAA"), headers=headers).status_code == 202
         with session_factory.begin() as holder:  # another submission of the key, between token and commit
-            holder.execute(
-                select(SubmissionBucket).where(SubmissionBucket.key_id == key.split("_", 2)[1]).with_for_update()
-            )
+            holder.execute(select(SubmissionBucket).where(SubmissionBucket.key_id == key_id).with_for_update())
             waiting = pool.submit(client.post, "/api/v1/submissions", content=case_for("AAA"), headers=headers)
-            blocked = _backend_waiting_for_a_lock(session_factory)
+            blocked = wait_until(
+                lambda: _backend_waiting_for_a_lock(session_factory), 20, "a submission waiting for a lock"
+            )
             holds_insert = holder.scalar(
                 text(
                     "SELECT count(*) FROM pg_locks WHERE pid = :pid AND granted"
@@ -250,22 +252,16 @@ def test_on_postgresql_a_submission_waits_for_its_keys_bucket_only_once_its_inpu
         assert waiting.result(timeout=30).status_code == 202
 
 
-def _backend_waiting_for_a_lock(session_factory, timeout_seconds: float = 20.0):
-    """A backend of this database that waits for a lock (its pid and query), once there is one. Each
-    look is a transaction of its own: within one, PostgreSQL shows the activity as first read."""
-    deadline = time.monotonic() + timeout_seconds
-    while time.monotonic() < deadline:
-        with session_factory() as session:
-            row = session.execute(
-                text(
-                    "SELECT pid, query FROM pg_stat_activity WHERE datname = current_database()"
-                    " AND pid <> pg_backend_pid() AND wait_event_type = 'Lock'"
-                )
-            ).first()
-        if row is not None:
-            return row
-        time.sleep(0.02)
-    raise AssertionError(f"no backend waited for a lock within {timeout_seconds:g} s")
+def _backend_waiting_for_a_lock(session_factory):
+    """A backend of this database that waits for a lock (its pid and query), or None. A look of its own
+    transaction: within one, PostgreSQL shows the activity as first read."""
+    with session_factory() as session:
+        return session.execute(
+            text(
+                "SELECT pid, query FROM pg_stat_activity WHERE datname = current_database()"
+                " AND pid <> pg_backend_pid() AND wait_event_type = 'Lock'"
+            )
+        ).first()
 
 
 def test_keys_never_appear_in_logs_answers_or_the_database(world, caplog):
