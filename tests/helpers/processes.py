@@ -25,13 +25,27 @@ def free_port() -> int:
 
 
 class ServiceProcess:
-    """One `co2ta …` command in its own session; its output goes to a log file that failures show."""
+    """One `co2ta …` command (or, with ``program`` empty, any command) in its own session, in ``cwd``; its
+    output goes to a log file that failures show."""
 
-    def __init__(self, arguments: list[str], environment: dict[str, str], log_path: Path):
+    def __init__(
+        self,
+        arguments: list[str],
+        environment: dict[str, str],
+        log_path: Path,
+        *,
+        program: list[str] = CO2TA,
+        cwd: Path | None = None,
+    ):
         self.log_path = log_path
         with log_path.open("ab") as log:
             self.process = subprocess.Popen(
-                [*CO2TA, *arguments], env=environment, stdout=log, stderr=log, start_new_session=True
+                [*program, *arguments],
+                env=environment,
+                cwd=cwd,
+                stdout=log,
+                stderr=log,
+                start_new_session=True,
             )
 
     def log(self) -> str:
