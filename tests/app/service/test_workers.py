@@ -19,9 +19,9 @@ from sqlalchemy import select
 
 from app.db.models import Job, Result, Submission
 from app.jobs.worker import JobTimeLimitExceeded, ShutdownRequested, Worker, worker_process_main
+from app.media import XLSX_MEDIA_TYPE
 from app.security import SERVICE
 from app.services.submissions import submit
-from app.services.waiting import XLSX_MEDIA_TYPE
 
 pytestmark = pytest.mark.slow
 DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
@@ -110,16 +110,23 @@ def test_two_workers_share_the_queue_and_never_run_one_job(session_factory, sett
 def test_a_worker_renews_the_lease_of_each_job_it_runs(session_factory, settings, demo_workbook):
     """One heartbeat thread for the worker's life renews the lease of whichever job runs: the second job
     here was claimed with the first one's result. A claim stamps ``heartbeat_at`` with ``started_at``;
-    only a renewal moves it on, and none comes after the job's end."""
+    only a renewal moves it on, and none comes once the job has ended, while the worker idles on. (A
+    renewal may still commit between the moment the completion takes as ``finished_at`` and its
+    UPDATE, so ``heartbeat_at`` can be a few ms after ``finished_at``.)"""
     settings = settings.model_copy(update={"heartbeat_seconds": 0.02})
     job_ids = [submit_demo(session_factory, settings, demo_workbook) for _ in range(2)]
     worker = start_worker(settings, "worker-renewing")
     try:
         wait_until_all_succeeded(session_factory, job_ids, 120)
+        ended = [job(session_factory, job_id) for job_id in job_ids]
+        time.sleep(10 * settings.heartbeat_seconds)
+        assert [job(session_factory, job_id).heartbeat_at for job_id in job_ids] == [
+            one.heartbeat_at for one in ended
+        ]
     finally:
         stop([worker])
-    for one in (job(session_factory, job_id) for job_id in job_ids):
-        assert one.started_at < one.heartbeat_at <= one.finished_at
+    for one in ended:
+        assert one.started_at < one.heartbeat_at
 
 
 def test_the_worker_computes_from_the_stored_canonical_form_what_the_raw_input_gives(
