@@ -17,6 +17,7 @@ from fastapi.responses import Response
 
 from app.api.auth import Auditor
 from app.api.dependencies import Context
+from app.media import XLSX_MEDIA_TYPE
 from app.services.audit import (
     AuditFilters,
     access_log_page,
@@ -29,7 +30,6 @@ from app.services.audit import (
 )
 
 router = APIRouter(prefix="/api/v1/audit", tags=["audit"])
-XLSX_MEDIA_TYPE = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
 
 
 def audit_filters(

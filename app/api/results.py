@@ -7,11 +7,11 @@ from fastapi.responses import Response
 
 from app.api.auth import DataReader
 from app.api.dependencies import Context
+from app.media import XLSX_MEDIA_TYPE
 from app.services.audit import log_access
 from app.services.results import report_xlsx, result_view
 
 router = APIRouter(prefix="/api/v1", tags=["results"])
-XLSX_MEDIA_TYPE = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
 
 
 @router.get("/results/{result_id}")

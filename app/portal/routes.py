@@ -34,6 +34,7 @@ from starlette.middleware.sessions import SessionMiddleware
 from app.api.dependencies import Context, ServiceContext, submit_input
 from app.config import Settings
 from app.inputs.errors import InputErrors
+from app.media import XLSX_MEDIA_TYPE
 from app.portal.plots import TEST_NAMES, histogram, result_figures
 from app.portal.queries import recent_jobs
 from app.security import (
@@ -57,7 +58,6 @@ PACKAGE_DIR = Path(__file__).parent
 PREFIX = "/portal"
 SESSION_COOKIE = "co2ta_portal"
 SUBMITTING_ROLES = (MANUFACTURER, AUTHORITY)
-XLSX_MEDIA_TYPE = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
 MODE_LABELS = {
     "ta": "type approval (verdict, family sampling draw, EC record)",
     "declaration": "declaration (verdict, no draw)",
@@ -81,7 +81,9 @@ PAGE_HEADERS = {
 templates = Jinja2Templates(directory=PACKAGE_DIR / "templates")
 templates.env.filters["utc"] = lambda moment: moment[:19].replace("T", " ") if moment else "—"
 templates.env.globals.update(
-    test_name=lambda name: TEST_NAMES.get(name, name), outcome_label=OUTCOME_LABELS.get
+    test_name=lambda name: TEST_NAMES.get(name, name),
+    outcome_label=OUTCOME_LABELS.get,
+    xlsx_media_type=XLSX_MEDIA_TYPE,
 )
 router = APIRouter(prefix=PREFIX, include_in_schema=False)
 

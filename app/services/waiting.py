@@ -8,12 +8,12 @@ from pathlib import Path
 import httpx
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.media import XLSX_MEDIA_TYPE
 from app.security import Principal
 from app.services.results import job_view
 
 FINAL_STATES = ("succeeded", "failed")
 XLSX_SUFFIXES = (".xlsx", ".xlsm")
-XLSX_MEDIA_TYPE = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
 
 
 class JobDidNotSucceed(RuntimeError):

@@ -30,12 +30,12 @@ import yaml
 from helpers.databases import fresh_database
 from helpers.processes import ServiceProcess, free_port, wait_until
 
+from app.media import XLSX_MEDIA_TYPE
 from app.services.verification import published_key, verify_document
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgres]
 REPOSITORY = Path(__file__).resolve().parents[2]
 DOCKER = REPOSITORY / "docker"
-XLSX = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
 
 
 def dockerfile_instructions() -> list[tuple[str, str]]:
@@ -176,7 +176,7 @@ def test_the_compose_services_run_from_the_image_files_and_certify_a_ta_submissi
             accepted = client.post(
                 "/api/v1/submissions",
                 data={"mode": "ta"},
-                files={"file": ("co2mpas_conventional_ta.xlsx", workbook, XLSX)},
+                files={"file": ("co2mpas_conventional_ta.xlsx", workbook, XLSX_MEDIA_TYPE)},
             )
             assert accepted.status_code == 202, accepted.text
             deadline = time.monotonic() + 300

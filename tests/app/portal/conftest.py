@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import re
-
 import pytest
 from fastapi.testclient import TestClient
 
@@ -50,11 +48,3 @@ def client(settings, keys):
     with TestClient(create_app(settings), follow_redirects=False) as test_client:
         yield test_client
 
-
-def csrf_of(page_html: str) -> str:
-    return re.search(r'name="csrf_token" value="([^"]+)"', page_html).group(1)
-
-
-def sign_in(client: TestClient, key: str):
-    token = csrf_of(client.get("/portal/sign-in").text)
-    return client.post("/portal/sign-in", data={"api_key": key, "csrf_token": token, "next": ""})

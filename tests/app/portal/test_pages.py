@@ -10,8 +10,8 @@ from importlib.resources import files
 
 import openpyxl
 import pytest
-from conftest import csrf_of, sign_in
 from fastapi.testclient import TestClient
+from helpers.portal import csrf_of, sign_in
 
 from app.db.session import make_engine, make_session_factory
 from app.jobs import queue
@@ -43,6 +43,7 @@ def test_pages_need_sign_in_and_come_back_after_it(client, keys):
     assert signed.status_code == 303 and signed.headers["location"] == "/portal/upload"
     page = client.get("/portal/upload")
     assert "Type-Approval Authority" in page.text
+    assert f'accept=".xlsx,.xlsm,{XLSX}"' in page.text  # the file chooser offers workbooks
     assert "frame-ancestors 'none'" in page.headers["content-security-policy"]
 
 

@@ -21,8 +21,8 @@ from pydantic import BaseModel
 
 from app.inputs.jsonform import example_case
 from app.inputs.schema import CaseInput
+from app.media import XLSX_MEDIA_TYPE
 
-XLSX = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
 DEMO_WORKBOOK = "co2mpas_conventional_ta.xlsx"
 INPUTS_SHEET = "xl/worksheets/sheet2.xml"
 SERIES_SHEETS = {
@@ -194,7 +194,7 @@ def _zip(entries: dict[str, bytes]) -> bytes:
 
 
 def _xlsx_entry(name: str, data: bytes, filename: str = DEMO_WORKBOOK) -> MalformedInput:
-    return MalformedInput(f"xlsx: {name}", data, filename, XLSX)
+    return MalformedInput(f"xlsx: {name}", data, filename, XLSX_MEDIA_TYPE)
 
 
 def xlsx_corpus() -> list[MalformedInput]:

@@ -23,12 +23,12 @@ from app.config import Settings
 from app.db.models import Job, Submission
 from app.inputs.errors import InputErrors
 from app.main import create_app
+from app.media import XLSX_MEDIA_TYPE
 from app.security import SERVICE, Forbidden, RateLimited, authenticate
 from app.services.submission_pool import SubmissionFailed, SubmissionPool
 from app.services.submissions import AcceptedSubmission, prepare_input, stored_submission, submit
 
 DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
-XLSX_MEDIA_TYPE = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
 
 
 @pytest.fixture
