@@ -75,13 +75,10 @@ def stage_image_files(instructions: list[tuple[str, str]], root: Path) -> Path:
     return workdir
 
 
-def interpolated(value: str, variables: dict[str, str]) -> str:
-    """Compose's ``${NAME:-default}`` and ``${NAME}``."""
-    return re.sub(
-        r"\$\{(\w+)(?::-([^}]*))?\}",
-        lambda match: variables.get(match[1]) or (match[2] or ""),
-        str(value),
-    )
+def with_defaults(value: str) -> str:
+    """A compose value as compose fills it in when none of its ``${NAME:-default}`` or ``${NAME}``
+    variables is set."""
+    return re.sub(r"\$\{\w+(?::-([^}]*))?\}", lambda match: match[1] or "", str(value))
 
 
 def in_folder(value: str, root: Path) -> str:
@@ -120,7 +117,7 @@ def test_the_compose_services_run_from_the_image_files_and_certify_a_ta_submissi
 
     def environment_of(service: str) -> dict[str, str]:
         given = {**image_environment(instructions), **services[service]["environment"]}
-        environment = {name: in_folder(interpolated(value, {}), root) for name, value in given.items()}
+        environment = {name: in_folder(with_defaults(value), root) for name, value in given.items()}
         environment["CO2TA_DATABASE_URL"] = test_postgres_url
         inherited = {name: value for name, value in os.environ.items() if not name.startswith("CO2TA_")}
         # the image's interpreter (with the installed dependencies) on the PATH; its sources first
