@@ -61,23 +61,26 @@ def full_load_power_kw(engine_speed_rpm: np.ndarray, curve: tuple[np.ndarray, np
     return np.interp(np.asarray(engine_speed_rpm, dtype=float), speeds, powers)
 
 
-def engine_speed_rpm(
+def coupled_engine_speed_rpm(
     gearbox_speed_rpm: np.ndarray,
     slip_rpm: np.ndarray,
-    idle_rpm: np.ndarray,
-    clutch_disengaged: np.ndarray,
-    launch_speed_rpm: float = 0.0,
     launching: np.ndarray | None = None,
+    launch_speed_rpm: float = 0.0,
 ) -> np.ndarray:
-    """Engine speed [rpm] with the engine running.
-
-    Coupled: gearbox speed + slip, never below idle. Disengaged (neutral, clutch open, standstill): idle.
-    While launching a manual car the engine is held at least at the launch speed.
-    """
-    coupled = np.maximum(np.asarray(gearbox_speed_rpm, dtype=float) + slip_rpm, idle_rpm)
+    """Engine speed [rpm] while coupled to the gearbox: gearbox speed + slip; while a manual car is
+    launching, at least the launch speed (the driver slips the clutch above idle)."""
+    coupled = np.asarray(gearbox_speed_rpm, dtype=float) + slip_rpm
     if launching is not None and launch_speed_rpm > 0.0:
         coupled = np.where(launching, np.maximum(coupled, launch_speed_rpm), coupled)
-    return np.where(clutch_disengaged, idle_rpm, coupled)
+    return coupled
+
+
+def engine_speed_rpm(
+    coupled_speed_rpm: np.ndarray, idle_rpm: np.ndarray, clutch_disengaged: np.ndarray
+) -> np.ndarray:
+    """Engine speed [rpm] with the engine running: the coupled speed, never below idle; idle when
+    disengaged (neutral, clutch open, standstill)."""
+    return np.where(clutch_disengaged, idle_rpm, np.maximum(coupled_speed_rpm, idle_rpm))
 
 
 def auxiliary_power_kw(engine_speed_rpm: np.ndarray, capacity_cc: float) -> np.ndarray:

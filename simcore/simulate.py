@@ -29,10 +29,17 @@ from simcore.electrics import (
     alternator_power_kw,
     state_of_charge_step_pct,
 )
-from simcore.engine import IdleModel, auxiliary_power_kw, engine_inertia_power_kw, engine_speed_rpm
+from simcore.engine import (
+    IdleModel,
+    auxiliary_power_kw,
+    coupled_engine_speed_rpm,
+    engine_inertia_power_kw,
+    engine_speed_rpm,
+)
 from simcore.final_drive import final_drive_power_in_kw
 from simcore.gearbox import (
     GearboxLossParameters,
+    gearbox_loss_kw,
     gearbox_power_in_kw,
     gearbox_speed_in_rpm,
     gearbox_temperature_c,
@@ -106,7 +113,7 @@ def predict_driveline(
         disengaged |= np.asarray(clutch_disengaged, dtype=bool)
     hot_power = gearbox_power_in_kw(gearbox_out, gearbox_speed, np.full(times.size, 90.0), model.gearbox_losses)
     oil_temperature = gearbox_temperature_c(
-        np.maximum(hot_power - gearbox_out, 0.0),
+        gearbox_loss_kw(hot_power, gearbox_out),
         conditions.initial_temperature_c,
         conditions.initial_temperature_c,
         model.gearbox_losses,
@@ -114,10 +121,9 @@ def predict_driveline(
     gearbox_in = gearbox_power_in_kw(gearbox_out, gearbox_speed, oil_temperature, model.gearbox_losses)
     gearbox_in = np.where(disengaged, 0.0, gearbox_in)
     slip = slip_speed_rpm(model.slip, velocity, acceleration, gearbox_in)
-    coupled = gearbox_speed + slip
     launching = (gears == 1) & (velocity > 0.0) & (acceleration > 0.0)
-    if model.slip.kind == "clutch" and model.slip.launch_speed_rpm > 0.0:
-        coupled = np.where(launching, np.maximum(coupled, model.slip.launch_speed_rpm), coupled)
+    launch_speed = model.slip.launch_speed_rpm if model.slip.kind == "clutch" else 0.0
+    coupled = coupled_engine_speed_rpm(gearbox_speed, slip, launching, launch_speed)
     return Driveline(acceleration, wheel_power, gears, gearbox_speed, coupled, disengaged, gearbox_in)
 
 
@@ -224,7 +230,7 @@ def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged
 
     def engine_power_and_speed(temperature_c, on, delivered_a):
         idle = model.idle.idle_speed_rpm(temperature_c)
-        speed = engine_speed_rpm(drive.coupled_speed_rpm, 0.0, idle, drive.disengaged)
+        speed = engine_speed_rpm(drive.coupled_speed_rpm, idle, drive.disengaged)
         speed = np.where(on, speed, 0.0)
         power = (
             coupling_power_in_kw(model.slip, drive.gearbox_power_in_kw, drive.gearbox_speed_rpm, speed)

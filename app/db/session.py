@@ -187,10 +187,6 @@ def make_session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(engine, class_=_Session, expire_on_commit=False)
 
 
-def is_postgresql(engine: Engine) -> bool:
-    return engine.dialect.name == "postgresql"
-
-
 def claim_first(session: Session, statement: Select, parameters: dict | None = None):
     """The first row (a ``Row``) that ``statement`` selects with ``parameters``, held by this transaction
     until it ends, or None. Rows that other transactions hold are skipped on PostgreSQL (``FOR UPDATE

@@ -17,6 +17,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from simcore.engine import full_load_power_kw
+
 # The official tool's split of cold/hot shifting models [s].
 COLD_HOT_TRANSITION_S = 300.0
 # Near the NEDC's constant speeds the limits are moved so that a steady cruise does not hunt between gears.
@@ -74,7 +76,7 @@ def feasible_gears(
 ) -> np.ndarray:
     """(n, G+1) bool: where gear g can be used (engine fast enough, full-load power sufficient). Gear 1 always."""
     speeds = np.asarray(velocity_kmh, dtype=float)[:, None] * svr[None, :]
-    available = np.interp(speeds, full_load_speeds_rpm, full_load_powers_kw)
+    available = full_load_power_kw(speeds, (full_load_speeds_rpm, full_load_powers_kw))
     ok = (speeds >= min_driving_speed_rpm) & (available >= np.asarray(power_kw, dtype=float)[:, None])
     ok[:, 0] = False
     ok[:, 1] = True

@@ -9,6 +9,7 @@ from simcore.engine import (
     IdleModel,
     auxiliary_power_kw,
     brake_mean_effective_pressure_bar,
+    coupled_engine_speed_rpm,
     engine_inertia_power_kw,
     engine_speed_rpm,
     full_load_curve,
@@ -35,10 +36,12 @@ def test_engine_speed_follows_the_gearbox_but_never_drops_below_idle():
     gearbox = np.array([2000.0, 500.0, 2000.0, 300.0])
     disengaged = np.array([False, False, True, False])
     launching = np.array([False, False, False, True])
-    speed = engine_speed_rpm(gearbox, 0.0, np.full(4, 800.0), disengaged, 1100.0, launching)
+    coupled = coupled_engine_speed_rpm(gearbox, 0.0, launching, launch_speed_rpm=1100.0)
+    np.testing.assert_allclose(coupled, [2000.0, 500.0, 2000.0, 1100.0])
+    speed = engine_speed_rpm(coupled, np.full(4, 800.0), disengaged)
     np.testing.assert_allclose(speed, [2000.0, 800.0, 800.0, 1100.0])
-    with_slip = engine_speed_rpm(np.array([1500.0]), np.array([120.0]), np.array([800.0]), np.array([False]))
-    np.testing.assert_allclose(with_slip, [1620.0])
+    with_slip = coupled_engine_speed_rpm(np.array([1500.0]), np.array([120.0]))
+    np.testing.assert_allclose(engine_speed_rpm(with_slip, np.array([800.0]), np.array([False])), [1620.0])
 
 
 def test_auxiliary_power_by_hand():
