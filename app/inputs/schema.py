@@ -392,12 +392,3 @@ class CaseInput(_Model):
     def nedc_tests(self) -> dict[str, NedcTest]:
         tests = {"NEDC-H": self.nedc_h, "NEDC-L": self.nedc_l}
         return {name: test for name, test in tests.items() if test is not None}
-
-
-CYCLE_FIELDS = {
-    "WLTP-H": "wltp_h",
-    "WLTP-L": "wltp_l",
-    "WLTP-M": "wltp_m",
-    "NEDC-H": "nedc_h",
-    "NEDC-L": "nedc_l",
-}

@@ -348,10 +348,6 @@ class WorkerPool:
                 process.kill()
                 process.join()
 
-    @property
-    def pids(self) -> list[int]:
-        return [process.pid for process in self._processes.values() if process.is_alive()]
-
     def _start_process(self, name: str) -> None:
         process = self._context.Process(
             target=worker_process_main,
