@@ -1,7 +1,7 @@
-"""Final drive: speed and power between the gearbox output and the wheels.
+"""Final drive: the power between the gearbox output and the wheels.
 
-The final drive multiplies the wheel speed by its ratio and loses a fixed fraction of the power it
-transmits, in both directions (driving and overrun).
+The final drive loses a fixed fraction of the power it transmits, in both directions (driving and
+overrun); its ratio enters the gearbox's speed-to-velocity ratios.
 """
 
 from __future__ import annotations
@@ -9,11 +9,6 @@ from __future__ import annotations
 import numpy as np
 
 FINAL_DRIVE_EFFICIENCY = 0.98
-
-
-def final_drive_speed_in_rpm(wheel_speed_rpm: np.ndarray, final_drive_ratio: float) -> np.ndarray:
-    """Gearbox output speed [rpm] for a wheel speed [rpm]."""
-    return np.asarray(wheel_speed_rpm, dtype=float) * final_drive_ratio
 
 
 def final_drive_power_in_kw(

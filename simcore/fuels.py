@@ -1,4 +1,4 @@
-"""Fuel properties: lower heating value, CO2 per mass of fuel, density, Willans factors.
+"""Fuel properties: lower heating value, CO2 per mass of fuel, density.
 
 Defaults come from the CO2MPAS correlation tool's fuel table (``simcore/data/fuels_co2mpas_defaults.csv``,
 from ``co2mpas/defaults.py``), except where that table is not physical:
@@ -44,8 +44,6 @@ def _default_fuels() -> dict[str, dict[str, float | None]]:
             "lower_heating_value_kj_kg": float(table["lower_heating_value_kj_per_kg"][index]),
             "co2_per_fuel_g_per_g": float(table["co2_per_fuel_g_per_g"][index]),
             "density_g_l": float(table["density_g_per_l"][index]),
-            "willans_turbo": float(table["willans_gco2_per_mj_turbo"][index]),
-            "willans_natural_aspiration": float(table["willans_gco2_per_mj_natural_aspiration"][index]),
         }
         fuels[str(name)].update(_PHYSICAL_CORRECTIONS.get(str(name), {}))
     return fuels
@@ -113,12 +111,3 @@ def fuel_properties(
         co2_per_fuel_g_per_g=co2_per_fuel,
         density_g_l=density,
     )
-
-
-def willans_gco2_per_mj(fuel_type: str, turbo: bool) -> float:
-    """The CO2MPAS Willans factor of a fuel [g CO2 per MJ of engine work], turbocharged or not.
-
-    Used by CO2MPAS's RCB (battery-balance) correction; compression-ignition fuels have one value.
-    """
-    defaults = _default_fuels()[canonical_fuel_type(fuel_type)]
-    return float(defaults["willans_turbo"] if turbo else defaults["willans_natural_aspiration"])

@@ -1,4 +1,4 @@
-"""Vehicle longitudinal dynamics: acceleration, road load, motive force and power; NEDC inertia class.
+"""Vehicle longitudinal dynamics: acceleration, road load, motive force and power.
 
 Motive force (Fontaras et al. 2018 §2.4; CO2MPAS ``vehicle.py``), v in km/h, a in m/s², φ the slope:
 
@@ -10,17 +10,12 @@ inertia of the wheels the dyno does not turn. f0 (rolling resistance) acts only 
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from simcore._tables import read_table
 from simcore.types import RoadLoad
 
 G_MS2 = 9.81
 INERTIAL_FACTOR_PER_DYNO_AXIS = 0.015
-NEDC_DRIVER_MASS_KG = 75.0
-NEDC_REFERENCE_MASS_ALLOWANCE_KG = 100.0
 
 
 def acceleration_ms2(times_s: np.ndarray, velocity_kmh: np.ndarray) -> np.ndarray:
@@ -80,27 +75,3 @@ def motive_power_kw(
     velocity = np.asarray(velocity_kmh, dtype=float)
     force_n = motive_force_n(velocity, acceleration_ms2, road_load, slope_rad)
     return np.where(velocity != 0, force_n * velocity / 3600.0, 0.0)
-
-
-def nedc_reference_mass_kg(mass_running_order_kg: float) -> float:
-    """NEDC reference mass [kg] (UNECE R83 §2.2): mass in running order − 75 kg driver + 100 kg."""
-    if not math.isfinite(mass_running_order_kg) or mass_running_order_kg <= NEDC_DRIVER_MASS_KG:
-        raise ValueError(
-            f"mass_running_order_kg={mass_running_order_kg!r} must be a finite mass above the "
-            f"{NEDC_DRIVER_MASS_KG:g} kg driver it includes"
-        )
-    return float(mass_running_order_kg) - NEDC_DRIVER_MASS_KG + NEDC_REFERENCE_MASS_ALLOWANCE_KG
-
-
-def nedc_equivalent_inertia_kg(reference_mass_kg: float) -> float:
-    """NEDC equivalent inertia class [kg] for a reference mass (UNECE R83 Annex 4a table).
-
-    The row is the one with ``above < RM <= up to``; the last row has no upper bound. The rows up to
-    1080 kg were not re-read from the regulation (see ``simcore/data/README.md``).
-    """
-    if not math.isfinite(reference_mass_kg) or reference_mass_kg <= 0:
-        raise ValueError(f"reference_mass_kg={reference_mass_kg!r} must be a positive finite mass")
-    table = read_table("nedc_inertia_classes_r83.csv")
-    upper_bounds = table["reference_mass_up_to_kg"][:-1]
-    row = int(np.searchsorted(upper_bounds, reference_mass_kg, side="left"))
-    return float(table["equivalent_inertia_kg"][row])

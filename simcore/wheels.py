@@ -1,4 +1,4 @@
-"""Wheels: ISO metric tyre codes → rolling radius; wheel speed and torque from velocity and power.
+"""Wheels: ISO metric tyre codes → rolling radius.
 
 Tyre code (ISO 4000-1 / ETRTO designation): ``[P|LT|T|ST]`` width [mm] ``/`` aspect ratio [%]
 construction (``R`` radial, ``ZR`` radial ≥ 240 km/h, ``B`` belted, ``D`` diagonal) rim [in] ``[C]``
@@ -12,11 +12,8 @@ which calibration may replace by a value identified from engine speed and veloci
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass
-
-import numpy as np
 
 INCH_M = 0.0254
 DYNAMIC_ROLLING_COEFFICIENT = 3.05 / 3.14
@@ -99,19 +96,3 @@ def wheel_radius_m(dims: TyreDimensions) -> float:
 def dynamic_rolling_radius_m(tyre_code: str) -> float:
     """Dynamic rolling radius [m] of a tyre code: ``DYNAMIC_ROLLING_COEFFICIENT`` · static radius."""
     return DYNAMIC_ROLLING_COEFFICIENT * wheel_radius_m(parse_tyre_code(tyre_code))
-
-
-def wheel_speed_rpm(velocity_kmh: np.ndarray, r_dynamic_m: float) -> np.ndarray:
-    """Wheel rotational speed [rpm] = (v / 3.6) / r_dynamic · 60 / (2π), no slip."""
-    if not math.isfinite(r_dynamic_m) or r_dynamic_m <= 0:
-        raise ValueError(f"r_dynamic_m={r_dynamic_m!r} must be a positive finite radius in metres")
-    return np.asarray(velocity_kmh, dtype=float) / 3.6 / r_dynamic_m * 60.0 / (2.0 * math.pi)
-
-
-def wheel_torque_nm(wheel_power_kw: np.ndarray, wheel_speed_rpm: np.ndarray) -> np.ndarray:
-    """Wheel torque [N·m] = P [kW] · 1000 / ω [rad/s], ω = rpm · 2π / 60; 0 where the wheel stands."""
-    power_w = np.asarray(wheel_power_kw, dtype=float) * 1000.0
-    angular_speed_rad_s = np.asarray(wheel_speed_rpm, dtype=float) * (2.0 * math.pi / 60.0)
-    power_w, angular_speed_rad_s = np.broadcast_arrays(power_w, angular_speed_rad_s)
-    moving = angular_speed_rad_s != 0
-    return np.divide(power_w, angular_speed_rad_s, out=np.zeros(power_w.shape), where=moving)

@@ -111,15 +111,3 @@ def test_unknown_fuel_names_the_value_and_the_accepted_list():
 def test_bad_overrides_name_the_field(overrides, field):
     with pytest.raises(ValueError, match=field):
         fuels.fuel_properties("gasoline", **overrides)
-
-
-def test_willans_factors_from_the_table():
-    assert fuels.willans_gco2_per_mj("gasoline", turbo=True) == 184
-    assert fuels.willans_gco2_per_mj("Gasoline", turbo=False) == 174
-    assert (
-        fuels.willans_gco2_per_mj("diesel", turbo=True)
-        == fuels.willans_gco2_per_mj("diesel", turbo=False)
-        == 161
-    )
-    with pytest.raises(ValueError, match="'hydrogen'"):
-        fuels.willans_gco2_per_mj("hydrogen", turbo=True)

@@ -12,7 +12,7 @@ from simcore.clutch_tc import (
     slip_speed_rpm,
     torque_converter_efficiency,
 )
-from simcore.final_drive import final_drive_power_in_kw, final_drive_speed_in_rpm
+from simcore.final_drive import final_drive_power_in_kw
 from simcore.gearbox import (
     GearboxLossParameters,
     gearbox_loss_kw,
@@ -41,7 +41,6 @@ def test_gearbox_speed_is_zero_in_neutral():
 
 
 def test_final_drive_by_hand():
-    np.testing.assert_allclose(final_drive_speed_in_rpm(np.array([500.0]), 3.5), [1750.0])
     np.testing.assert_allclose(final_drive_power_in_kw(np.array([9.8, -9.8, 0.0])), [10.0, -9.604, 0.0])
 
 

@@ -145,39 +145,3 @@ def test_power_rises_with_mass_and_f0():
     assert positive_kj[1] > positive_kj[0] and positive_kj[2] > positive_kj[0]
     moving = cycle.velocity_kmh > 0
     assert np.all(more_rolling[moving] > base[moving])
-
-
-@pytest.mark.parametrize(
-    ("reference_mass_kg", "inertia_kg"),
-    [
-        (100.0, 455),
-        (480.0, 455),
-        (480.01, 510),
-        (1080.0, 1020),
-        (1080.5, 1130),
-        (1305.0, 1250),
-        (1305.01, 1360),
-        (1420.0, 1360),
-        (1420.01, 1470),
-        (2210.0, 2150),
-        (2380.0, 2270),
-        (2610.0, 2270),
-        (2610.01, 2270),
-        (4000.0, 2270),
-    ],
-)
-def test_nedc_inertia_class_at_r83_boundaries(reference_mass_kg, inertia_kg):
-    assert vehicle.nedc_equivalent_inertia_kg(reference_mass_kg) == inertia_kg
-
-
-@pytest.mark.parametrize("bad", [0.0, -10.0, float("nan"), float("inf")])
-def test_nedc_inertia_rejects_bad_mass(bad):
-    with pytest.raises(ValueError, match="reference_mass_kg"):
-        vehicle.nedc_equivalent_inertia_kg(bad)
-
-
-def test_nedc_reference_mass_is_mro_minus_driver_plus_100_kg():
-    assert vehicle.nedc_reference_mass_kg(1400.0) == 1425.0
-    assert vehicle.nedc_equivalent_inertia_kg(vehicle.nedc_reference_mass_kg(1400.0)) == 1470
-    with pytest.raises(ValueError, match="mass_running_order_kg"):
-        vehicle.nedc_reference_mass_kg(50.0)

@@ -1,8 +1,6 @@
 """Tyre codes → radii by hand; wheel speed and torque from first principles."""
 
-import math
 
-import numpy as np
 import pytest
 
 from simcore import wheels
@@ -81,29 +79,3 @@ def test_out_of_range_message_names_the_dimension():
 def test_non_string_code_is_rejected():
     with pytest.raises(wheels.TyreCodeError, match="must be a string"):
         wheels.parse_tyre_code(20555)
-
-
-def test_wheel_speed_from_circumference():
-    # 36 km/h = 10 m/s on a wheel of circumference 2 m turns 5 rev/s = 300 rpm.
-    radius_m = 1.0 / math.pi
-    np.testing.assert_allclose(
-        wheels.wheel_speed_rpm(np.array([0.0, 36.0, 72.0]), radius_m), [0.0, 300.0, 600.0]
-    )
-    with pytest.raises(ValueError, match="r_dynamic_m"):
-        wheels.wheel_speed_rpm(np.array([10.0]), 0.0)
-
-
-def test_wheel_torque_is_power_over_angular_speed_and_zero_at_standstill():
-    # 10 kW at 1000 rpm (104.72 rad/s) is 95.49 N·m.
-    torque = wheels.wheel_torque_nm(np.array([10.0, 5.0, -3.0]), np.array([1000.0, 0.0, 500.0]))
-    np.testing.assert_allclose(
-        torque, [10_000 / (1000 * 2 * math.pi / 60), 0.0, -3000 / (500 * 2 * math.pi / 60)]
-    )
-
-
-def test_wheel_torque_times_speed_gives_back_power():
-    velocity_kmh = np.linspace(1.0, 130.0, 50)
-    power_kw = np.linspace(-20.0, 60.0, 50)
-    speed_rpm = wheels.wheel_speed_rpm(velocity_kmh, 0.31)
-    torque = wheels.wheel_torque_nm(power_kw, speed_rpm)
-    np.testing.assert_allclose(torque * speed_rpm * 2 * math.pi / 60 / 1000, power_kw)
