@@ -19,7 +19,6 @@ import shlex
 import shutil
 import subprocess
 import sys
-import time
 from importlib.resources import files
 from pathlib import Path
 from urllib.parse import urlsplit
@@ -30,8 +29,8 @@ import yaml
 from helpers.databases import fresh_database
 from helpers.processes import ServiceProcess, free_port, wait_until
 
-from app.media import XLSX_MEDIA_TYPE
 from app.services.verification import published_key, verify_document
+from app.services.waiting import submit_file_and_wait
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgres]
 REPOSITORY = Path(__file__).resolve().parents[2]
@@ -165,24 +164,16 @@ def test_the_compose_services_run_from_the_image_files_and_certify_a_ta_submissi
         exec_in_api("orgs", "create", "Demo Motors", "--kind", "manufacturer", "--wmi", "AAA")
         api_key = exec_in_api("keys", "create", "--org", "Demo Motors", "--role", "manufacturer")
         base_url = f"http://127.0.0.1:{port}"
-        workbook = (workdir / "app" / "data" / "co2mpas_conventional_ta.xlsx").read_bytes()
-        assert workbook == files("app.data").joinpath("co2mpas_conventional_ta.xlsx").read_bytes()
-        with httpx.Client(
-            base_url=base_url, timeout=60, headers={"Authorization": f"Bearer {api_key}"}
-        ) as client:
-            accepted = client.post(
-                "/api/v1/submissions",
-                data={"mode": "ta"},
-                files={"file": ("co2mpas_conventional_ta.xlsx", workbook, XLSX_MEDIA_TYPE)},
-            )
-            assert accepted.status_code == 202, accepted.text
-            deadline = time.monotonic() + 300
-            while (job := client.get(accepted.json()["job_url"]).json())["status"] in ("queued", "running"):
-                assert time.monotonic() < deadline and worker.process.poll() is None, worker.log()
-                time.sleep(0.3)
-            assert job["status"] == "succeeded", job
-            result = client.get(job["result_url"]).json()
-            notification = client.get(result["notification_url"]).json()
+        workbook = workdir / "app" / "data" / "co2mpas_conventional_ta.xlsx"
+        assert workbook.read_bytes() == files("app.data").joinpath(workbook.name).read_bytes()
+        # the client of `co2ta submit`: raises unless the job succeeded
+        result = submit_file_and_wait(base_url, workbook, "ta", 300, api_key)
+        assert worker.process.poll() is None, worker.log()
+        notification = httpx.get(
+            f"{base_url}{result['notification_url']}",
+            headers={"Authorization": f"Bearer {api_key}"},
+            timeout=60,
+        ).json()
         public_key = published_key(base_url, notification["record"]["key_id"])
         assert verify_document(notification, public_key)[0] == []
         assert (root / "keys" / "signing-key.pem").is_file()  # on the volume the two services share
