@@ -69,19 +69,22 @@ def test_commits_are_synced_and_with_background_checkpoints_only_the_thread_copi
 def test_a_queued_writer_takes_the_lock_as_soon_as_it_is_released(tmp_path):
     """SQLite's busy handler would notice a lock released after 235 ms only at 328 ms (it sleeps 1, 2,
     5, …, 50, 100 ms between tries); the writers here try every 0.5-2 ms. Other statements keep the
-    busy timeout."""
+    busy timeout. The first writer rolls back: a commit's sync can stall on a busy disk, and the lock
+    is held until the sync is done."""
     url = f"sqlite:///{tmp_path / 'co2ta.sqlite3'}"
     upgrade(url)
     session_factory = make_session_factory(make_engine(url, sqlite_busy_timeout_seconds=30))
     holding, released_at = threading.Event(), []
 
     def writer() -> None:
-        with session_factory.begin() as session:
+        with session_factory() as session:
+            session.begin()
             session.add(Organisation(name="First", kind="manufacturer"))
             session.flush()
             holding.set()
             time.sleep(0.235)
-            released_at.append(time.monotonic())  # the commit follows at once
+            released_at.append(time.monotonic())
+            session.rollback()
 
     thread = threading.Thread(target=writer)
     thread.start()
@@ -92,3 +95,5 @@ def test_a_queued_writer_takes_the_lock_as_soon_as_it_is_released(tmp_path):
         assert session.connection().exec_driver_sql("PRAGMA busy_timeout").scalar() == 30_000
     thread.join(60)
     assert locked_at - released_at[0] < 0.05
+    with session_factory() as session:
+        assert session.scalars(select(Organisation.name)).all() == ["Second"]
