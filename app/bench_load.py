@@ -5,9 +5,13 @@
 Each client is a closed loop, as a manufacturer's system would be: submit the shipped TA demo case (its
 canonical JSON), poll its job every ``--poll`` seconds until it ends, submit the next. When the time is
 up no new submission starts; the jobs already accepted are waited for and checked (``lost`` counts
-accepted jobs that did not succeed). Reported: submission latency p50/p99, jobs per minute (jobs
-finished inside the window), submit-to-result latency, the error rate over every request, and the
-peak resident memory of the worker processes (sampled each second from /proc).
+accepted jobs that did not succeed). Reported: submission latency, jobs per minute (jobs finished
+inside the window), submit-to-result latency, the error rate over every request, and the peak memory
+of the worker processes and the API (sampled each second from /proc).
+Submission latency is given apart for each client's first submission, which all clients send at the
+same moment: that burst waits in one line (with 50 clients, about a second). For every later one it
+is given with its parts as the service's ``Server-Timing`` header states them: the request's time in
+the API, and of that the submission process's validation + persistence.
 
 Without ``--url`` it starts its own service on a fresh SQLite database (or ``--database-url``):
 ``co2ta serve --concurrency 0`` for the API and ``co2ta worker`` with one process per core, each
@@ -33,7 +37,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from app.bench_service import demo_case_json
+from app.bench_service import demo_case_json, server_timing_seconds
 from app.jobs.worker import started_worker_pids
 from app.procfs import descendant_pids, pss_bytes, rss_bytes
 
@@ -44,6 +48,10 @@ FINISHED = ("succeeded", "failed")
 @dataclass
 class ClientTally:
     submit_seconds: list[float] = field(default_factory=list)
+    # of each accepted submission, as its Server-Timing header states: the request's time in the API,
+    # and the part of it spent in validation + persistence
+    in_api_seconds: list[float] = field(default_factory=list)
+    in_service_seconds: list[float] = field(default_factory=list)
     job_ids: list[str] = field(default_factory=list)
     end_to_end_seconds: list[float] = field(default_factory=list)
     requests: int = 0
@@ -56,9 +64,17 @@ class LoadReport:
     duration_seconds: float
     workers: int | None
     submissions: int
+    # each client's first submission: all sent at once, they wait in one line
+    opening_p50_ms: float
+    opening_max_ms: float
+    # every later submission
     submission_p50_ms: float
     submission_p99_ms: float
     submission_max_ms: float
+    in_api_p50_ms: float
+    in_api_p99_ms: float
+    in_service_p50_ms: float
+    in_service_p99_ms: float
     jobs_succeeded_in_window: int
     jobs_per_minute: float
     result_p50_seconds: float
@@ -89,8 +105,12 @@ class LoadReport:
         )
         return [
             f"{self.clients} clients for {self.duration_seconds:.0f} s",
-            f"submissions: {self.submissions}, latency p50 {self.submission_p50_ms:.0f} ms, "
-            f"p99 {self.submission_p99_ms:.0f} ms, max {self.submission_max_ms:.0f} ms",
+            f"submissions: {self.submissions}; the clients' first, sent at once: latency p50 "
+            f"{self.opening_p50_ms:.0f} ms, max {self.opening_max_ms:.0f} ms; every later one: latency p50 "
+            f"{self.submission_p50_ms:.0f} ms, p99 {self.submission_p99_ms:.0f} ms, max "
+            f"{self.submission_max_ms:.0f} ms, of which in the API "
+            f"p50 {self.in_api_p50_ms:.0f} / p99 {self.in_api_p99_ms:.0f} ms, and validation + persistence "
+            f"p50 {self.in_service_p50_ms:.0f} / p99 {self.in_service_p99_ms:.0f} ms",
             f"jobs: {self.jobs_succeeded_in_window} finished in the window = {self.jobs_per_minute:.1f} jobs/min; "
             f"submit to result p50 {self.result_p50_seconds:.1f} s, p99 {self.result_p99_seconds:.1f} s",
             f"requests: {self.requests}, failed {self.failed_requests} ({self.error_rate_pct:.2f} %); lost jobs: {self.lost}",
@@ -117,6 +137,9 @@ async def _client(
             await asyncio.sleep(poll_seconds)
             continue
         job_id = response.json()["job_id"]
+        stages = server_timing_seconds(response.headers.get("server-timing", ""))
+        tally.in_api_seconds.append(stages["total"])
+        tally.in_service_seconds.append(stages["validation"] + stages["persistence"])
         tally.job_ids.append(job_id)
         while True:  # the job is followed to its end even past the deadline
             await asyncio.sleep(poll_seconds)
@@ -303,7 +326,10 @@ def _measure(
         if job.get("status") == "succeeded"
         and (datetime.fromisoformat(job["finished_at"]) - window_start).total_seconds() <= duration_seconds
     ]
-    submit_ms = np.array([s for tally in tallies for s in tally.submit_seconds] or [0.0]) * 1000
+    opening_ms = _milliseconds(tallies, "submit_seconds", opening=True)
+    submit_ms = _milliseconds(tallies, "submit_seconds")
+    in_api_ms = _milliseconds(tallies, "in_api_seconds")
+    in_service_ms = _milliseconds(tallies, "in_service_seconds")
     end_to_end = np.array([s for tally in tallies for s in tally.end_to_end_seconds] or [0.0])
     errors = [error for tally in tallies for error in tally.errors]
     requests = sum(tally.requests for tally in tallies)
@@ -313,9 +339,15 @@ def _measure(
         duration_seconds=duration_seconds,
         workers=workers,
         submissions=sum(len(tally.job_ids) for tally in tallies),
+        opening_p50_ms=float(np.percentile(opening_ms, 50)),
+        opening_max_ms=float(opening_ms.max()),
         submission_p50_ms=float(np.percentile(submit_ms, 50)),
         submission_p99_ms=float(np.percentile(submit_ms, 99)),
         submission_max_ms=float(submit_ms.max()),
+        in_api_p50_ms=float(np.percentile(in_api_ms, 50)),
+        in_api_p99_ms=float(np.percentile(in_api_ms, 99)),
+        in_service_p50_ms=float(np.percentile(in_service_ms, 50)),
+        in_service_p99_ms=float(np.percentile(in_service_ms, 99)),
         jobs_succeeded_in_window=len(in_window),
         jobs_per_minute=len(in_window) / (duration_seconds / 60),
         result_p50_seconds=float(np.percentile(end_to_end, 50)),
@@ -332,6 +364,12 @@ def _measure(
         api_peak_pss_total_mib=sampler.api_pss_peak / mib if sampler else None,
         first_errors=errors[:5],
     )
+
+
+def _milliseconds(tallies: list[ClientTally], durations: str, opening: bool = False) -> np.ndarray:
+    """The ``durations`` of every client's first submission (``opening``), or of all the later ones."""
+    chosen = slice(0, 1) if opening else slice(1, None)
+    return np.array([s for tally in tallies for s in getattr(tally, durations)[chosen]] or [0.0]) * 1000
 
 
 def main(argv: list[str] | None = None) -> None:
