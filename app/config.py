@@ -30,6 +30,14 @@ class Settings(BaseSettings):
     )
 
     worker_concurrency: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=1)
+    worker_niceness: int = Field(
+        10,
+        ge=0,
+        le=19,
+        description="added to the worker processes' nice value: where the API or the database share the "
+        "cores with the workers, the short requests come before the model's long CPU-bound runs, which "
+        "still have every core nothing else wants (0: the same priority)",
+    )
     validation_processes: int = Field(
         default_factory=lambda: 2 * (os.cpu_count() or 1),
         ge=0,
@@ -101,3 +109,4 @@ class Settings(BaseSettings):
     @property
     def resolved_signing_key_path(self) -> Path:
         return self.signing_key_path or self.data_dir / "keys" / "signing-key.pem"
+

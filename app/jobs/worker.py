@@ -1,8 +1,9 @@
 """Worker processes: each claims jobs from the queue, runs the correlation and writes the result.
 
-A worker process runs one job at a time. While it runs, the worker's heartbeat thread renews its lease;
-the job runs under a per-job time limit (SIGALRM interrupts a runaway simulation between Python
-statements).
+A worker process runs one job at a time, at a lower CPU priority than the API (``worker_niceness``):
+on cores they share, the scheduler runs a submission's validation and storage before the model. While
+a job runs, the worker's heartbeat thread renews its lease; the job runs under a per-job time limit
+(SIGALRM interrupts a runaway simulation between Python statements).
 SIGTERM (or SIGINT) stops the worker: an idle worker exits at once; a running job may finish within
 ``shutdown_grace_seconds``, otherwise it is released back to the queue untouched. Between jobs a worker
 also delivers due EC records from the outbox.
@@ -309,6 +310,7 @@ def worker_process_main(settings_json: str, name: str, lifeline: Connection | No
     with one BLAS thread: ``app.jobs.one_blas_thread``)."""
     importlib.import_module("app.jobs.one_blas_thread")  # a no-op after the preload; first if it failed
     settings = Settings.model_validate_json(settings_json)
+    os.nice(settings.worker_niceness)
     configure_logging(settings.log_level)
     Worker(settings, name, lifeline).run()
 

@@ -17,8 +17,9 @@ from pathlib import Path
 import httpx
 import openpyxl
 import pytest
-from helpers.processes import CO2TA, free_port, start_api
+from helpers.processes import CO2TA, ServiceProcess, free_port, start_api
 
+from app.jobs.worker import started_worker_pids
 from app.services.verification import published_key, verify_document
 
 pytestmark = pytest.mark.slow
@@ -87,7 +88,7 @@ def server(tmp_path_factory, receiver):
     api_key = created.stdout.strip()
     service, base_url = start_api(environment, data_dir / "serve.log", concurrency=1)
     try:
-        yield Service(base_url, api_key, environment)
+        yield Service(base_url, api_key, environment, service)
     finally:
         service.stop()
 
@@ -97,6 +98,7 @@ class Service:
     url: str
     api_key: str
     environment: dict
+    process: ServiceProcess
 
     def client(self) -> httpx.Client:
         return httpx.Client(
@@ -211,3 +213,14 @@ def test_the_cli_submits_and_prints_the_summary(server):
     )
     assert done.returncode == 0, done.stderr
     assert "NEDC-H: predicted" in done.stdout and "engineering runs never draw" in done.stdout
+
+
+def test_the_embedded_worker_runs_at_a_lower_cpu_priority_than_the_api(server):
+    """CO2TA_WORKER_NICENESS (default 10) is added to the worker's nice value only: the API process and
+    its submission processes, forked by the same fork server, keep the service's."""
+    api_niceness = os.getpriority(os.PRIO_PROCESS, server.process.process.pid)
+    workers = started_worker_pids(server.process.log_path.read_text(errors="replace"))
+    forked = set(server.process.worker_processes())  # the worker and the submission processes
+    assert len(workers) == 1 and workers < forked
+    assert [os.getpriority(os.PRIO_PROCESS, pid) for pid in workers] == [min(api_niceness + 10, 19)]
+    assert {os.getpriority(os.PRIO_PROCESS, pid) for pid in forked - workers} == {api_niceness}
