@@ -11,7 +11,20 @@ from pathlib import Path
 import click
 
 
-@click.group()
+class _Commands(click.Group):
+    """The ``co2ta`` group: a refused ``CO2TA_*`` setting is a usage error that names the variable, its
+    value and the rule (exit status 1), not a traceback."""
+
+    def invoke(self, ctx: click.Context):
+        from app.config import InvalidSettings
+
+        try:
+            return super().invoke(ctx)
+        except InvalidSettings as error:
+            raise click.ClickException(f"invalid setting {error}") from error
+
+
+@click.group(cls=_Commands)
 @click.version_option(package_name="co2ta")
 def main() -> None:
     """co2ta: WLTP to NEDC CO2 correlation for type approval."""
@@ -26,10 +39,10 @@ def _service_logging(level: str) -> None:
 @main.command()
 def migrate() -> None:
     """Create or upgrade the service database (CO2TA_DATABASE_URL, default SQLite in CO2TA_DATA_DIR)."""
-    from app.config import Settings
+    from app.config import settings_from_environment
     from app.db.session import upgrade
 
-    settings = Settings()
+    settings = settings_from_environment()
     revision = upgrade(settings.resolved_database_url)
     click.echo(f"database at migration {revision}")
 
@@ -40,10 +53,10 @@ def migrate() -> None:
 @click.option("--concurrency", type=click.IntRange(min=0), help="embedded worker processes [one per core]; 0: none")
 def serve(host: str, port: int, concurrency: int | None) -> None:
     """Run the API with an embedded pool of worker processes."""
-    from app.config import Settings
+    from app.config import settings_from_environment
     from app.forkserver import start_fork_server
 
-    settings = Settings()
+    settings = settings_from_environment()
     if concurrency != 0 or settings.validation_processes:  # else no child process is ever forked
         start_fork_server()
     import uvicorn
@@ -87,11 +100,11 @@ def worker(concurrency: int | None) -> None:
     import signal
     import threading
 
-    from app.config import Settings
+    from app.config import settings_from_environment
     from app.db.session import DatabaseNotMigrated, ensure_migrated, make_engine
     from app.jobs.worker import WorkerPool
 
-    settings = Settings()
+    settings = settings_from_environment()
     _service_logging(settings.log_level)
     engine = make_engine(settings.resolved_database_url)
     try:
@@ -135,7 +148,7 @@ def verify(record: Path, url: str | None, public_key: Path | None) -> None:
     """Check an EC record's signature and recompute its draw (key: --url, --public-key or the local key)."""
     import json
 
-    from app.config import Settings
+    from app.config import settings_from_environment
     from app.services.verification import published_key, verify_document
     from app.ta.signing import load_or_create_key, load_public_key
 
@@ -145,7 +158,7 @@ def verify(record: Path, url: str | None, public_key: Path | None) -> None:
     elif public_key:
         key = load_public_key(public_key.read_text(encoding="ascii"))
     else:
-        key = load_or_create_key(Settings().resolved_signing_key_path).public_key
+        key = load_or_create_key(settings_from_environment().resolved_signing_key_path).public_key
     problems, checked = verify_document(document, key)
     if problems:
         raise click.ClickException(f"{checked}: " + "; ".join(problems))
@@ -158,7 +171,7 @@ def demo(timeout: float) -> None:
     """Migrate the local database, start a worker and correlate the shipped CO2MPAS demo input (TA mode)."""
     from importlib.resources import files
 
-    from app.config import Settings
+    from app.config import settings_from_environment
     from app.db.session import make_engine, make_session_factory, upgrade
     from app.jobs.worker import WorkerPool
     from app.security import SERVICE
@@ -166,7 +179,7 @@ def demo(timeout: float) -> None:
     from app.services.submissions import submit as submit_input
     from app.services.waiting import XLSX_MEDIA_TYPE, result_summary, wait_for_job
 
-    settings = Settings()
+    settings = settings_from_environment()
     upgrade(settings.resolved_database_url)
     demo_input = "co2mpas_conventional_ta.xlsx"
     data = files("app.data").joinpath(demo_input).read_bytes()

@@ -14,10 +14,10 @@ EXIT_LEDGER_MISMATCH = 1
 @contextmanager
 def _database():
     """The settings and a session factory on the configured, migrated database."""
-    from app.config import Settings
+    from app.config import settings_from_environment
     from app.db.session import DatabaseNotMigrated, ensure_migrated, make_engine, make_session_factory
 
-    settings = Settings()
+    settings = settings_from_environment()
     engine = make_engine(settings.resolved_database_url)
     try:
         ensure_migrated(engine)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pydantic import BaseModel, Field, SecretStr
+from pydantic import BaseModel, Field, SecretStr, ValidationError
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -110,3 +110,21 @@ class Settings(BaseSettings):
     def resolved_signing_key_path(self) -> Path:
         return self.signing_key_path or self.data_dir / "keys" / "signing-key.pem"
 
+
+class InvalidSettings(ValueError):
+    """A ``CO2TA_*`` variable holds a value its setting refuses."""
+
+
+def settings_from_environment() -> Settings:
+    """``Settings()``, read from the environment; a refused value raises ``InvalidSettings``, whose
+    message names each variable, its value and the rule."""
+    try:
+        return Settings()
+    except ValidationError as error:
+        raise InvalidSettings(
+            "; ".join(
+                f"CO2TA_{'__'.join(str(part) for part in problem['loc']).upper()}={problem['input']!r}: "
+                f"{problem['msg']}"
+                for problem in error.errors()
+            )
+        ) from error
