@@ -17,7 +17,7 @@ from pathlib import Path
 import httpx
 import openpyxl
 import pytest
-from helpers.processes import CO2TA, ServiceProcess, free_port, start_api
+from helpers.processes import CO2TA, ServiceProcess, free_port, start_api, wait_until
 
 from app.jobs.worker import started_worker_pids
 from app.services.verification import published_key, verify_document
@@ -219,7 +219,9 @@ def test_the_embedded_worker_runs_at_a_lower_cpu_priority_than_the_api(server):
     """CO2TA_WORKER_NICENESS (default 10) is added to the worker's nice value only: the API process and
     its submission processes, forked by the same fork server, keep the service's."""
     api_niceness = os.getpriority(os.PRIO_PROCESS, server.process.process.pid)
-    workers = started_worker_pids(server.process.log_path.read_text(errors="replace"))
+    workers = wait_until(
+        lambda: started_worker_pids(server.process.log_path.read_text(errors="replace")), 60, "the worker's start"
+    )
     forked = set(server.process.worker_processes())  # the worker and the submission processes
     assert len(workers) == 1 and workers < forked
     assert [os.getpriority(os.PRIO_PROCESS, pid) for pid in workers] == [min(api_niceness + 10, 19)]
