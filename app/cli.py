@@ -174,10 +174,11 @@ def demo(timeout: float) -> None:
     from app.config import settings_from_environment
     from app.db.session import make_engine, make_session_factory, upgrade
     from app.jobs.worker import WorkerPool
+    from app.media import XLSX_MEDIA_TYPE
     from app.security import SERVICE
     from app.services.results import result_view
     from app.services.submissions import submit as submit_input
-    from app.services.waiting import XLSX_MEDIA_TYPE, result_summary, wait_for_job
+    from app.services.waiting import result_summary, wait_for_job
 
     settings = settings_from_environment()
     upgrade(settings.resolved_database_url)
