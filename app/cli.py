@@ -6,6 +6,7 @@ the work itself lives in the modules the commands import (lazily, so that ``co2t
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import click
@@ -16,12 +17,15 @@ class _Commands(click.Group):
     value and the rule (exit status 1), not a traceback."""
 
     def invoke(self, ctx: click.Context):
-        from app.config import InvalidSettings
-
         try:
             return super().invoke(ctx)
-        except InvalidSettings as error:
-            raise click.ClickException(f"invalid setting {error}") from error
+        except ValueError as error:
+            # Only a command that read the settings can have refused one: the others (run, check) do not
+            # import app.config and its pydantic-settings (0.12 s).
+            config = sys.modules.get("app.config")
+            if config is not None and isinstance(error, config.InvalidSettings):
+                raise click.ClickException(f"invalid setting {error}") from error
+            raise
 
 
 @click.group(cls=_Commands)
@@ -54,7 +58,7 @@ def migrate() -> None:
 def serve(host: str, port: int, concurrency: int | None) -> None:
     """Run the API with an embedded pool of worker processes."""
     from app.config import settings_from_environment
-    from app.forkserver import start_fork_server
+    from app.process.forkserver import start_fork_server
 
     settings = settings_from_environment()
     if concurrency != 0 or settings.validation_processes:  # else no child process is ever forked
@@ -64,7 +68,7 @@ def serve(host: str, port: int, concurrency: int | None) -> None:
     from app.db.session import DatabaseNotMigrated
     from app.jobs.worker import WorkerPool
     from app.main import create_app
-    from app.memory import freeze_loaded_objects
+    from app.process.memory import freeze_loaded_objects
 
     _service_logging(settings.log_level)
     try:
@@ -94,7 +98,7 @@ def serve(host: str, port: int, concurrency: int | None) -> None:
 @click.option("--concurrency", type=click.IntRange(min=1), help="worker processes [CO2TA_WORKER_CONCURRENCY]")
 def worker(concurrency: int | None) -> None:
     """Run worker processes against the configured (shared) database until SIGTERM or Ctrl-C."""
-    from app.forkserver import start_fork_server
+    from app.process.forkserver import start_fork_server
 
     start_fork_server()
     import signal
@@ -200,21 +204,37 @@ def demo(timeout: float) -> None:
 
 @main.command()
 @click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
-@click.option("--workers", type=click.IntRange(min=1), help="worker processes [one per core]")
+@click.option("--workers", type=click.IntRange(min=1), help="worker processes [one per usable core]")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def validate(folder: Path, workers: int | None, as_json: bool) -> None:
     """Correlate every case folder under FOLDER and print the accuracy table against truth.json."""
     import json
+    import time
 
-    from app.validation import CYCLES, PHASES, case_folders, phase_summary, summary
+    started = time.perf_counter()
+    import app.process.one_blas_thread  # noqa: F401 - before numpy loads: the processes are the parallelism
+    from app.process.cores import usable_cores
+    from app.validation import (
+        CYCLES,
+        PHASES,
+        case_folders,
+        coverage,
+        phase_summary,
+        structural_table,
+        summary,
+    )
     from app.validation import validate as validate_cases
 
     total = len(case_folders(folder))
     if total == 0:
         raise click.ClickException(f"no case folder (with a case.xlsx) under {folder}")
+    workers = min(workers or usable_cores(), total)
     with click.progressbar(length=total, label="cases", file=click.get_text_stream("stderr")) as bar:
         outcomes = validate_cases(folder, workers, on_done=lambda _: bar.update(1))
+    seconds = time.perf_counter() - started
+    speed = {"cases": total, "workers": workers, "seconds": seconds, "cases_per_s": total / seconds}
     table, phase_table = summary(outcomes), phase_summary(outcomes)
+    intervals, structural = coverage(outcomes), structural_table(outcomes)
     if as_json:
         cases = [
             {
@@ -227,7 +247,10 @@ def validate(folder: Path, workers: int | None, as_json: bool) -> None:
             }
             for o in outcomes
         ]
-        click.echo(json.dumps({"summary": table, "phase_summary": phase_table, "cases": cases}, indent=1))
+        click.echo(json.dumps(
+            {"summary": table, "phase_summary": phase_table, "coverage": intervals,
+             "structural_error_pct": structural, "cases": cases, "speed": speed}, indent=1
+        ))
         return
     for o in outcomes:
         errors = "  ".join(
@@ -240,6 +263,13 @@ def validate(folder: Path, workers: int | None, as_json: bool) -> None:
             f"{cycle:<12}{row['count']:>4}{row['mean_pct']:>8.2f}{row['std_pct']:>8.2f}{row['min_pct']:>8.2f}"
             f"{row['max_pct']:>8.2f}{row['within_2_5_pct']:>7.0f}%{row['within_4_pct']:>7.0f}%{row['iqr_pct']:>8.2f}"
         )
+    click.echo(f"\n95 % intervals (structural part left out of sample per vehicle){'n':>10}{'coverage':>10}{'half-width':>12}")
+    for group, row in intervals.items():
+        click.echo(f"  {group:<62}{row['count']:>4}{row['coverage_pct']:>9.0f}%{row['mean_half_width_pct']:>11.2f}%")
+    click.echo("structural error from these cases [%, 1 σ]: "
+               + ", ".join(f"{key} {value:.2f}" for key, value in structural.items()))
+    click.echo(f"\n{total} cases in {seconds:.1f} s on {workers} processes: {speed['cases_per_s']:.1f} cases/s "
+               "(from the command's start: imports, reading, correlations)")
 
 
 INPUT_MODES = click.Choice(["ta", "declaration", "engineering"])
@@ -293,12 +323,12 @@ def check(file: Path, mode: str, as_json: bool) -> None:
 @main.command()
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--mode", type=INPUT_MODES, default="declaration", show_default=True)
-@click.option("--json", "as_json", is_flag=True, help="print the whole result document as JSON")
+@click.option("--json", "as_json", is_flag=True,
+              help="print the whole result document as JSON: its canonical form, the bytes the service stores")
 @click.option("--report", type=click.Path(dir_okay=False, path_type=Path), help="also write the xlsx report here")
 def run(file: Path, mode: str, as_json: bool, report: Path | None) -> None:
     """Correlate FILE locally (no service): WLTP calibration and NEDC prediction, printed."""
-    import json
-
+    from app.canonical import large_canonical_json
     from app.correlation import run_correlation
     from app.reports.document import summary_lines
 
@@ -309,7 +339,8 @@ def run(file: Path, mode: str, as_json: bool, report: Path | None) -> None:
 
         report.write_bytes(write_report(document))
     if as_json:
-        click.echo(json.dumps(document, allow_nan=False))
+        # the stored form (orjson, keys sorted, 0.5 ms) rather than json.dumps (4.7 ms) of the same values
+        click.echo(large_canonical_json(document))
     else:
         click.echo("\n".join(summary_lines(document)))
 
@@ -321,10 +352,11 @@ def run(file: Path, mode: str, as_json: bool, report: Path | None) -> None:
               help="simulate runs per cycle; the correlation runs a quarter as often (at least once)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def bench(input_path: Path | None, repeats: int, as_json: bool) -> None:
-    """Time simulate() on the WLTC and NEDC, a whole correlation, and reading the demo workbook."""
+    """Time simulate() on the WLTC and NEDC, a whole correlation, reading the demo workbook, and the
+    imports of co2ta run in a fresh interpreter."""
     import json
 
-    from app.bench import format_table, run_bench
+    from app.benchmarks.model import format_table, run_bench
 
     figures = run_bench(input_path, simulate_runs=repeats, correlate_runs=max(1, repeats // 4))
     click.echo(json.dumps(figures) if as_json else format_table(figures))

@@ -6,17 +6,18 @@ Nested values use ``__`` (e.g. ``CO2TA_VERDICT_POLICY__TOLERANCE_PCT=4``). Compo
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from pydantic import BaseModel, Field, SecretStr, ValidationError
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.process.cores import usable_cores
+
 
 class VerdictPolicy(BaseModel):
     """The versioned verdict and sampling policy; its values are recorded with every result."""
 
-    version: str = "2026.1"
+    version: str = "2026.2"  # 2026.2: each cycle's verdict with the prediction's interval
     tolerance_pct: float = Field(4.0, gt=0, description="largest deviation (%) that still confirms")
     sampling_rate_pct: int = Field(10, ge=0, le=100, description="share (%) of families drawn for a test")
 
@@ -29,7 +30,7 @@ class Settings(BaseSettings):
         None, description="SQLAlchemy URL; default: SQLite file co2ta.sqlite3 in data_dir (WAL mode)"
     )
 
-    worker_concurrency: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=1)
+    worker_concurrency: int = Field(default_factory=usable_cores, ge=1)
     worker_niceness: int = Field(
         10,
         ge=0,
@@ -39,13 +40,13 @@ class Settings(BaseSettings):
         "still have every core nothing else wants (0: the same priority)",
     )
     validation_processes: int = Field(
-        default_factory=lambda: 2 * (os.cpu_count() or 1),
+        default_factory=lambda: 2 * usable_cores(),
         ge=0,
         description="processes of the API that validate and store submissions beside its event loop (at most "
         "validating_at_once of them validate at a time); 0: in the API process itself",
     )
     validating_at_once: int = Field(
-        default_factory=lambda: os.cpu_count() or 1,
+        default_factory=usable_cores,
         ge=1,
         description="how many of the submission processes validate an input at a time (default one per "
         "core: more would only share the cores); the others meanwhile store inputs already validated",

@@ -9,8 +9,21 @@ active cylinders, the engine map is
 solved for fmep. ``a`` is the indicated efficiency, ``a2`` its fall at high load, ``l``, ``l1`` and ``l2`` the
 friction mean effective pressure (negative) as a polynomial of the piston speed and θ = (T + 273)/(T_trg + 273) ≤ 1 the coolant temperature
 ratio, whose exponent ``t`` raises friction while the engine is cold (eq. 25). Fuel flow [g/s] is
-fmep · n_rpm · V / (1200 · LHV) (eq. 26), CO2 [g/s] = fuel · carbon factor. No fuel is injected when the
-engine is motored (fmep ≤ 0) above the fuel cut-off speed, or when the engine is off.
+fmep · n_rpm · V / (1200 · LHV) (eq. 26), CO2 [g/s] = fuel · carbon factor.
+
+No fuel is injected where the map's fmep is ≤ 0, i.e. where the power demanded is at or below the engine's
+own motoring drag (−friction), and when the engine is off. Between that drag and zero power a gentle
+deceleration takes less braking than the motored engine gives, and a driver following the trace on the dyno
+keeps a little throttle: the map's small positive fuel there is what the engine burns. A cut-off at every
+negative power would burn nothing on those seconds; on both development sets it over-predicts the NEDC,
+whose decelerations are gentler than the WLTP's (mean NEDC error +1.5 % against +0.3 % on one set, +1.8 %
+against +0.7 % on the other).
+
+While the engine idles (running, disengaged from the wheels) and the hot idle consumption is known (the
+declared ``engine_idle_fuel_consumption``: hot, start-stop off, battery balanced), the fuel is that measured
+value rather than the map: idling is a single operating point, measured directly, where the map would
+extrapolate its fitted friction polynomial to zero load. It is raised like the friction while the engine is
+cold (θ^(−t)) and in proportion to the speed while a cold engine idles faster (friction power ∝ speed).
 """
 
 from __future__ import annotations
@@ -53,28 +66,46 @@ class CO2Parameters:
         return replace(self, **{k: getattr(self, k) * m for k, m in multipliers.items()})
 
 
+# The official tool's engine-type maps (notes §2.3): efficiency rising with piston speed (b, c) and a small
+# friction rise (l2).
+_OFFICIAL_SHAPE = {
+    "compression": {"b": 0.028604, "c": -0.00196, "l2": -0.0076},
+    "positive turbo": {"b": 0.011859, "c": -0.00069, "l2": -0.0025},
+    "positive": {"b": 0.01193, "c": -0.00065, "l2": -0.00286},
+}
+# The weight of the official shape in the prior, against an indicated-efficiency map's.
+OFFICIAL_SHAPE_WEIGHT = 0.2
+
+
 def initial_co2_parameters(
     ignition_type: str, is_turbo: bool, stroke_mm: float, trg_c: float = 90.0
 ) -> CO2Parameters:
-    """Initial guesses per engine type: a Willans line plus a speed-dependent friction polynomial.
+    """The prior of the fuel map per engine type: the levels a, a2, l are the official tool's defaults
+    (notes §2.3); the speed shape blends the two map families of the development sets.
 
-    Efficiency a, its high-load fall a2 and the friction level l are the official tool's defaults
-    (notes §2.3). The indicated efficiency is taken as independent of piston speed (b = c = 0, the
-    classic Willans line) and the speed effects are carried by friction, which follows the classic
-    correlation fmep [bar] = 0.97 + 0.15·N + 0.05·N² (N in 1000 rpm; Heywood 1988, §13.6) rewritten
-    for the piston speed n = stroke·rpm/30000: N = 30·n/stroke, so l1 = −4.5/stroke [bar/(m/s)] and
-    l2 = −45/stroke² [bar/(m/s)²]. The official defaults (b > 0, l2 ≈ −0.003 for petrol) let fuel barely
-    rise with speed at low load, which under-predicts the NEDC: its R83 gear schedule runs the engine
-    faster at lower load than the WLTP. Calibration fits only the levels a, l and t (see
-    ``simcore.calibrate.co2``): these shape terms stay as set here.
+    An indicated-efficiency map holds the efficiency flat in piston speed (b = c = 0) and lets friction rise
+    with it after the classic correlation fmep [bar] = 0.97 + 0.15·N + 0.05·N² (N in 1000 rpm; Heywood 1988,
+    §13.6), rewritten for the piston speed n = stroke·rpm/30000: N = 30·n/stroke, so l1 = −4.5/stroke
+    [bar/(m/s)] and l2 = −45/stroke² [bar/(m/s)²]. The official tool's maps let the efficiency rise with
+    speed and friction barely. Bags alone cannot tell them apart (``simcore.calibrate.co2``), and the
+    development sets hold both: the prior takes ``OFFICIAL_SHAPE_WEIGHT`` of the official shape and the rest
+    of the indicated-efficiency map, the weight chosen by the NEDC error on both sets without engine loads
+    (mean and σ on the 8 synthetic vehicles H and L; mean on the official tool's 3 vehicles with a truth, their
+    load signals withheld): weight 0: +0.41 %, 1.42 %; +1.61 %. 0.1: +0.14 %, 1.23 %; +1.48 %. 0.2: −0.13 %,
+    1.08 %; +1.35 %. 0.3: −0.41 %, 0.98 %; +1.22 %. 0.5: −0.95 %, 1.05 %; +0.95 %. With the engine load the
+    data fit the shape themselves (those 3 vehicles: +0.69 % whatever the weight).
     """
-    l1 = -4.5 / stroke_mm
-    l2 = -45.0 / stroke_mm**2
+    key = "compression" if ignition_type == "compression" else ("positive turbo" if is_turbo else "positive")
+    official = _OFFICIAL_SHAPE[key]
+    w = OFFICIAL_SHAPE_WEIGHT
+    l1 = (1.0 - w) * -4.5 / stroke_mm
+    l2 = (1.0 - w) * -45.0 / stroke_mm**2 + w * official["l2"]
+    b, c = w * official["b"], w * official["c"]
     if ignition_type == "compression":
-        return CO2Parameters(0.391197, 0.0, 0.0, -0.0012, -1.55291, l2, 2.5, trg_c, l1=l1)
+        return CO2Parameters(0.391197, b, c, -0.0012, -1.55291, l2, 2.5, trg_c, l1=l1)
     if is_turbo:
-        return CO2Parameters(0.468678, 0.0, 0.0, -0.00266, -2.14063, l2, 2.5, trg_c, l1=l1)
-    return CO2Parameters(0.4851, 0.0, 0.0, -0.00385, -2.39882, l2, 2.5, trg_c, l1=l1)
+        return CO2Parameters(0.468678, b, c, -0.00266, -2.14063, l2, 2.5, trg_c, l1=l1)
+    return CO2Parameters(0.4851, b, c, -0.00385, -2.39882, l2, 2.5, trg_c, l1=l1)
 
 
 def temperature_factor(coolant_temperature_c: np.ndarray, params: CO2Parameters) -> np.ndarray:
@@ -111,11 +142,12 @@ class EngineMapContext:
     stroke_mm: float
     lower_heating_value_kj_kg: float
     co2_per_fuel_g_per_g: float
-    fuel_cut_speed_rpm: float
     max_bmep_bar: float
     max_piston_speed_ms: float
     ignition_type: str
     technologies: Technologies = Technologies()
+    idle_speed_rpm: float = 0.0  # hot idle speed
+    idle_fuel_g_s: float | None = None  # hot idle consumption; None: idling follows the map
 
 
 def _in_region(bmep, piston_speed, ctx: EngineMapContext, region: tuple[float, float]) -> np.ndarray:
@@ -160,10 +192,12 @@ def fuel_rate_g_s(
     coolant_temperature_c: np.ndarray,
     params: CO2Parameters,
     ctx: EngineMapContext,
+    idling: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Fuel flow [g/s]; 0 where the engine is off (speed 0) or cut off on overrun."""
+    """Fuel flow [g/s]; 0 where the engine is off (speed 0) or motored (module docstring). ``idling`` marks the
+    seconds the running engine is disengaged from the wheels (the idle branch, module docstring)."""
     return fuel_rate_at_friction_g_s(
-        engine_power_kw, engine_speed_rpm, temperature_factor(coolant_temperature_c, params), params, ctx
+        engine_power_kw, engine_speed_rpm, temperature_factor(coolant_temperature_c, params), params, ctx, idling
     )
 
 
@@ -173,6 +207,7 @@ def fuel_rate_at_friction_g_s(
     friction_factor: np.ndarray | float,
     params: CO2Parameters,
     ctx: EngineMapContext,
+    idling: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fuel flow [g/s] for a given friction factor θ^(−t) (1 = warm engine)."""
     speed = np.asarray(engine_speed_rpm, dtype=float)
@@ -182,8 +217,9 @@ def fuel_rate_at_friction_g_s(
     factor = np.broadcast_to(np.asarray(friction_factor, dtype=float), speed.shape)
     fmep = fmep_with_technologies_bar(bmep, piston, factor, params, ctx)
     fuel = fmep * speed * ctx.capacity_cc / (1200.0 * ctx.lower_heating_value_kj_kg)
-    cut_off = (power <= 0.0) & (speed > ctx.fuel_cut_speed_rpm)
-    return np.where((speed > 0.0) & ~cut_off, np.maximum(fuel, 0.0), 0.0)
+    if idling is not None and ctx.idle_fuel_g_s is not None:
+        fuel = np.where(idling, ctx.idle_fuel_g_s * factor * speed / ctx.idle_speed_rpm, fuel)
+    return np.where(speed > 0.0, np.maximum(fuel, 0.0), 0.0)
 
 
 def co2_rate_g_s(fuel_g_s: np.ndarray, ctx: EngineMapContext) -> np.ndarray:

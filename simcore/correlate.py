@@ -1,4 +1,4 @@
-"""The type-approval correlation: calibrate on WLTP-H/L, predict NEDC-H/L.
+"""The type-approval correlation: calibrate on WLTP-H/L, predict NEDC-H/L (a family of one vehicle: H or L).
 
 Regulatory rule (Impl. Reg. 2017/1153 Annex I, as the official tool implements it): NEDC-H is predicted
 with the models calibrated on WLTP-H and NEDC-L with those of WLTP-L. NEDC boundary conditions: 25 °C
@@ -36,6 +36,7 @@ from simcore.types import (
     RoadLoad,
     WltpMeasurement,
 )
+from simcore.uncertainty import cycle_uncertainty
 
 NEDC_INITIAL_TEMPERATURE_C = 25.0
 NEDC_INITIAL_SOC_PCT = 99.0
@@ -126,11 +127,31 @@ def _declared_equivalent(result: CycleResult, case: CorrelationCase) -> CycleRes
     def corrected(value: float) -> float:
         return value * case.ki_multiplicative + case.ki_additive_g_km
 
+    uncertainty = result.uncertainty
+    if uncertainty is not None:
+        low, high = uncertainty.interval_g_km
+        uncertainty = replace(
+            uncertainty,
+            interval_g_km=(corrected(low), corrected(high)),
+            sigma_g_km=uncertainty.sigma_g_km * case.ki_multiplicative,
+            structural_sigma_g_km=uncertainty.structural_sigma_g_km * case.ki_multiplicative,
+        )
     return replace(
         result,
         co2_g_km=corrected(result.co2_g_km),
         phases_g_km={k: corrected(v) for k, v in result.phases_g_km.items()},
+        uncertainty=uncertainty,
     )
+
+
+def with_uncertainty(model: VehicleModel, result: CycleResult, conditions: CycleConditions, structural_key: str) -> CycleResult:
+    """``result`` with its 95 % interval (``simcore.uncertainty``)."""
+    electrics = model.electrics
+    uncertainty = cycle_uncertainty(
+        result.co2_g_km, result.series, conditions.phase_bounds_s, result.distance_km, model.co2, model.engine_map,
+        electrics.alternator_voltage_v / (1000.0 * electrics.alternator_efficiency), model.uncertainty, structural_key,
+    )
+    return replace(result, uncertainty=uncertainty)
 
 
 def deviation_pct(predicted: float, declared: float | None) -> float | None:
@@ -154,7 +175,10 @@ def failure_message(cycle: str, quality: FitQuality) -> str:
 
 
 def correlate(case: CorrelationCase) -> CorrelationResult:
-    """Calibrate on each WLTP test and predict the NEDC of the same vehicle (see the module docstring)."""
+    """Calibrate on each WLTP test and predict the NEDC of the same vehicle (see the module docstring):
+    of vehicle H, of vehicle L, or of both."""
+    if (case.wltp_h is None or case.nedc_h is None) and (case.wltp_l is None or case.nedc_l is None):
+        raise ValueError("a family needs the WLTP test and the NEDC of vehicle H, of vehicle L, or of both")
     failures: list[str] = []
     warnings: list[str] = []
     calibrations: dict[str, CalibrationReport] = {}
@@ -176,7 +200,7 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
         warnings += list(report.warnings)
         conditions, wltc_warnings = theoretical_wltc_conditions(model, test, wltp_name)
         warnings += wltc_warnings
-        self_check = simulate(model, conditions)
+        self_check = with_uncertainty(model, simulate(model, conditions), conditions, "wltp")
         self_checks[wltp_name] = self_check
         measured = measured_combined_g_km(test)
         check = deviation_pct(self_check.co2_g_km, measured)
@@ -188,18 +212,21 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
         if nedc_name is not None and nedc_road_load is not None:
             nedc_cond, cycle = nedc_conditions(model, nedc_road_load, nedc_name, declared)
             predicted = simulate(model, nedc_cond, cycle.clutch_disengaged)
+            predicted = with_uncertainty(model, predicted, nedc_cond, model.spec.drivetrain.gearbox_type)
             predictions[nedc_name] = _declared_equivalent(predicted, case)
+    # an engineering cycle runs on the models of vehicle H, or of L in a family of L alone
+    reference = "wltp_h" if "wltp_h" in models else "wltp_l"
     for extra in case.extra_cycles:
-        warnings.append(f"{extra.name}: engineering cycle predicted with the WLTP-H models")
-    extras = tuple(_declared_equivalent(simulate(models["wltp_h"], extra), case) for extra in case.extra_cycles)
+        warnings.append(f"{extra.name}: engineering cycle predicted with the {reference.upper().replace('_', '-')} models")
+    extras = tuple(_declared_equivalent(simulate(models[reference], extra), case) for extra in case.extra_cycles)
     deviations = {
         name: deviation_pct(predictions[name].co2_g_km, predictions[name].declared_co2_g_km) if name in predictions else None
         for name in ("nedc_h", "nedc_l")
     }
     return CorrelationResult(
         model_version=MODEL_VERSION,
-        nedc_h=predictions["nedc_h"],
-        wltp_h=self_checks["wltp_h"],
+        nedc_h=predictions.get("nedc_h"),
+        wltp_h=self_checks.get("wltp_h"),
         calibrations=calibrations,
         deviation_pct=deviations,
         nedc_l=predictions.get("nedc_l"),

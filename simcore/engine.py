@@ -55,6 +55,19 @@ def full_load_curve(
     return _NORMALISED_SPEED * speed_at_max_power_rpm, shape * max_power_kw
 
 
+def full_load_extended_to_idle(
+    speeds_rpm: tuple[float, ...] | list[float], powers_kw: tuple[float, ...] | list[float], idle_speed_rpm: float
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """A T1 map whose first speed lies above the idle speed, extended down to idle by one point at the
+    torque of its first point (power proportional to speed): below its lowest measured speed an engine's
+    full-load torque does not rise, and holding the power instead would give it more torque the slower
+    it turns. A map that already reaches idle is returned as it is."""
+    if not speeds_rpm or idle_speed_rpm >= speeds_rpm[0]:
+        return tuple(speeds_rpm), tuple(powers_kw)
+    idle_power_kw = powers_kw[0] * idle_speed_rpm / speeds_rpm[0]
+    return (float(idle_speed_rpm), *speeds_rpm), (float(idle_power_kw), *powers_kw)
+
+
 def full_load_power_kw(engine_speed_rpm: np.ndarray, curve: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """Maximum engine power [kW] at each engine speed (linear interpolation, clamped at the ends)."""
     speeds, powers = curve

@@ -44,11 +44,12 @@ from simcore.gearbox import (
     gearbox_speed_in_rpm,
     gearbox_temperature_c,
 )
-from simcore.gearshift.automatic import ShiftLimits, feasible_gears, nedc_corrected, predict_gears
+from simcore.gearshift.automatic import ShiftLimits, feasible_gears, predict_gears
 from simcore.gearshift.cvt import CVTModel
 from simcore.start_stop import StartStopModel, engine_step, moving_off, standstill_durations_s
 from simcore.thermal import ThermalModel, coolant_step_c
 from simcore.types import CycleConditions, CycleResult, VehicleSpec
+from simcore.uncertainty import CalibrationUncertainty
 from simcore.vehicle import acceleration_ms2, motive_power_kw
 
 # Below this speed [rpm per idle speed] a gear is not used for driving (the box shifts down).
@@ -75,6 +76,7 @@ class VehicleModel:
     full_load_powers_kw: np.ndarray
     gearbox_losses: GearboxLossParameters = GearboxLossParameters()
     cvt: CVTModel | None = None  # a CVT has no gears: its variator model gives the engine speed
+    uncertainty: CalibrationUncertainty | None = None  # what the calibration knows of its own errors
 
 
 @dataclass(frozen=True)
@@ -133,7 +135,6 @@ def predict_automatic_gears(
     """Gears of an automatic box from its calibrated shifting model, with the full-load and minimum-speed checks."""
     if model.shifting is None:
         raise ValueError("the vehicle model has no automatic shifting model: give gears for this cycle")
-    limits = nedc_corrected(model.shifting) if cycle_name.upper().startswith("NEDC") else model.shifting
     feasible = feasible_gears(
         velocity_kmh,
         final_drive_power_in_kw(wheel_power_kw),
@@ -142,7 +143,8 @@ def predict_automatic_gears(
         model.full_load_speeds_rpm,
         model.full_load_powers_kw,
     )
-    return predict_gears(limits, velocity_kmh, wheel_power_kw, feasible)
+    cruise_correction = cycle_name.upper().startswith("NEDC") and model.spec.technologies.fuel_saving_at_strategy
+    return predict_gears(model.shifting, velocity_kmh, wheel_power_kw, feasible, cruise_correction)
 
 
 def _engine_state_loop(
@@ -263,6 +265,7 @@ def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged
         np.array([[1.0], [2.0], [1.0]]),
         model.co2,
         model.engine_map,
+        drive.disengaged,
     )
     fuel_per_friction = fuel_double_friction - fuel_warm
     fuel_per_idle_rpm = (fuel_raised - fuel_warm) / idle_step_rpm
@@ -270,7 +273,7 @@ def simulate(model: VehicleModel, conditions: CycleConditions, clutch_disengaged
         model, conditions, fuel_warm, fuel_per_friction, fuel_per_idle_rpm, power, braking, standstill, leaving
     )
     speed, power = engine_power_and_speed(temperature, on, delivered)
-    fuel = fuel_rate_g_s(power, speed, temperature, model.co2, model.engine_map)
+    fuel = fuel_rate_g_s(power, speed, temperature, model.co2, model.engine_map, drive.disengaged)
     co2 = co2_rate_g_s(fuel, model.engine_map)
     result = cycle_result(model, conditions, drive, speed, power, temperature, on, soc, fuel, co2)
     # CO2MPAS sign convention: alternator current negative while delivering, battery positive while charging.
@@ -304,6 +307,7 @@ def cycle_result(model, conditions, drive, speed, power, temperature, on, soc, f
             "coolant_temperature_c": temperature,
             "state_of_charge_pct": soc,
             "engine_on": on,
+            "idling": drive.disengaged & on,
             "fuel_g_s": fuel,
             "co2_g_s": co2,
         },

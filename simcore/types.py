@@ -68,7 +68,6 @@ class Drivetrain:
     tyre_code: str
     gear_ratios: tuple[float, ...] = ()
     has_torque_converter: bool = False
-    n_wheel_drive: int = 2
     has_gearbox_thermal_management: bool = False
 
 
@@ -113,7 +112,8 @@ class VehicleSpec:
 
 @dataclass(frozen=True)
 class RoadLoad:
-    """Dyno setting of one test: inertia and road-load coefficients F = f0 + f1·v + f2·v²."""
+    """Dyno setting of one test: inertia, road-load coefficients F = f0 + f1·v + f2·v², the dyno's
+    rotating axes and the wheels the vehicle drives in that test (a 4WD car may be tested 2WD)."""
 
     test_mass_kg: float
     f0_n: float
@@ -121,6 +121,7 @@ class RoadLoad:
     f2_n_per_kmh2: float
     n_dyno_axes: int = 1
     mass_running_order_kg: float | None = None
+    n_wheel_drive: int = 2
 
 
 @dataclass(frozen=True)
@@ -172,11 +173,12 @@ class CycleConditions:
 
 @dataclass(frozen=True)
 class CorrelationCase:
-    """One interpolation family: WLTP measurements of H (and L, M) and the NEDC-H (and L) to predict."""
+    """One interpolation family: the WLTP measurement and the NEDC to predict of vehicle H, of vehicle L
+    or of both (a family of one vehicle), and the WLTP measurement of vehicle M."""
 
     vehicle: VehicleSpec
-    wltp_h: WltpMeasurement
-    nedc_h: RoadLoad
+    wltp_h: WltpMeasurement | None = None
+    nedc_h: RoadLoad | None = None
     wltp_l: WltpMeasurement | None = None
     nedc_l: RoadLoad | None = None
     wltp_m: WltpMeasurement | None = None
@@ -185,6 +187,17 @@ class CorrelationCase:
     ki_multiplicative: float = 1.0
     ki_additive_g_km: float = 0.0
     extra_cycles: tuple[CycleConditions, ...] = ()
+
+
+@dataclass(frozen=True)
+class CycleUncertainty:
+    """A predicted cycle's 95 % interval [g/km], its standard deviation and the share of its variance from
+    each source (``simcore.uncertainty.SOURCES``); ``structural_sigma_g_km`` is the structural source's σ."""
+
+    interval_g_km: tuple[float, float]
+    sigma_g_km: float
+    variance_shares: dict[str, float]
+    structural_sigma_g_km: float
 
 
 @dataclass(frozen=True)
@@ -203,6 +216,7 @@ class CycleResult:
     series: dict[str, np.ndarray]
     fuel_l_100km: float | None = None
     declared_co2_g_km: float | None = None
+    uncertainty: CycleUncertainty | None = None
 
 
 @dataclass(frozen=True)
@@ -239,15 +253,16 @@ class CorrelationResult:
     """The correlation of one interpolation family.
 
     ``nedc_h``/``nedc_l`` are the predicted NEDC values (declared-equivalent, i.e. with Ki applied);
-    ``wltp_h``/``wltp_l`` the self-prediction on the theoretical WLTC; ``deviation_pct`` maps
-    ``nedc_h``/``nedc_l`` to ``(predicted / declared − 1) · 100`` or ``None`` without a declared value.
+    ``wltp_h``/``wltp_l`` the self-prediction on the theoretical WLTC; a vehicle a one-vehicle family
+    lacks is ``None``. ``deviation_pct`` maps ``nedc_h``/``nedc_l`` to ``(predicted / declared − 1) · 100``,
+    or ``None`` without a declared value or a prediction.
     ``failures`` lists every fit that missed its quality limit, with the reason: a non-empty tuple
     means the result must not be trusted blindly.
     """
 
     model_version: str
-    nedc_h: CycleResult
-    wltp_h: CycleResult
+    nedc_h: CycleResult | None
+    wltp_h: CycleResult | None
     calibrations: dict[str, CalibrationReport]
     deviation_pct: dict[str, float | None]
     nedc_l: CycleResult | None = None

@@ -31,7 +31,7 @@ from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.canonical import EncodedJSON
-from app.periodic import every
+from app.process.periodic import every
 
 log = logging.getLogger("co2ta.db")
 WRITE_LOCK_FIRST_PAUSE_SECONDS, WRITE_LOCK_LONGEST_PAUSE_SECONDS = 0.0005, 0.002

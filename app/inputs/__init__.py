@@ -14,11 +14,12 @@ from pathlib import Path
 from typing import Literal, get_args
 
 from app.canonical import large_canonical_json
+from app.inputs.derived import derive_rated_power
 from app.inputs.errors import InputError, InputErrors, InputWarning, Locator
 from app.inputs.excel import read_workbook
 from app.inputs.jsonform import build_case, parse_json, parse_valid_case
 from app.inputs.quality import check_quality
-from app.inputs.rules import Findings, check_raw_time_bases, validate_case
+from app.inputs.rules import VEHICLE_SECTIONS, Findings, check_raw_time_bases, check_vehicles, validate_case
 from app.inputs.schema import CaseInput
 from simcore.types import CorrelationCase
 
@@ -175,18 +176,22 @@ def load_input(
         warnings.extend(workbook.warnings)
         if not document:
             raise InputErrors(errors)
+        findings = Findings(locator)
+        derive_rated_power(document, findings)
         case, schema_errors = build_case(document, locator, workbook.unreadable)
     else:
         locator, document, errors, schema_errors = Locator(), None, [], []
+        findings = Findings(locator)
         case = parse_valid_case(data)
         if case is None:  # not a valid case: read it again step by step, to say what is wrong
             document, errors = parse_json(data)
             if document is None:
                 raise InputErrors(errors)
+            derive_rated_power(document, findings)
             case, schema_errors = build_case(document, locator)
     errors.extend(schema_errors)
-    findings = Findings(locator)
     if case is None:
+        check_vehicles({key: document.get(key) is not None for key in VEHICLE_SECTIONS}, findings)
         check_raw_time_bases(document, findings)
         raise InputErrors(errors + findings.errors)
     case = validate_case(case, mode, findings)

@@ -1,4 +1,4 @@
-"""Reader of the official CO2MPAS input workbook (input version 4.x, and older ``Inputs`` sheets).
+"""Reader of the official CO2MPAS input workbook, input versions 2.x, 3.x and 4.x.
 
 Layout (model notes §1.1, the demo and the blank template in ``shared/data/co2mpas-demo``):
 
@@ -7,7 +7,11 @@ Layout (model notes §1.1, the demo and the blank template in ``shared/data/co2m
   are formulas) and is ignored. Ids may carry a ``target`` prefix (declared and combined values), a
   stage prefix (``calibration.initial_temperature``), a scope (``flag.``, ``dice.``, ``plan.``…),
   trailing spaces (``'has_selective_catalytic_reduction '``) or, in older templates, a cycle suffix
-  (``vehicle_mass WLTP-H``) that restricts the value to that cycle.
+  (``vehicle_mass WLTP-H``) that restricts the value to that cycle. Versions 2 and 3 have an ``Inputs``
+  sheet (ids in B, the value in C, a ``Name | Value`` header) with a cycle suffix on every per-cycle
+  id, the older names of ``VEHICLE_ALIASES`` and no rated power (``derived.py`` takes it from the T1
+  map). A cycle whose sheet and ids are empty is not a test of the workbook: a family of vehicle L
+  alone leaves WLTP-H and NEDC-H empty.
 * Vector values are references to helper sheets, e.g. ``#gear_box_ratios!B3:..:D["vector","empty"]``:
   the column from that cell down to the first empty cell (an empty vector is allowed).
 * Time-series sheets ``WLTP-H``, ``WLTP-L``, ``WLTP-M``, ``NEDC-H``, ``NEDC-L``: row 2 holds the ids,
@@ -17,27 +21,24 @@ A value without a cycle column is broadcast to every cycle present that accepts 
 Ids outside the regulatory whitelist (model notes §1.4) are collected under ``engineering`` so that
 the mode rules can reject (TA), drop (declaration) or keep (engineering) them by name.
 
-Uploaded files are untrusted: the zip directory is checked before openpyxl opens anything (entry
-count, total uncompressed size, compression ratio), and every cell is type-checked.
+Uploaded files are untrusted: the zip directory is checked before any part is inflated (entry
+count, total uncompressed size, compression ratio), and every cell is type-checked. The cells are read
+by ``app.inputs.xlsx`` (the zip and the sheets' XML, without openpyxl).
 """
 
 from __future__ import annotations
 
 import io
 import re
-import warnings
 import zipfile
 import zlib
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
-from xml.sax.saxutils import unescape
 
 import numpy as np
-from openpyxl import load_workbook
-from openpyxl.utils import column_index_from_string, get_column_letter
 
 from app.inputs.errors import CellRef, InputError, InputWarning, Locator
+from app.inputs.xlsx import Workbook, XlsxError, column_letters, column_number
 
 MAX_ZIP_ENTRIES = 2_000
 MAX_UNCOMPRESSED_BYTES = 200 * 1024 * 1024
@@ -111,6 +112,10 @@ VEHICLE_ALIASES = {
     "engine_max_speed_at_max_power": "engine_speed_at_max_power",
 }
 
+# Settings of one test that the older template gives per cycle, filled in or not: a value given for
+# a cycle does not make that cycle a test of the workbook. ``n_wheel_drive`` without a cycle is the
+# drivetrain's (the default of every test).
+TEST_SETTINGS = {"n_wheel_drive", "n_dyno_axes"}
 # Template id -> path inside a cycle, for ids every test has (WLTP and NEDC).
 ROAD_LOAD_FIELDS = {
     "test_mass": "road_load.test_mass_kg",
@@ -156,6 +161,8 @@ WLTP_SERIES = {
     "battery_currents": "battery_current_a",
 }
 NEDC_SERIES = {"times": "times_s", "velocities": "velocity_kmh", "gears": "gears"}
+WLTP_SERIES_COLUMNS = {field: template_id for template_id, field in reversed(WLTP_SERIES.items())}
+"""Model field -> the current template's id of its column (the first of its names above)."""
 
 # Template ids this model does not use; allowed in every mode, reported when they hold a value.
 UNUSED_TEMPLATE_PREFIXES = ("hs_", "kco2_", "motor_", "drive_battery_", "planetary_", "asm_margin")
@@ -273,7 +280,7 @@ ScalarItem = tuple[TemplateId, str | None, Any, CellRef]
 class _Reader:
     """One pass over one workbook; collects the document, cell references, errors and warnings."""
 
-    def __init__(self, workbook):
+    def __init__(self, workbook: Workbook):
         self.workbook = workbook
         self.cells: dict[str, CellRef] = {}
         self.errors: list[InputError] = []
@@ -339,13 +346,11 @@ class _Reader:
             self.error(cell.at(), reference, "missing_sheet",
                        f"{cell.template_id} refers to the sheet {sheet!r}, which the workbook does not have.")
             return None
-        column = column_index_from_string(match["column"])
+        column = column_number(match["column"])
         first_row = int(match["row"])
         last_row = int(match["end_row"]) if match["end_row"] else None
         values: list[Any] = []
-        rows = self.workbook[sheet].iter_rows(
-            min_row=first_row, max_row=last_row, min_col=column, max_col=column, values_only=True
-        )
+        rows = self.workbook.rows(sheet, min_row=first_row, max_row=last_row, min_col=column, max_col=column)
         for offset, (value,) in enumerate(rows):
             value = _clean(value)
             if value is None:
@@ -363,7 +368,7 @@ class _Reader:
     def read_inputs(self, sheet_name: str) -> tuple[dict[str, set[str]], list[ScalarItem]]:
         """Read the scalar sheet: per cycle the ids given explicitly for it, and every value given,
         those for one cycle first (a value for all cycles only fills the cycles that lack one)."""
-        rows = list(self.workbook[sheet_name].iter_rows(max_col=12, values_only=True))
+        rows = self.workbook.rows(sheet_name, max_col=12)
         id_column, value_columns, first_row = _inputs_layout(rows)
         explicit: dict[str, set[str]] = {name: set() for name in CYCLES}
         per_cycle: list[ScalarItem] = []
@@ -377,7 +382,7 @@ class _Reader:
                 if column >= len(row) or _clean(row[column]) is None:
                     continue
                 cycle = column_cycle or template_id.cycle
-                cell = CellRef(sheet_name, get_column_letter(column + 1), row_number,
+                cell = CellRef(sheet_name, column_letters(column + 1), row_number,
                                template_id.name + (f" [{cycle}]" if cycle else ""))
                 value = self.scalar(row[column], cell)
                 if value is None:
@@ -386,18 +391,9 @@ class _Reader:
                     broadcast.append((template_id, None, value, cell))
                 else:
                     per_cycle.append((template_id, cycle, value, cell))
-                    explicit[cycle].add(template_id.name)
+                    if template_id.name not in TEST_SETTINGS:
+                        explicit[cycle].add(template_id.name)
         return explicit, per_cycle + broadcast
-
-    def assign_scalars(self, items: list[ScalarItem], present: set[str]) -> None:
-        wheel_drives: list[tuple[Any, CellRef]] = []
-        for template_id, cycle, value, cell in items:
-            if template_id.name == "n_wheel_drive" and not template_id.target:
-                wheel_drives.append((value, cell))
-            else:
-                self.assign(template_id, cycle, value, cell, present)
-        for value, cell in wheel_drives:
-            self.put("drivetrain.n_wheel_drive", value, cell)
 
     def assign(self, template_id: TemplateId, cycle: str | None, value: Any, cell: CellRef,
                present: set[str]) -> None:
@@ -420,7 +416,15 @@ class _Reader:
             self.warn(cell.at(), "unused_input", f"{template_id.raw.strip()} is not used by this model.")
             return
         name = VEHICLE_ALIASES.get(name, name)
-        if name in VEHICLE_FIELDS:
+        if cycle is not None and cycle not in present:
+            # only a test setting can name a cycle the workbook does not test (the older template has a
+            # row for each cycle, filled in or not)
+            self.warn(cell.at(), "unused_input",
+                      f"{name} = {_display(value)!r} is given for {cycle}, which the workbook does not test; "
+                      "it is ignored.")
+        elif name == "n_wheel_drive" and cycle is not None:
+            self.put(f"{CYCLE_KEYS[cycle]}.n_wheel_drive", value, cell)
+        elif name in VEHICLE_FIELDS:
             self.put(VEHICLE_FIELDS[name], value, cell)
         elif name in ROAD_LOAD_FIELDS or name in WLTP_ONLY_FIELDS:
             wltp_only = name in WLTP_ONLY_FIELDS
@@ -455,8 +459,7 @@ class _Reader:
     # -- time series ---------------------------------------------------------------------------------------
 
     def read_series(self, sheet_name: str, table: dict[str, str]) -> dict[str, np.ndarray]:
-        sheet = self.workbook[sheet_name]
-        header_rows = list(sheet.iter_rows(min_row=1, max_row=3, values_only=True))
+        header_rows = self.workbook.rows(sheet_name, max_row=3)
         if len(header_rows) < 3 or header_rows[2] is None or not header_rows[2] or header_rows[2][0] is None:
             return {}
         ids = [_clean(value) for value in header_rows[1]]
@@ -466,12 +469,7 @@ class _Reader:
             self.error(f"{sheet_name}!A2", ids[0] if ids else None, "series_header",
                        f"Sheet {sheet_name}: row 2 must hold the series ids, starting with 'times' in A2.")
             return {}
-        rows = []
-        for row in data_rows(sheet, SERIES_FIRST_ROW, width):
-            if row[0] is None or (isinstance(row[0], str) and not row[0].strip()):
-                break
-            rows.append(row)
-        columns = list(zip(*rows, strict=True)) if rows else [()] * width
+        columns = self.workbook.series(sheet_name, SERIES_FIRST_ROW, width)
         series: dict[str, np.ndarray] = {}
         for index, raw in enumerate(ids[:width]):
             if raw is None:
@@ -480,24 +478,26 @@ class _Reader:
             if template_id.target and raw.strip() not in table:
                 continue  # target series (engineering comparisons) are never model inputs
             key = raw.strip() if raw.strip() in table else template_id.name
-            cell = CellRef(sheet_name, get_column_letter(index + 1), 3, template_id.raw.strip())
+            cell = CellRef(sheet_name, column_letters(index + 1), SERIES_FIRST_ROW, template_id.raw.strip())
             if key not in table:
-                if any(value is not None for value in columns[index]):
+                if columns.has_values(index):
                     if template_id.name in UNUSED_SERIES or template_id.cycle:
                         self.warn(cell.at(), "unused_input",
                                   f"Series {template_id.raw.strip()} is not used by this model; it is ignored.")
                     else:
                         self.put_engineering(f"{template_id.name} {sheet_name}", "<series>", cell)
                 continue
-            array = self.column_array(columns[index], cell)
+            array = self.column_array(columns.values(index), cell)
             self.cells[table[key]] = cell
             if array is not None:
                 series[table[key]] = array
-            elif any(value is not None for value in columns[index]):
+            elif columns.has_values(index):
                 self.unreadable.add(table[key])
         return series
 
-    def column_array(self, values: tuple, cell: CellRef) -> np.ndarray | None:
+    def column_array(self, values: np.ndarray | tuple, cell: CellRef) -> np.ndarray | None:
+        if isinstance(values, np.ndarray):
+            return values
         kinds = set(map(type, values))
         if kinds <= {int, float}:
             return np.array(values, dtype=float)
@@ -520,74 +520,6 @@ class _Reader:
 
 
 SERIES_FIRST_ROW = 3
-# Cells with content only (styled empty cells are self-closing and fail at the "/"), and cells
-# without their reference, which send the sheet to openpyxl.
-_CELL = re.compile(rb'<c r="([A-Z]{1,3})(\d+)"([^>/]*)>(.*?)</c>', re.S)
-_CELL_WITHOUT_REFERENCE = re.compile(rb'<c(?: (?!r=")[^>]*)?>')
-_CELL_TYPE = re.compile(rb'\bt="(\w+)"')
-_VALUE = re.compile(rb"<v>([^<]*)</v>")
-_INLINE_TEXT = re.compile(rb"<t[^>]*>([^<]*)</t>")
-
-
-def data_rows(sheet, first_row: int, width: int) -> list[tuple]:
-    """The cell values of rows ``first_row``… of a read-only worksheet, ``width`` columns each.
-
-    openpyxl's read-only rows cost ~100 ms per 1800-row template sheet (it builds every styled empty
-    cell); the series sheets are therefore scanned with a regular expression over the sheet XML, which
-    gives the same values (numbers as float, shared/inline/formula strings, booleans, error codes) in
-    a fifth of the time. Sheets whose cells lack the ``r`` reference (allowed, rarely written) fall
-    back to openpyxl.
-    """
-    source, strings = getattr(sheet, "_get_source", None), getattr(sheet, "_shared_strings", None)
-    fallback = [tuple(row) + (None,) * (width - len(row))
-                for row in sheet.iter_rows(min_row=first_row, max_col=width, values_only=True)] \
-        if source is None or strings is None else None
-    if fallback is not None:
-        return fallback
-    with source() as stream:
-        xml = stream.read()
-    start = xml.find(b"<sheetData")
-    body = xml[start:] if start >= 0 else b""
-    if _CELL_WITHOUT_REFERENCE.search(body):
-        return [tuple(row) + (None,) * (width - len(row))
-                for row in sheet.iter_rows(min_row=first_row, max_col=width, values_only=True)]
-    rows: dict[int, list] = {}
-    for cell in _CELL.finditer(body):
-        inner = cell[4]
-        column = _column_number(cell[1])
-        row = int(cell[2])
-        if column > width or row < first_row:
-            continue
-        value = _cell_value(cell[3], inner, strings)
-        if value is not None:
-            rows.setdefault(row, [None] * width)[column - 1] = value
-    if not rows:
-        return []
-    empty = (None,) * width
-    return [tuple(rows[row]) if row in rows else empty for row in range(first_row, max(rows) + 1)]
-
-
-@lru_cache(maxsize=1024)
-def _column_number(letters: bytes) -> int:
-    return column_index_from_string(letters.decode())
-
-
-def _cell_value(attributes: bytes, inner: bytes, strings) -> Any:
-    kind_match = _CELL_TYPE.search(attributes)
-    kind = kind_match[1] if kind_match else b"n"
-    if kind == b"inlineStr":
-        return unescape("".join(part.decode() for part in _INLINE_TEXT.findall(inner)))
-    value = _VALUE.search(inner)
-    if value is None:
-        return None
-    text = value[1]
-    if kind == b"n":
-        return float(text)
-    if kind == b"s":
-        return strings[int(text)]
-    if kind == b"b":
-        return text.strip() == b"1"
-    return unescape(text.decode())  # str (formula result), e (error code), d (ISO date)
 
 
 def read_workbook(data: bytes) -> WorkbookCase:
@@ -599,25 +531,13 @@ def read_workbook(data: bytes) -> WorkbookCase:
     if container_errors:
         return WorkbookCase({}, Locator(), container_errors)
     try:
-        with warnings.catch_warnings():
-            # openpyxl warns about Excel extensions it skips (conditional formats, data validation)
-            warnings.simplefilter("ignore", UserWarning)
-            workbook = load_workbook(io.BytesIO(data), read_only=True, data_only=True)
-    except Exception as error:  # openpyxl raises many types for damaged parts; all mean "unreadable"
-        return WorkbookCase({}, Locator(), [InputError("file", None, "xlsx_unreadable",
-                                                       f"The workbook cannot be read: {type(error).__name__}: {error}")])
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)
-            return _read(workbook)
+        return _read(Workbook(data))
     except InputReadAbort as abort:
         return WorkbookCase({}, Locator(), [abort.error])
-    except (KeyError, ValueError, TypeError, IndexError, AttributeError, SyntaxError, zipfile.BadZipFile, EOFError,
+    except (XlsxError, KeyError, ValueError, TypeError, IndexError, SyntaxError, zipfile.BadZipFile, EOFError,
             OSError, zlib.error) as error:  # a damaged part found while reading it (SyntaxError: XML ParseError)
         return WorkbookCase({}, Locator(), [InputError("file", None, "xlsx_unreadable",
                                                        f"The workbook cannot be read: {type(error).__name__}: {error}")])
-    finally:
-        workbook.close()
 
 
 class InputReadAbort(Exception):
@@ -628,7 +548,7 @@ class InputReadAbort(Exception):
         super().__init__(error.message)
 
 
-def _read(workbook) -> WorkbookCase:
+def _read(workbook: Workbook) -> WorkbookCase:
     reader = _Reader(workbook)
     inputs_sheet = next((name for name in ("Inputs.mt", "Inputs") if name in workbook.sheetnames), None)
     if inputs_sheet is None:
@@ -643,11 +563,8 @@ def _read(workbook) -> WorkbookCase:
             _keep_cells(reader, CYCLE_KEYS[cycle] + ".series", WLTP_SERIES.values())
     present = {cycle for cycle in WLTP_CYCLES if wltp_series.get(cycle) or explicit[cycle]}
     present |= {cycle for cycle in NEDC_CYCLES if explicit[cycle]}
-    if "WLTP-H" not in workbook.sheetnames and "WLTP-H" not in present:
-        reader.error("sheet WLTP-H", None, "missing_sheet",
-                     "The workbook has no 'WLTP-H' sheet: the WLTP-H time series are required.")
-        reader.unreadable.add("wltp_h")
-    reader.assign_scalars(scalar_items, present)
+    for template_id, cycle, value, cell in scalar_items:
+        reader.assign(template_id, cycle, value, cell, present)
     for cycle in WLTP_CYCLES:
         if cycle in present:
             reader.document.setdefault(CYCLE_KEYS[cycle], {})["series"] = wltp_series.get(cycle, {})
@@ -666,7 +583,7 @@ def _read(workbook) -> WorkbookCase:
                 reader.error(reader.cells[CYCLE_KEYS[cycle] + ".trace.gears"].at(), None, "nedc_trace",
                              f"Sheet {cycle} gives gears without velocities.")
     if "prediction.WLTP" in workbook.sheetnames:
-        rows = list(workbook["prediction.WLTP"].iter_rows(min_row=3, max_row=3, max_col=6, values_only=True))
+        rows = workbook.rows("prediction.WLTP", min_row=3, max_row=3, max_col=6)
         if rows and any(value is not None for value in rows[0]):
             reader.warn("prediction.WLTP!A3", "unused_input",
                         "The prediction.WLTP sheet is not used: the WLTP self-check runs on the theoretical WLTC.")
@@ -690,7 +607,8 @@ def _keep_cells(reader: _Reader, prefix: str, fields) -> None:
 
 def _inputs_layout(rows: list[tuple]) -> tuple[int, dict[int, str | None], int]:
     """Find the id column, the value columns (column index -> cycle, ``None`` for all cycles) and the
-    first data row from the header (``Name | ALL | WLTP-H …``); without a header: ids in B, values in C."""
+    first data row from the header: ``Name | ALL | WLTP-H …`` (version 4), ``Name | Value`` (versions 2
+    and 3, whose ids carry their cycle); without a header: ids in B, values in C."""
     for row_index, row in enumerate(rows[:10]):
         labels = [str(value).strip().upper() if isinstance(value, str) else "" for value in row]
         if "ALL" in labels:
@@ -700,6 +618,8 @@ def _inputs_layout(rows: list[tuple]) -> tuple[int, dict[int, str | None], int]:
                 if label.replace("_", "-") in CYCLES:
                     columns[index] = label.replace("_", "-")
             return max(all_column - 1, 0), columns, row_index + 1
+        if labels[1:3] == ["NAME", "VALUE"]:
+            return 1, {2: None}, row_index + 1
     return 1, {2: None}, 0
 
 
@@ -716,6 +636,8 @@ def _template_names(sheet: str) -> dict[str, str]:
         for template_id, sub_path in targets.items():
             names[f"{key}.{sub_path}"] = f"{sheet} target {template_id} [{cycle}]"
         names[f"{key}.series"] = f"sheet {cycle}"
+        names[key] = f"{sheet} [{cycle}] and sheet {cycle}"
+        names[f"{key}.n_wheel_drive"] = f"{sheet} n_wheel_drive [{cycle}]"
         for template_id, field_name in WLTP_SERIES.items():
             names.setdefault(f"{key}.series.{field_name}", f"{cycle}!{template_id}")
     return names

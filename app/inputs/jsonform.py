@@ -102,9 +102,17 @@ def build_case(
         return None, errors
 
 
+MISSING_HINTS = {
+    ("engine", "max_power_kw"): "a value is required (or the T1 map, full_load_speeds and full_load_powers, "
+    "whose peak it is).",
+    ("engine", "speed_at_max_power_rpm"): "a value is required (or the T1 map, whose peak's speed it is).",
+}
+"""What else gives a required value, for the message that it is missing."""
+
+
 def _message(item: dict) -> str:
     if item["type"] == "missing":
-        return "a value is required."
+        return MISSING_HINTS.get(tuple(item["loc"]), "a value is required.")
     if item["type"] == "extra_forbidden":
         return "is not a field of the case (check the spelling; see the OpenAPI schema)."
     message = item["msg"]

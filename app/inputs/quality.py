@@ -18,7 +18,8 @@ alignment, so each WLTP test is checked for:
   WLTC, the combined value against the distance-weighted bags, and the CO2 implied by the declared
   fuel consumption (density and carbon content of the fuel) against the bags.
 
-Each finding is a warning with its number, or an error where the run cannot be trusted.
+Each finding is a warning with its number, or an error where the run cannot be trusted. Before them,
+every sample of the signals is checked against its physical bound (``plausibility``).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import functools
 
 import numpy as np
 
+from app.inputs.plausibility import KELVIN_MEDIAN_C, check_plausibility
 from app.inputs.rules import Findings, expected_wltc_class
 from app.inputs.schema import CaseInput, WltpBagCo2, WltpTest
 from simcore import cycles
@@ -42,8 +44,6 @@ RATIO_STEP_CAP = 0.05
 
 ALTERNATOR_MAX_MEAN_A = 1.0
 CURRENT_CORRELATION_LIMIT = 0.3
-KELVIN_MEDIAN_C = 200.0
-COOLANT_MAX_C = 130.0
 STUCK_ENGINE_SPEED_S = 30
 STUCK_VELOCITY_CHANGE_KMH = 5.0
 DISTANCE_WARNING = 0.05
@@ -67,6 +67,7 @@ def check_quality(case: CaseInput, findings: Findings) -> None:
             or not np.allclose(series.times_s, wltc.times_s)
         ):
             continue  # the series rules already reported why the signals cannot be compared
+        check_plausibility(case, cycle, key, test, findings)
         theoretical_km = _wltc_phase_distances_km(wltc_class)
         _check_units(cycle, key, test, wltc, float(theoretical_km.sum()), findings)
         _check_time_shift(cycle, key, test, case.drivetrain.gearbox_type, findings)
@@ -155,15 +156,10 @@ def _check_units(cycle: str, key: str, test: WltpTest, wltc: cycles.Cycle, theor
     series = test.series
     coolant = series.coolant_temperature_c
     median = float(np.median(coolant))
-    path = f"{key}.series.coolant_temperature_c"
     if median > KELVIN_MEDIAN_C:
-        findings.error(path, median, "unit_kelvin",
+        findings.error(f"{key}.series.coolant_temperature_c", median, "unit_kelvin",
                        f"{cycle}: the coolant temperature has a median of {median:.1f}: it looks like kelvin; "
                        "give °C (subtract 273.15).")
-    elif coolant.max() > COOLANT_MAX_C:
-        findings.error(path, float(coolant.max()), "coolant_range",
-                       f"{cycle}: a coolant temperature of {coolant.max():.1f} °C is not plausible (limit "
-                       f"{COOLANT_MAX_C:g} °C).")
     for name in ("velocity_kmh", "obd_velocity_kmh"):
         velocity = getattr(series, name)
         if velocity is None:

@@ -1,5 +1,7 @@
 """Validation rules beyond the field types: modes, mandatory inputs, time series, and the hard rules.
 
+* Vehicles: a family is vehicle H, vehicle L or both (one-vehicle families are allowed), each with
+  its WLTP test and its NEDC (``check_vehicles``).
 * Modes (model notes §1.5): ``ta`` rejects every input outside the regulatory whitelist (§1.4) by
   name and requires the vehicle family id; ``declaration`` drops those inputs with a warning;
   ``engineering`` keeps them.
@@ -9,8 +11,8 @@
   the T1 map, alternator voltage and efficiency, initial temperature. The official demo
   (``co2mpas_conventional_ta.xlsx``, a valid TA input for the official 4.x tool) lacks all of them,
   so they are **warnings** ("default applied" / "identified") in every mode rather than TA errors.
-  Kept as TA errors from the v3 list: the family id, the NEDC-H declared value, the theoretical WLTP
-  gears of a manual gearbox, Ki for a vehicle with a periodically regenerating system, and the OBD
+  Kept as TA errors from the v3 list: the family id, the NEDC-H declared value (NEDC-L's in a family
+  of vehicle L alone), the theoretical WLTP gears of a manual gearbox (of that same vehicle), Ki for a vehicle with a periodically regenerating system, and the OBD
   velocity and current series (``TA_SERIES``).
 * Time series: 1 Hz, ascending, starting at 0 s, no gaps, finite, the length of the vehicle's WLTC,
   velocities ≥ 0 (OBD velocity ≥ −1 km/h, the CO2MPAS tolerance for sensor noise), bag phases
@@ -18,8 +20,9 @@
 * Hard rules (§1.6): cylinder deactivation ⇔ ≥ 2 active-cylinder ratios; Ki > 1 needs a periodically
   regenerating system; multiplicative and additive Ki are exclusive; NEDC gears only for manual;
   lean burn only and SCR never with positive ignition (VVA with compression ignition: a warning, as in
-  v4); no torque converter with a manual gearbox; idle speed within the full-load curve. The current
-  sign rule is a data-quality check (``quality.py``).
+  v4); no torque converter with a manual gearbox. An idle speed below the T1 map's first speed, an
+  error in v4, is a warning here: the model extends the curve down to idle. The current sign rule
+  and the physical bounds of each sample are data-quality checks (``quality.py``, ``plausibility.py``).
 """
 
 from __future__ import annotations
@@ -29,8 +32,10 @@ from collections.abc import Callable
 import numpy as np
 
 from app.inputs.errors import InputError, InputWarning
+from app.inputs.excel import WLTP_SERIES_COLUMNS
 from app.inputs.schema import FAMILY_ID_FORMAT, CaseInput, ExtraCycle, NedcTest, WltpTest
 from simcore import cycles
+from simcore.engine import full_load_extended_to_idle
 
 Locate = Callable[..., str]
 COMPRESSION_FUELS = {"diesel", "biodiesel"}
@@ -95,6 +100,40 @@ def _engineering_path(name: str) -> str:
     return f"other_inputs.{name}"
 
 
+VEHICLE_SECTIONS = ("wltp_h", "nedc_h", "wltp_l", "nedc_l")
+"""The sections of the two vehicles of a family: a vehicle is its WLTP test and its NEDC."""
+
+
+def series_column(cycle: str, name: str) -> str:
+    """The template's column of a WLTP series, as a person finds it: ``WLTP-H!engine_speeds_out``."""
+    return f"{cycle}!{WLTP_SERIES_COLUMNS[name]}"
+
+
+def _key(cycle: str) -> str:
+    return cycle.lower().replace("-", "_")
+
+
+def check_vehicles(present: dict[str, bool], findings: Findings) -> None:
+    """A family is vehicle H, vehicle L or both (the regulation allows an interpolation family of one
+    vehicle), each with its WLTP test (to calibrate on) and its NEDC (to predict); ``present`` tells
+    for each of ``VEHICLE_SECTIONS`` whether the input gives it."""
+    if not present["wltp_h"] and not present["wltp_l"]:
+        findings.error("wltp_h", None, "vehicle_required",
+                       "A family needs the WLTP test and the NEDC of vehicle H, of vehicle L, or of both (a "
+                       "one-vehicle family); the input gives no WLTP-H or WLTP-L test.")
+        return
+    for vehicle in ("H", "L"):
+        wltp, nedc = f"wltp_{vehicle.lower()}", f"nedc_{vehicle.lower()}"
+        if present[wltp] and not present[nedc]:
+            findings.error(nedc, None, "vehicle_pair",
+                           f"WLTP-{vehicle} is given but not NEDC-{vehicle} (its inertia class and road load): "
+                           f"vehicle {vehicle} needs both to be correlated.")
+        elif present[nedc] and not present[wltp]:
+            findings.error(wltp, None, "vehicle_pair",
+                           f"NEDC-{vehicle} is given but no WLTP-{vehicle} test to calibrate its model on: "
+                           f"vehicle {vehicle} needs both to be correlated.")
+
+
 def check_mandatory(case: CaseInput, mode: str, findings: Findings) -> None:
     """TA requirements (errors) and the v3 mandatory items the model identifies or defaults (warnings)."""
     ta = mode == "ta"
@@ -102,10 +141,13 @@ def check_mandatory(case: CaseInput, mode: str, findings: Findings) -> None:
         findings.error("vehicle_family_id", None, "ta_required",
                        f"The vehicle family id (flag.vehicle_family_id) is required in type-approval mode; "
                        f"format {FAMILY_ID_FORMAT}.")
-    if ta and case.nedc_h.declared_co2_g_km is None:
-        findings.error("nedc_h.declared_co2_g_km", None, "ta_required",
-                       "The declared NEDC-H CO2 value (target declared_co2_emission_value, NEDC-H) is required "
-                       "in type-approval mode.")
+    declared_required = "NEDC-H" if case.nedc_h is not None else "NEDC-L"
+    required_test = case.nedc_tests().get(declared_required)
+    if ta and required_test is not None and required_test.declared_co2_g_km is None:
+        family = "" if declared_required == "NEDC-H" else " of this one-vehicle family (vehicle L only)"
+        findings.error(f"{_key(declared_required)}.declared_co2_g_km", None, "ta_required",
+                       f"The declared {declared_required} CO2 value{family} (target declared_co2_emission_value, "
+                       f"{declared_required}) is required in type-approval mode.")
     technologies = case.technologies
     if technologies.has_periodically_regenerating_systems and (
         technologies.ki_multiplicative is None and technologies.ki_additive_g_km is None
@@ -116,12 +158,13 @@ def check_mandatory(case: CaseInput, mode: str, findings: Findings) -> None:
             findings.error("technologies.ki_multiplicative", None, "ta_required", message + ".")
         else:
             findings.warn("technologies.ki_multiplicative", "default_applied", message + "; Ki = 1 is used.")
+    calibrating_cycle = "WLTP-H" if case.wltp_h is not None else "WLTP-L"
     for cycle, test in case.wltp_tests().items():
         key = cycle.lower().replace("-", "_")
         if case.drivetrain.gearbox_type == "manual" and test.series.gears is None:
             message = (f"{cycle}: the theoretical WLTP gears (target.calibration.gears) of a manual gearbox "
                        "are not given")
-            if ta and cycle == "WLTP-H":
+            if ta and cycle == calibrating_cycle:
                 findings.error(f"{key}.series.gears", None, "ta_required",
                                message + "; they are mandatory in type-approval mode.")
             else:
@@ -137,8 +180,8 @@ def check_mandatory(case: CaseInput, mode: str, findings: Findings) -> None:
                     findings.warn(f"{key}.series.{name}", "missing_series", message + "; the model does without it.")
         if test.series.engine_load_pct is None:
             findings.warn(f"{key}.series.engine_load_pct", "missing_series",
-                          f"{cycle}: no OBD calculated engine load (co2_normalization_references); the bag CO2 is "
-                          "apportioned over the plain phases.")
+                          f"{cycle}: no OBD calculated engine load (co2_normalization_references); the fuel "
+                          "map is fitted on the bags alone, its speed and load shape held at its priors.")
         if test.initial_temperature_c is None:
             findings.warn(f"{key}.initial_temperature_c", "default_applied",
                           f"{cycle}: no initial temperature (calibration.initial_temperature); 23 °C is used.")
@@ -296,8 +339,9 @@ def _check_wltp_series(cycle: str, key: str, test: WltpTest, expected_samples: i
             below = np.flatnonzero(values < floor)
             if below.size:
                 findings.error(path, values[below[0]].item(), "non_negative",
-                               f"{cycle}: {name} must be ≥ {floor:g}; {values[below[0]]:g} at sample {below[0]} "
-                               f"({below.size} samples below).", int(below[0]))
+                               f"{cycle}: {series_column(cycle, name)} must be ≥ {floor:g}; {values[below[0]]:g} at "
+                               f"{series.times_s[below[0]]:g} s, sample {below[0]} ({below.size} samples below).",
+                               int(below[0]))
     if series.gears is not None and np.isfinite(series.gears).all():
         _check_integers(f"{base}.gears", series.gears, findings)
     if series.bag_phases is not None and np.isfinite(series.bag_phases).all():
@@ -352,6 +396,8 @@ def _check_integers(path: str, values: np.ndarray, findings: Findings) -> None:
 
 def _check_phases_contiguous(path: str, phases: np.ndarray, findings: Findings) -> None:
     """Each bag label must form one contiguous block (CO2MPAS ``check_phases_separated``)."""
+    if not phases.size:
+        return  # an empty series: its length is the error (cycle_length)
     starts = np.concatenate(([0], np.flatnonzero(np.diff(phases) != 0) + 1))
     labels = phases[starts]
     seen: set[float] = set()
@@ -445,10 +491,12 @@ def _check_full_load_and_ratios(case: CaseInput, findings: Findings) -> None:
             index = int(np.flatnonzero(steps <= 0)[0]) + 1
             findings.error("engine.full_load_speeds_rpm", speeds[index], "ascending",
                            f"Full-load speeds must be ascending; {speeds[index]:g} rpm follows {speeds[index - 1]:g}.")
-        if engine.idle_speed_rpm is not None and engine.idle_speed_rpm < speeds[0]:
-            findings.error("engine.idle_speed_rpm", engine.idle_speed_rpm, "idle_within_full_load",
-                           f"The idle speed {engine.idle_speed_rpm:g} rpm lies below the first full-load speed "
-                           f"{speeds[0]:g} rpm.")
+        if engine.idle_speed_rpm is not None and engine.idle_speed_rpm < speeds[0] and len(powers) == len(speeds):
+            idle_power_kw = full_load_extended_to_idle(speeds, powers, engine.idle_speed_rpm)[1][0]
+            findings.warn("engine.full_load_speeds_rpm", "extrapolated",
+                          f"The idle speed {engine.idle_speed_rpm:g} rpm lies below the T1 map's first speed "
+                          f"{speeds[0]:g} rpm: the full-load curve is extended down to idle at the torque of its "
+                          f"first point ({idle_power_kw:.2f} kW at idle).", round(idle_power_kw, 3))
     if engine.idle_speed_rpm is not None and engine.idle_speed_rpm >= engine.speed_at_max_power_rpm:
         findings.error("engine.idle_speed_rpm", engine.idle_speed_rpm, "idle_below_rated_speed",
                        "The idle speed must be below the speed at rated power.")
@@ -486,6 +534,7 @@ def ignition_type(case: CaseInput) -> str:
 
 def validate_case(case: CaseInput, mode: str, findings: Findings) -> CaseInput:
     """Run every rule; returns the case as the mode keeps it (errors and warnings go to ``findings``)."""
+    check_vehicles({key: getattr(case, key) is not None for key in VEHICLE_SECTIONS}, findings)
     case = apply_mode(case, mode, findings)
     check_mandatory(case, mode, findings)
     check_series(case, findings)

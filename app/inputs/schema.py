@@ -154,8 +154,10 @@ class EngineInput(_Model):
     capacity_cc: float = Field(ge=50, le=10_000)
     stroke_mm: float = Field(ge=20, le=250)
     n_cylinders: int | None = Field(None, ge=1, le=16)
-    max_power_kw: float = Field(ge=3, le=1_000, description="rated (maximum net) power, kW")
-    speed_at_max_power_rpm: float = Field(ge=1_000, le=12_000)
+    max_power_kw: float = Field(
+        ge=3, le=1_000, description="rated (maximum net) power, kW; from an input without it, the T1 map's peak"
+    )
+    speed_at_max_power_rpm: float = Field(ge=1_000, le=12_000, description="from the T1 map's peak likewise")
     idle_speed_rpm: float | None = Field(None, ge=300, le=2_000, description="hot idle, rpm")
     idle_fuel_consumption_g_s: float | None = Field(None, gt=0, le=5, description="hot idle, S/S off, g/s")
     full_load_speeds_rpm: Annotated[
@@ -175,7 +177,7 @@ class DrivetrainInput(_Model):
     final_drive_ratios: Ratios = []
     tyre_code: str = Field(max_length=40)
     has_torque_converter: bool | None = Field(None, description="default: true for automatic gearboxes")
-    n_wheel_drive: Literal[2, 4] = 2
+    n_wheel_drive: Literal[2, 4] = Field(2, description="driven wheels of every test that does not give its own")
     has_gearbox_thermal_management: bool = False
 
     @field_validator("gearbox_type", mode="before")
@@ -278,11 +280,18 @@ class WltpSeries(_Model):
     battery_current_a: Series | None = None
 
 
+WheelDrive = Annotated[
+    Literal[2, 4] | None,
+    Field(description="driven wheels in this test (a 4WD car may be tested 2WD); default: the drivetrain's"),
+]
+
+
 class WltpTest(_Model):
     """One measured WLTP test (vehicle H, L or M)."""
 
     road_load: RoadLoadInput
-    n_dyno_axes: Literal[1, 2] | None = Field(None, description="default: 1 for 2WD, 2 for 4WD")
+    n_wheel_drive: WheelDrive = None
+    n_dyno_axes: Literal[1, 2] | None = Field(None, description="default: 1 when this test drives 2 wheels, 2 for 4")
     initial_temperature_c: float | None = Field(None, ge=-30, le=50, description="default 23 °C")
     bag_co2_g_km: WltpBagCo2
     rcb_correction: bool | None = None
@@ -317,6 +326,7 @@ class NedcTest(_Model):
     """An NEDC to predict: its dyno setting (inertia class, road load) and the declared value."""
 
     road_load: RoadLoadInput
+    n_wheel_drive: WheelDrive = None
     declared_co2_g_km: float | None = Field(None, gt=0, le=2_000, description="Ki- and ATCT-corrected")
     trace: NedcTrace | None = None
 
@@ -356,7 +366,9 @@ class EngineeringInputs(_Model):
 
 
 class CaseInput(_Model):
-    """One interpolation family: vehicle data, WLTP-H (and L, M) tests, NEDC-H (and L) to predict."""
+    """One interpolation family: vehicle data, and the WLTP test and the NEDC to predict of vehicle H, of
+    vehicle L, or of both. A one-vehicle family gives H or L alone (the other one's sections null);
+    each vehicle given needs both its WLTP test and its NEDC. Vehicle M: its WLTP test only."""
 
     input_version: str | None = Field(None, max_length=20)
     vehicle_family_id: str | None = Field(None, max_length=40, description=FAMILY_ID_FORMAT)
@@ -365,10 +377,10 @@ class CaseInput(_Model):
     drivetrain: DrivetrainInput
     electrics: ElectricsInput
     technologies: TechnologiesInput = TechnologiesInput()
-    wltp_h: WltpTest
+    wltp_h: WltpTest | None = None
     wltp_l: WltpTest | None = None
     wltp_m: WltpTest | None = None
-    nedc_h: NedcTest
+    nedc_h: NedcTest | None = None
     nedc_l: NedcTest | None = None
     engineering: EngineeringInputs | None = None
 

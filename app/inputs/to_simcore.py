@@ -3,8 +3,9 @@
 Defaults (each announced as a warning by ``rules.check_mandatory``): fuel LHV and carbon content
 from the fuel table, ignition from the fuel, alternator voltage = service battery voltage,
 alternator efficiency 0.67, start-stop activation 30 s, initial WLTP temperature 23 °C, a torque
-converter for automatic gearboxes, EGR for diesel/biodiesel, WLTP dyno axes 1 for 2WD and 2 for 4WD
-(CO2MPAS v2+), Ki = 1. The NEDC runs under the fixed TA boundary conditions (25 °C, SOC 99 %,
+converter for automatic gearboxes, EGR for diesel/biodiesel, a test's driven wheels those of the
+drivetrain, WLTP dyno axes 1 for a test driving 2 wheels and 2 for one driving 4 (CO2MPAS v2+), Ki = 1.
+A T1 map that starts above the declared idle speed is extended down to idle (``simcore.engine``). The NEDC runs under the fixed TA boundary conditions (25 °C, SOC 99 %,
 one dyno axis: model notes §7), applied by ``simcore.correlate``.
 """
 
@@ -13,8 +14,9 @@ from __future__ import annotations
 import numpy as np
 
 from app.inputs.rules import ignition_type, maximum_velocity_kmh
-from app.inputs.schema import CaseInput, ExtraCycle, RoadLoadInput, WltpTest
+from app.inputs.schema import CaseInput, ExtraCycle, NedcTest, RoadLoadInput, WltpTest
 from simcore import types
+from simcore.engine import full_load_extended_to_idle
 from simcore.fuels import fuel_properties
 
 DEFAULT_WLTP_INITIAL_TEMPERATURE_C = 23.0
@@ -23,7 +25,7 @@ DEFAULT_START_STOP_ACTIVATION_S = 30.0
 NEDC_DYNO_AXES = 1
 
 
-def _road_load(road_load: RoadLoadInput, n_dyno_axes: int) -> types.RoadLoad:
+def _road_load(road_load: RoadLoadInput, n_dyno_axes: int, n_wheel_drive: int) -> types.RoadLoad:
     return types.RoadLoad(
         test_mass_kg=road_load.test_mass_kg,
         f0_n=road_load.f0_n,
@@ -31,7 +33,12 @@ def _road_load(road_load: RoadLoadInput, n_dyno_axes: int) -> types.RoadLoad:
         f2_n_per_kmh2=road_load.f2_n_per_kmh2,
         n_dyno_axes=n_dyno_axes,
         mass_running_order_kg=road_load.mass_running_order_kg,
+        n_wheel_drive=n_wheel_drive,
     )
+
+
+def _wheel_drive(case: CaseInput, test: WltpTest | NedcTest) -> int:
+    return test.n_wheel_drive or case.drivetrain.n_wheel_drive
 
 
 def vehicle_spec(case: CaseInput) -> types.VehicleSpec:
@@ -39,6 +46,11 @@ def vehicle_spec(case: CaseInput) -> types.VehicleSpec:
         case.fuel, case.engine, case.drivetrain, case.electrics, case.technologies
     )
     density = case.engineering.fuel_density_g_l if case.engineering is not None else None
+    full_load_speeds, full_load_powers = engine.full_load_speeds_rpm, engine.full_load_powers_kw
+    if engine.idle_speed_rpm is not None:
+        full_load_speeds, full_load_powers = full_load_extended_to_idle(
+            full_load_speeds, full_load_powers, engine.idle_speed_rpm
+        )
     final_drive = drivetrain.final_drive_ratio
     if final_drive is None:
         final_drive = drivetrain.final_drive_ratios[0]  # rules allow only equal per-gear values
@@ -55,8 +67,8 @@ def vehicle_spec(case: CaseInput) -> types.VehicleSpec:
             n_cylinders=engine.n_cylinders,
             idle_speed_rpm=engine.idle_speed_rpm,
             idle_fuel_g_s=engine.idle_fuel_consumption_g_s,
-            full_load_speeds_rpm=tuple(engine.full_load_speeds_rpm),
-            full_load_powers_kw=tuple(engine.full_load_powers_kw),
+            full_load_speeds_rpm=tuple(full_load_speeds),
+            full_load_powers_kw=tuple(full_load_powers),
         ),
         drivetrain=types.Drivetrain(
             gearbox_type=drivetrain.gearbox_type,
@@ -68,7 +80,6 @@ def vehicle_spec(case: CaseInput) -> types.VehicleSpec:
                 if drivetrain.has_torque_converter is None
                 else drivetrain.has_torque_converter
             ),
-            n_wheel_drive=drivetrain.n_wheel_drive,
             has_gearbox_thermal_management=drivetrain.has_gearbox_thermal_management,
         ),
         electrics=types.Electrics(
@@ -104,12 +115,15 @@ def vehicle_spec(case: CaseInput) -> types.VehicleSpec:
     )
 
 
-def _measurement(test: WltpTest, n_wheel_drive: int) -> types.WltpMeasurement:
+def _measurement(case: CaseInput, test: WltpTest | None) -> types.WltpMeasurement | None:
+    if test is None:
+        return None
     series = test.series
     velocity = series.velocity_kmh if series.velocity_kmh is not None else series.obd_velocity_kmh
     bags = test.bag_co2_g_km
+    n_wheel_drive = _wheel_drive(case, test)
     return types.WltpMeasurement(
-        road_load=_road_load(test.road_load, test.n_dyno_axes or (2 if n_wheel_drive == 4 else 1)),
+        road_load=_road_load(test.road_load, test.n_dyno_axes or (2 if n_wheel_drive == 4 else 1), n_wheel_drive),
         times_s=series.times_s,
         velocity_kmh=velocity,
         engine_speed_rpm=series.engine_speed_rpm,
@@ -128,10 +142,10 @@ def _measurement(test: WltpTest, n_wheel_drive: int) -> types.WltpMeasurement:
     )
 
 
-def _extra_cycle(cycle: ExtraCycle) -> types.CycleConditions:
+def _extra_cycle(cycle: ExtraCycle, n_wheel_drive: int) -> types.CycleConditions:
     return types.CycleConditions(
         name=cycle.name,
-        road_load=_road_load(cycle.road_load, cycle.n_dyno_axes),
+        road_load=_road_load(cycle.road_load, cycle.n_dyno_axes, n_wheel_drive),
         times_s=cycle.times_s,
         velocity_kmh=cycle.velocity_kmh,
         phase_names=tuple(cycle.phase_names),
@@ -142,21 +156,24 @@ def _extra_cycle(cycle: ExtraCycle) -> types.CycleConditions:
     )
 
 
+def _nedc(case: CaseInput, test: NedcTest | None) -> types.RoadLoad | None:
+    return None if test is None else _road_load(test.road_load, NEDC_DYNO_AXES, _wheel_drive(case, test))
+
+
 def correlation_case(case: CaseInput) -> types.CorrelationCase:
     """The simcore case of a validated input (validate it first: this trusts the rules)."""
-    n_wheel_drive = case.drivetrain.n_wheel_drive
     extra = case.engineering.extra_cycles if case.engineering is not None else []
     technologies = case.technologies
     return types.CorrelationCase(
         vehicle=vehicle_spec(case),
-        wltp_h=_measurement(case.wltp_h, n_wheel_drive),
-        nedc_h=_road_load(case.nedc_h.road_load, NEDC_DYNO_AXES),
-        wltp_l=_measurement(case.wltp_l, n_wheel_drive) if case.wltp_l is not None else None,
-        nedc_l=_road_load(case.nedc_l.road_load, NEDC_DYNO_AXES) if case.nedc_l is not None else None,
-        wltp_m=_measurement(case.wltp_m, n_wheel_drive) if case.wltp_m is not None else None,
-        nedc_h_declared_g_km=case.nedc_h.declared_co2_g_km,
+        wltp_h=_measurement(case, case.wltp_h),
+        nedc_h=_nedc(case, case.nedc_h),
+        wltp_l=_measurement(case, case.wltp_l),
+        nedc_l=_nedc(case, case.nedc_l),
+        wltp_m=_measurement(case, case.wltp_m),
+        nedc_h_declared_g_km=case.nedc_h.declared_co2_g_km if case.nedc_h is not None else None,
         nedc_l_declared_g_km=case.nedc_l.declared_co2_g_km if case.nedc_l is not None else None,
         ki_multiplicative=technologies.ki_multiplicative or 1.0,
         ki_additive_g_km=technologies.ki_additive_g_km or 0.0,
-        extra_cycles=tuple(_extra_cycle(cycle) for cycle in extra),
+        extra_cycles=tuple(_extra_cycle(cycle, case.drivetrain.n_wheel_drive) for cycle in extra),
     )

@@ -9,7 +9,7 @@ SIGTERM (or SIGINT) stops the worker: an idle worker exits at once; a running jo
 also delivers due EC records from the outbox.
 
 ``WorkerPool`` starts N such processes and a replacement for any that dies unexpectedly. They are
-forked by the service process's fork server (``app.forkserver``), which imported the model's libraries
+forked by the service process's fork server (``app.process.forkserver``), which imported the model's libraries
 once: a worker starts in milliseconds and opens its own database connections.
 """
 
@@ -35,11 +35,11 @@ from sqlalchemy.exc import DBAPIError
 from app.config import Settings
 from app.db.models import Submission
 from app.db.session import BINARY_RESULTS, background_wal_checkpoints, make_engine, make_session_factory
-from app.forkserver import fork_server_context
 from app.jobs import queue
-from app.memory import freeze_loaded_objects
 from app.observability import configure_logging, job_context
-from app.periodic import every
+from app.process.forkserver import fork_server_context
+from app.process.memory import freeze_loaded_objects
+from app.process.periodic import every
 from app.services.results import SUBMISSION_FACTS, record_result
 from app.ta import outbox
 from app.ta.signing import load_or_create_key
@@ -91,7 +91,7 @@ class Worker:
         signal.signal(signal.SIGTERM, self._on_stop_signal)
         signal.signal(signal.SIGINT, self._on_stop_signal)
         signal.signal(signal.SIGALRM, self._on_alarm)
-        # The model's modules (numpy, scipy, scikit-learn) take a second or two to import: load them before
+        # The model's modules (numpy, pydantic, the input layer) take a second to import: load them before
         # the first claim, so that a job's lease and time limit are spent on the job.
         importlib.import_module("app.correlation")
         freeze_loaded_objects()  # 4-5 ms per job on average were full collections traversing the libraries
@@ -307,8 +307,8 @@ _STORED_INPUT = (
 
 def worker_process_main(settings_json: str, name: str, lifeline: Connection | None = None) -> None:
     """Entry point of a worker process (forked by the pool's fork server, which loaded its libraries
-    with one BLAS thread: ``app.jobs.one_blas_thread``)."""
-    importlib.import_module("app.jobs.one_blas_thread")  # a no-op after the preload; first if it failed
+    with one BLAS thread: ``app.process.one_blas_thread``)."""
+    importlib.import_module("app.process.one_blas_thread")  # a no-op after the preload; first if it failed
     settings = Settings.model_validate_json(settings_json)
     os.nice(settings.worker_niceness)
     configure_logging(settings.log_level)

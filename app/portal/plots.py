@@ -36,10 +36,12 @@ class Line:
 
 @dataclass(frozen=True)
 class BarGroup:
-    """One group of bars (e.g. an NEDC phase) with one value per series (e.g. NEDC-H, NEDC-L)."""
+    """One group of bars (e.g. an NEDC phase) with one value per series (e.g. NEDC-H, NEDC-L); ``intervals``
+    holds, per series, an error bar (low, high) or ``None``."""
 
     label: str
     values: Sequence[float | None]
+    intervals: Sequence[tuple[float, float] | None] = ()
 
 
 def nice_ticks(low: float, high: float, target_count: int = 5, whole: bool = False) -> list[float]:
@@ -198,8 +200,10 @@ def line_chart(
 
 
 def bar_chart(title: str, y_label: str, series_labels: Sequence[str], groups: Sequence[BarGroup]) -> Markup:
-    """Grouped bars: one group per ``groups`` entry, one bar per series, the value printed on each bar."""
+    """Grouped bars: one group per ``groups`` entry, one bar per series, the value printed on each bar, and an
+    error bar (with its bounds in the description) where the group gives an interval."""
     values = _finite(value for group in groups for value in group.values)
+    values += _finite(bound for group in groups for interval in group.intervals if interval for bound in interval)
     if not values:
         return _svg(title, "no data", WIDTH_PX, 60, ['<text class="tick" x="10" y="30">no data</text>'])
     y_ticks = nice_ticks(0.0, max(values), 5)
@@ -220,7 +224,18 @@ def bar_chart(title: str, y_label: str, series_labels: Sequence[str], groups: Se
                 f'<text class="bar-value" x="{x + bar_width / 2:.1f}" y="{y - 4:.1f}" text-anchor="middle">'
                 f"{value:.1f}</text>"
             )
-            described.append(f"{series_labels[series_index]} {group.label} {value:.1f}")
+            interval = group.intervals[series_index] if series_index < len(group.intervals) else None
+            if interval is None:
+                described.append(f"{series_labels[series_index]} {group.label} {value:.1f}")
+                continue
+            centre, low, high = x + (bar_width - 2) / 2, frame.py(interval[0]), frame.py(interval[1])
+            parts.append(
+                f'<path class="error-bar" d="M{centre:.1f} {low:.1f}V{high:.1f}M{centre - 5:.1f} {low:.1f}h10'
+                f'M{centre - 5:.1f} {high:.1f}h10" stroke="#222" stroke-width="1.5" fill="none"/>'
+            )
+            described.append(
+                f"{series_labels[series_index]} {group.label} {value:.1f} (95 % interval {interval[0]:.1f}-{interval[1]:.1f})"
+            )
     parts += _legend(series_labels, frame, "box")
     return _svg(title, f"{y_label}: " + "; ".join(described), WIDTH_PX, HEIGHT_PX, parts)
 
@@ -329,7 +344,13 @@ def result_figures(document: dict) -> list[Figure]:
             BarGroup(phase.upper(), [values["phases_g_km"].get(phase) for values in nedc.values()])
             for phase in phases
         ]
-        groups.append(BarGroup("combined", [values.get("co2_g_km") for values in nedc.values()]))
+        groups.append(
+            BarGroup(
+                "combined",
+                [values.get("co2_g_km") for values in nedc.values()],
+                [tuple(values["interval_g_km"]) if values.get("interval_g_km") else None for values in nedc.values()],
+            )
+        )
         labels = [TEST_NAMES[test] for test in nedc]
         figures.append(
             Figure(

@@ -10,6 +10,9 @@ The document is stored, hashed into the ledger and served with every result, so 
 every job (about 210 kB). The cumulative CO2 that the plots and the report show is therefore not
 stored but derived from the rates (``plot_series``): schema 1 stored it, a quarter of the series.
 The WLTP self-check on the theoretical WLTC is summarised by its figures only.
+Every predicted cycle (NEDC-H/L, each WLTP self-check) carries its 95 % interval ``interval_g_km``
+[low, high], its standard deviation ``sigma_g_km`` and the share of the variance from each source
+(``variance_shares``, ``simcore.uncertainty.SOURCES``); schema 3 added them.
 Engineering-mode results carry ``"engineering": true``.
 """
 
@@ -25,7 +28,7 @@ from app.inputs import ValidatedInput
 from app.inputs.quality import combined_bag_co2_g_km
 from simcore.types import CalibrationReport, CorrelationResult, CycleResult
 
-DOCUMENT_SCHEMA = "co2ta.result/2"
+DOCUMENT_SCHEMA = "co2ta.result/3"
 SERIES_RESOLUTION = {
     "times_s": 3,
     "velocity_kmh": 2,
@@ -87,12 +90,18 @@ def _cumulative_g(times_s: np.ndarray, co2_g_s: np.ndarray) -> np.ndarray:
 
 
 def _cycle(result: CycleResult) -> dict:
-    return {
+    values = {
         "co2_g_km": _number(result.co2_g_km),
         "phases_g_km": {phase: _number(value) for phase, value in result.phases_g_km.items()},
         "distance_km": _number(result.distance_km),
         "fuel_l_100km": _number(result.fuel_l_100km),
     }
+    uncertainty = result.uncertainty
+    if uncertainty is not None:
+        values["interval_g_km"] = [_number(bound) for bound in uncertainty.interval_g_km]
+        values["sigma_g_km"] = _number(uncertainty.sigma_g_km)
+        values["variance_shares"] = {source: _number(share) for source, share in uncertainty.variance_shares.items()}
+    return values
 
 
 def _cycle_series(result: CycleResult) -> dict:
@@ -219,8 +228,10 @@ def summary_lines(document: dict) -> list[str]:
         phases = "  ".join(f"{phase} {value:.2f}" for phase, value in values["phases_g_km"].items())
         declared = values.get("declared_g_km")
         deviation = document["deviation_pct"].get(name)
+        interval = values.get("interval_g_km")
         lines.append(
             f"  {name.upper().replace('_', '-')}: predicted {values['co2_g_km']:.2f} g/km ({phases})"
+            + (f", 95 % interval {interval[0]:.2f}-{interval[1]:.2f}" if interval else "")
             + (f"  declared {declared:.2f}  deviation {deviation:+.2f} %" if declared is not None else "")
         )
     for name in ("wltp_h", "wltp_l", "wltp_m"):

@@ -59,7 +59,7 @@ def _summary(workbook: Workbook, document: dict) -> None:
     sheet = workbook.create_sheet("Summary")
     sheet.column_dimensions["A"].width = 22
     sheet.column_dimensions["B"].width = 40
-    for letter in "CDEF":
+    for letter in "CDEFGHI":
         sheet.column_dimensions[letter].width = 18
     verdict = document.get("verdict")
     sampling = document.get("sampling")
@@ -76,7 +76,10 @@ def _summary(workbook: Workbook, document: dict) -> None:
     for label, value in header:
         sheet.append([_bold(sheet, label), _text(value)])
     sheet.append([])
-    columns = ["Cycle", "Declared [g/km]", "Predicted [g/km]", "Deviation [%]", "Outcome", "Phases [g/km]"]
+    columns = [
+        "Cycle", "Declared [g/km]", "Predicted [g/km]", "95 % interval low [g/km]", "95 % interval high [g/km]",
+        "Deviation [%]", "Outcome", "Phases [g/km]", "Variance shares",
+    ]
     sheet.append([_bold(sheet, title) for title in columns])
     cycle_verdicts = verdict.get("cycles", {}) if isinstance(verdict, dict) else {}
     for name in ("nedc_h", "nedc_l", "wltp_h", "wltp_l", "wltp_m"):
@@ -96,7 +99,11 @@ def _summary(workbook: Workbook, document: dict) -> None:
         outcome = (cycle_verdicts.get(name) or {}).get("outcome") or (
             "WLTP self-check vs bags" if name.startswith("wltp") else None
         )
-        row = [CYCLE_LABELS[name], declared, values.get("co2_g_km"), deviation, outcome, phases]
+        low, high = values.get("interval_g_km") or (None, None)
+        shares = ", ".join(
+            f"{source} {share:.0%}" for source, share in (values.get("variance_shares") or {}).items() if share is not None
+        )
+        row = [CYCLE_LABELS[name], declared, values.get("co2_g_km"), low, high, deviation, outcome, phases, shares]
         sheet.append([_number(sheet, value) for value in row])
     sheet.append([])
     for title, items in (

@@ -226,7 +226,8 @@ def result_view(session_factory: sessionmaker[Session], result_id: str, principa
             "policy_version": result.policy_version,
             "verdict": result.verdict,
             "deviation_pct": {
-                cycle: values["deviation_pct"] for cycle, values in result.verdict["cycles"].items()
+                cycle: None if values is None else values["deviation_pct"]
+                for cycle, values in result.verdict["cycles"].items()
             },
             "sampling": _sampling_view(submission.mode, draw, result.draw_reused),
             "document": result.document,

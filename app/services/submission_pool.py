@@ -4,7 +4,7 @@ A submission is CPU-bound Python (validation and the canonical form: ~8 ms for a
 for a workbook) and a database write of two copies of its input (~450 kB each for a JSON case). In the
 API process it would hold its one interpreter lock: every other request waits, and one core is used
 however many there are. A ``SubmissionPool`` keeps ``processes`` processes, forked by the service
-process's fork server (``app.forkserver``, which imported the input layer once), each with its own
+process's fork server (``app.process.forkserver``, which imported the input layer once), each with its own
 database engine and its own pipe: a request takes an idle process, sends it the input and the caller,
 and waits (the lock released) for the accepted submission, or for the refusal ``submit`` raises
 (``InputErrors``, ``Forbidden``, ``RateLimited``, a database ``OperationalError``), which is raised here
@@ -46,9 +46,9 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
 from app.db.models import new_id
-from app.forkserver import fork_server_context
 from app.inputs.errors import InputError, InputErrors
-from app.memory import freeze_loaded_objects
+from app.process.forkserver import fork_server_context
+from app.process.memory import freeze_loaded_objects
 from app.security import Forbidden, Principal, RateLimited
 from app.services.submissions import AcceptedSubmission, Mode, stored_submission, submit
 

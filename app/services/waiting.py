@@ -86,14 +86,19 @@ def result_summary(result: dict) -> str:
         f"model {result['model_version']}  policy {result['policy_version']}",
     ]
     for cycle, values in verdict["cycles"].items():
+        if values is None:
+            lines.append(f"  {cycle.upper().replace('_', '-')}: not in this family (a one-vehicle family)")
+            continue
         predicted, declared, deviation = (
             values["predicted_g_km"],
             values["declared_g_km"],
             values["deviation_pct"],
         )
+        interval = values.get("interval_g_km")
         lines.append(
-            f"  {cycle.upper().replace('_', '-')}: predicted {_number(predicted)} g/km, declared "
-            f"{_number(declared)} g/km, deviation {_number(deviation, '+.2f')} % -> {values['message']}"
+            f"  {cycle.upper().replace('_', '-')}: predicted {_number(predicted)} g/km"
+            + (f" (95 % interval {_number(interval[0])}-{_number(interval[1])})" if interval else "")
+            + f", declared {_number(declared)} g/km, deviation {_number(deviation, '+.2f')} % -> {values['message']}"
         )
     lines.append(f"  verdict: {verdict['overall']} ({verdict['message']})")
     for failure in verdict["failures"]:

@@ -1,11 +1,12 @@
 """The EC notification record: one signed JSON document per TA result, chained to the previous one.
 
-Record fields (schema ``co2ta.ec-notification/1``):
+Record fields (schema ``co2ta.ec-notification/2``; version 1 had no interval):
 ``record_id``, ``sequence`` (1, 2, … in issue order), ``previous_record_sha256`` (SHA-256 of the previous
 record's canonical JSON including its signature; ``null`` for the first), ``family_id``,
 ``manufacturer``, ``authority``, ``result_id``, ``submission_id``, ``input_sha256``, ``model_version``,
 ``policy`` (version, tolerance_pct, sampling_rate_pct), ``verdict`` (overall outcome and flags),
-``cycles`` (per ``nedc_h`` / ``nedc_l``: declared_g_km, predicted_g_km, deviation_pct, outcome),
+``cycles`` (per ``nedc_h`` / ``nedc_l``: declared_g_km, predicted_g_km, the prediction's 95 % interval_g_km,
+deviation_pct, declared_in_interval, outcome; ``null`` for the vehicle a one-vehicle family does not have),
 ``draw`` (draw, sampled, reused, and the signed draw record with its signature, so the draw can be
 recomputed), ``submitted_at``, ``completed_at``, ``issued_at`` (ISO 8601 UTC), ``key_id`` and finally
 ``signature``: Ed25519 over the canonical JSON of every other field (see ``app.ta.signing``).
@@ -21,7 +22,10 @@ from app.canonical import canonical_json
 from app.ta.sampling import SignedDraw, verify_draw
 from app.ta.signing import ServiceKey, sha256_hex, verify_signature
 
-RECORD_SCHEMA = "co2ta.ec-notification/1"
+RECORD_SCHEMA = "co2ta.ec-notification/2"
+RECORD_CYCLE_FIELDS = (
+    "declared_g_km", "predicted_g_km", "interval_g_km", "deviation_pct", "declared_in_interval", "outcome"
+)
 
 
 def build_record(
@@ -58,9 +62,8 @@ def build_record(
         "policy": verdict["policy"],
         "verdict": {"overall": verdict["overall"], "message": verdict["message"], "flags": verdict["flags"]},
         "cycles": {
-            cycle: {
-                name: values[name] for name in ("declared_g_km", "predicted_g_km", "deviation_pct", "outcome")
-            }
+            cycle: None if values is None else
+            {name: values.get(name) for name in RECORD_CYCLE_FIELDS}
             for cycle, values in verdict["cycles"].items()
         },
         "draw": {

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import nnls
 
+from simcore.calibrate.solvers import non_negative_least_squares
 from simcore.clutch_tc import LOCKUP_VELOCITY_KMH, SlipModel, slipping
 from simcore.engine import IdleModel
 
@@ -96,7 +96,7 @@ def identify_slip(
         # The slip is heavy-tailed by nature (hundreds of rpm while launching, nearly none once coupled):
         # only a full gear step, a mis-identified gear, is an outlier.
         keep = np.abs(slip) < GEAR_STEP_OUTLIER_RPM
-        coefficients, _ = nnls(design[keep], np.maximum(slip[keep], 0.0))
+        coefficients = non_negative_least_squares(design[keep], np.maximum(slip[keep], 0.0))
         return SlipModel("torque_converter", *map(float, coefficients), lockup_velocity_kmh=LOCKUP_VELOCITY_KMH)
     launching = running & (gears == 1) & (velocity > 0.0) & (velocity < 12.0) & (acceleration_ms2 > 0.0)
     launch = float(np.median(engine_speed_rpm[launching])) if launching.sum() >= 5 else 0.0

@@ -9,8 +9,6 @@ engaged at each second (nearest cluster, then a median filter against single-sam
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import median_filter
-from scipy.signal import find_peaks
 
 from simcore.gearbox import speed_velocity_ratios_rpm_per_kmh
 
@@ -47,16 +45,75 @@ def identify_radius_factor(
     return best_of(np.linspace(max(search[0], coarse - step), min(search[1], coarse + step), 31))
 
 
+def _local_maxima(signal: np.ndarray) -> np.ndarray:
+    """Indices of the local maxima of ``signal``: samples above both neighbours, and the middle (rounded
+    down) of each plateau above both of its neighbours; the ends of ``signal`` are never maxima."""
+    run_starts = np.concatenate(([0], np.flatnonzero(signal[1:] != signal[:-1]) + 1))
+    run_ends = np.concatenate((run_starts[1:] - 1, [signal.size - 1]))
+    values = signal[run_starts]
+    inner = np.arange(1, values.size - 1)
+    peak_runs = inner[(values[inner - 1] < values[inner]) & (values[inner + 1] < values[inner])]
+    return (run_starts[peak_runs] + run_ends[peak_runs]) // 2
+
+
+def _apart_by(peaks: np.ndarray, heights: np.ndarray, min_distance: int) -> np.ndarray:
+    """Of ``peaks`` (indices, ascending), those kept when, from the highest down, each kept peak removes
+    the lower ones closer than ``min_distance`` samples to it (ties in the order of ``np.argsort``)."""
+    keep = np.ones(peaks.size, dtype=bool)
+    for highest_first in np.argsort(heights)[::-1]:
+        if keep[highest_first]:
+            near = np.abs(peaks - peaks[highest_first]) < min_distance
+            near[highest_first] = False
+            keep &= ~near
+    return peaks[keep]
+
+
+def _prominences(signal: np.ndarray, peaks: np.ndarray) -> np.ndarray:
+    """How far each peak stands above the higher of the lowest points on either side of it, each side
+    reaching to the nearest sample higher than the peak (or to the end of ``signal``)."""
+    prominences = np.empty(peaks.size)
+    for n, peak in enumerate(peaks):
+        height = signal[peak]
+        higher_left = np.flatnonzero(signal[:peak] > height)
+        higher_right = np.flatnonzero(signal[peak + 1:] > height)
+        left_start = higher_left[-1] + 1 if higher_left.size else 0
+        right_end = peak + 1 + higher_right[0] if higher_right.size else signal.size
+        base = max(signal[left_start:peak + 1].min(), signal[peak:right_end].min())
+        prominences[n] = height - base
+    return prominences
+
+
+def prominent_peaks(signal: np.ndarray, min_prominence: float, min_distance: int) -> tuple[np.ndarray, np.ndarray]:
+    """Local maxima of ``signal`` at least ``min_distance`` samples apart (the higher kept) whose
+    prominence is at least ``min_prominence``, and their prominences: what scipy.signal's ``find_peaks``
+    with ``distance`` and ``prominence`` returns (tested to be identical), without importing scipy.signal
+    (0.4 s) for the one histogram it is used on."""
+    peaks = _local_maxima(signal)
+    peaks = _apart_by(peaks, signal[peaks], min_distance)
+    prominences = _prominences(signal, peaks)
+    prominent = prominences >= min_prominence
+    return peaks[prominent], prominences[prominent]
+
+
+def median_filtered(values: np.ndarray, window: int) -> np.ndarray:
+    """Running median over an odd ``window`` of samples centred on each one, the ends extended with
+    their first and last values (scipy.ndimage's ``median_filter`` with ``mode="nearest"``)."""
+    half = window // 2
+    padded = np.concatenate((np.repeat(values[:1], half), values, np.repeat(values[-1:], half)))
+    windows = np.lib.stride_tricks.sliding_window_view(padded, window)
+    return np.partition(windows, half, axis=1)[:, half]
+
+
 def identify_speed_velocity_ratios(measured_ratio: np.ndarray, max_gears: int = 10) -> np.ndarray:
     """Per-gear ratios [rpm/(km/h)] as the peaks of the histogram of log ratios, gear 1 first (largest)."""
     log_ratio = np.log(measured_ratio)
     bins = np.arange(log_ratio.min() - 0.05, log_ratio.max() + 0.05, 0.01)
     counts, edges = np.histogram(log_ratio, bins=bins)
     smooth = np.convolve(counts, np.ones(3) / 3.0, mode="same")
-    peaks, props = find_peaks(smooth, prominence=max(3.0, 0.01 * log_ratio.size), distance=8)
+    peaks, prominences = prominent_peaks(smooth, min_prominence=max(3.0, 0.01 * log_ratio.size), min_distance=8)
     if peaks.size == 0:
         raise ValueError("no gear could be identified from the engine speed / velocity ratios")
-    strongest = peaks[np.argsort(props["prominences"])[::-1][:max_gears]]
+    strongest = peaks[np.argsort(prominences)[::-1][:max_gears]]
     centres = 0.5 * (edges[strongest] + edges[strongest + 1])
     # Refine each peak to the median of the samples around it.
     refined = [np.median(log_ratio[np.abs(log_ratio - c) < 0.04]) for c in centres]
@@ -73,7 +130,7 @@ def identify_gears(
     distance = np.abs(np.log(np.maximum(ratio, 1e-6))[:, None] - np.log(svr[None, 1:]))
     nearest = np.argmin(distance, axis=1) + 1
     gears = np.where(moving & (engine_speed_rpm > 0.0), nearest, 0)
-    filtered = median_filter(gears, size=GEAR_FILTER_WINDOW_S, mode="nearest")
+    filtered = median_filtered(gears, GEAR_FILTER_WINDOW_S)
     gears = np.where(moving, np.maximum(filtered, 1), standstill_gear)
     return gears.astype(int)
 

@@ -1,5 +1,5 @@
-"""Calibration of the automatic shifting model: CMV and GSPV, plain and cold/hot, fitted on WLTP and chosen by
-the engine speed they reproduce."""
+"""Calibration of the automatic shifting model: CMV and GSPV fitted on WLTP, chosen by the engine speed they
+reproduce."""
 
 from __future__ import annotations
 
@@ -7,16 +7,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from simcore.gearshift.automatic import (
-    COLD_HOT_TRANSITION_S,
-    ShiftLimits,
-    feasible_gears,
-    fit_limits,
-    predict_gears,
-)
+from simcore.gearshift.automatic import ShiftLimits, feasible_gears, fit_limits, predict_gears
 
-# A cold/hot model must cut the plain model's engine-speed error by at least 15 % to be chosen.
-COLD_HOT_MARGIN = 1.0 / 0.85
+# The common offsets of the limits tried [km/h]: a lead or lag of a few seconds of a WLTP acceleration.
+LIMIT_OFFSETS_KMH = tuple(np.arange(-4.0, 4.01, 0.5))
 
 
 def calibrate_shifting(
@@ -28,32 +22,39 @@ def calibrate_shifting(
     svr: np.ndarray,
     min_driving_speed_rpm: float,
     full_load: tuple[np.ndarray, np.ndarray],
-) -> tuple[ShiftLimits, dict[str, float]]:
-    """Fit the four candidate models; keep the one whose predicted gears best reproduce the engine speed.
+) -> tuple[ShiftLimits, dict[str, float], float]:
+    """Fit both candidate models; keep the one whose predicted gears best reproduce the engine speed, its
+    limits then moved together by the offset that reproduces the engine speed best.
 
-    The cold/hot variants fit their cold limits on the first ``COLD_HOT_TRANSITION_S`` seconds (gears
-    without a shift there keep the plain model's limits) and their hot limits on the rest.
+    Each limit is fitted to classify the seconds that held or left a gear, not to reproduce the engine speed,
+    which is what the CO2 follows; the official tool optimises its limits on the engine-speed error for that
+    reason. A common offset (``LIMIT_OFFSETS_KMH``) does that with one parameter: it removes a systematic lead
+    or lag of the predicted shifts (the box shifting up earlier than the data, lugging the engine).
 
-    Returns the chosen limits and, per candidate, the mean absolute engine-speed error [rpm] on the
-    moving samples (the selection score).
+    Returns the chosen limits, per candidate the mean absolute engine-speed error [rpm] on the moving samples
+    (the selection score), and the offset [km/h].
     """
     n_gears = svr.size - 1
     feasible = feasible_gears(velocity_kmh, gearbox_power_kw, svr, min_driving_speed_rpm, *full_load)
     moving = (velocity_kmh > 0.0) & (engine_speed_rpm > 0.0)
     scores: dict[str, float] = {}
-    cold = np.arange(velocity_kmh.size) < COLD_HOT_TRANSITION_S
-    candidates = []
-    for kind in ("CMV", "GSPV"):
-        plain = fit_limits(gears, velocity_kmh, wheel_power_kw, n_gears, kind, feasible)
-        hot = fit_limits(gears[~cold], velocity_kmh[~cold], wheel_power_kw[~cold], n_gears, kind, feasible[~cold], plain)
-        cold_limits = fit_limits(gears[cold], velocity_kmh[cold], wheel_power_kw[cold], n_gears, kind, feasible[cold], plain)
-        candidates += [plain, replace(hot, kind=f"{kind}_Cold_Hot", cold=cold_limits, transition_s=COLD_HOT_TRANSITION_S)]
-    for limits in candidates:
+    candidates = [fit_limits(gears, velocity_kmh, wheel_power_kw, n_gears, kind, feasible) for kind in ("CMV", "GSPV")]
+
+    def speed_error_rpm(limits: ShiftLimits) -> float:
         predicted = predict_gears(limits, velocity_kmh, wheel_power_kw, feasible)
-        error = float(np.mean(np.abs(velocity_kmh[moving] * (svr[predicted[moving]] - svr[gears[moving]]))))
-        scores[limits.kind] = error
-    # A cold/hot variant has twice the limits of its plain model: it must earn them with a clearly better
-    # fit, not an in-sample gain that need not carry over to the NEDC.
-    effective = {k: v * (COLD_HOT_MARGIN if k.endswith("_Cold_Hot") else 1.0) for k, v in scores.items()}
-    best = min(candidates, key=lambda limits: effective[limits.kind])
-    return best, scores
+        return float(np.mean(np.abs(velocity_kmh[moving] * (svr[predicted[moving]] - svr[gears[moving]]))))
+
+    for limits in candidates:
+        scores[limits.kind] = speed_error_rpm(limits)
+    best = min(candidates, key=lambda limits: scores[limits.kind])
+    offset = min(LIMIT_OFFSETS_KMH, key=lambda kmh: speed_error_rpm(shifted(best, kmh)))
+    return shifted(best, offset), scores, float(offset)
+
+
+def shifted(limits: ShiftLimits, offset_kmh: float) -> ShiftLimits:
+    """Every up-shift and down-shift limit moved by ``offset_kmh`` (first gear's down-shift stays at 0)."""
+    return replace(
+        limits,
+        up_kmh=tuple(u + offset_kmh for u in limits.up_kmh),
+        down_kmh=(limits.down_kmh[0], *(d + offset_kmh for d in limits.down_kmh[1:])),
+    )

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import least_squares
 
+from simcore.calibrate.solvers import bounded_least_squares
 from simcore.thermal import ThermalModel, coolant_temperature_open_loop_c, heat_input_kw
 
 
@@ -37,11 +37,8 @@ def calibrate_thermal(
         heat = heat_input_kw(fuel_power_kw, brake_power_kw, x[2])
         return coolant_temperature_open_loop_c(heat, measured[0], cell, model_of(x))[:end] - measured[:end]
 
-    fit = least_squares(
-        residuals,
-        x0=[2.0, 1.0, 1.0],
-        bounds=([1e-3, 0.0, 1.0], [100.0, 50.0, max_weight]),
-        loss="soft_l1",
-        f_scale=1.0,
+    fit = bounded_least_squares(
+        residuals, np.array([2.0, 1.0, 1.0]), np.array([1e-3, 0.0, 1.0]), np.array([100.0, 50.0, max_weight]),
+        scale=np.array([1.0, 1.0, 1.0]), soft_l1=True,
     )
     return model_of([float(v) for v in fit.x])

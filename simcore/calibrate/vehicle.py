@@ -11,7 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from simcore.calibrate.co2 import IdlePoint, OperatingSeries, calibrate_co2
+from simcore.calibrate.co2 import OperatingSeries, calibrate_co2
 from simcore.calibrate.electrics import calibrate_electrics
 from simcore.calibrate.engine_speed import (
     ENGINE_RUNNING_MIN_RPM,
@@ -31,7 +31,7 @@ from simcore.calibrate.shifting import calibrate_shifting
 from simcore.calibrate.start_stop import calibrate_start_stop
 from simcore.calibrate.thermal import calibrate_thermal
 from simcore.clutch_tc import coupling_power_in_kw
-from simcore.co2 import EngineMapContext, co2_rate_g_s, fuel_rate_g_s, initial_co2_parameters
+from simcore.co2 import EngineMapContext, fuel_rate_g_s, initial_co2_parameters
 from simcore.cycles import WLTC_PHASE_BOUNDS_S, phase_distances_km
 from simcore.electrics import alternator_power_kw
 from simcore.engine import (
@@ -59,6 +59,7 @@ from simcore.types import (
     VehicleSpec,
     WltpMeasurement,
 )
+from simcore.uncertainty import MAE_TO_SIGMA, CalibrationUncertainty
 from simcore.vehicle import acceleration_ms2, motive_power_kw
 from simcore.wheels import dynamic_rolling_radius_m
 
@@ -66,7 +67,6 @@ from simcore.wheels import dynamic_rolling_radius_m
 # The bags themselves carry about 1 % measurement uncertainty: a calibration that misses one by more
 # than 2 % is compensating for something the model does not have.
 CO2_PHASE_ERROR_LIMIT_PCT = 2.0
-IDLE_FUEL_WARNING_PCT = 15.0
 ENGINE_SPEED_MAE_LIMIT_RPM = 100.0
 COOLANT_RMS_LIMIT_K = 4.0
 START_STOP_ACCURACY_LIMIT = 0.7
@@ -74,9 +74,14 @@ GEAR_CONSISTENCY_LIMIT = 0.8
 CVT_MAE_LIMIT_RPM = 150.0
 ALTERNATOR_MAE_LIMIT_A = 60.0
 RESIMULATION_CO2_LIMIT_PCT = 3.0
+# Without measured currents the alternator's current is known to about half the default load.
+UNMEASURED_CURRENT_SHARE = 0.5
+# A test whose coolant starts this far below the thermostat has a cold start to fit the cold exponent on.
+HOT_START_MARGIN_K = 10.0
 
 
 def _engine_map_context(spec: VehicleSpec, idle_rpm: float, full_load: tuple[np.ndarray, np.ndarray]) -> EngineMapContext:
+    """The engine as the fuel map sees it; a declared hot idle consumption is the fuel while idling."""
     engine = spec.engine
     speeds, powers = full_load
     return EngineMapContext(
@@ -84,11 +89,12 @@ def _engine_map_context(spec: VehicleSpec, idle_rpm: float, full_load: tuple[np.
         stroke_mm=engine.stroke_mm,
         lower_heating_value_kj_kg=spec.fuel.lower_heating_value_kj_kg,
         co2_per_fuel_g_per_g=spec.fuel.co2_per_fuel_g_per_g,
-        fuel_cut_speed_rpm=1.1 * idle_rpm,
         max_bmep_bar=float(np.max(brake_mean_effective_pressure_bar(powers, speeds, engine.capacity_cc))),
         max_piston_speed_ms=float(mean_piston_speed_ms(np.max(speeds), engine.stroke_mm)),
         ignition_type=engine.ignition_type,
         technologies=spec.technologies,
+        idle_speed_rpm=idle_rpm,
+        idle_fuel_g_s=engine.idle_fuel_g_s,
     )
 
 
@@ -151,7 +157,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         spec.engine.full_load_powers_kw,
     )
     cvt = None
-    shifting, shifting_scores = None, {}
+    shifting, shifting_scores, shift_offset = None, {}, None
     if spec.drivetrain.gearbox_type == "cvt":
         # No gears: the variator's input turns with the engine; its model is the calibrated regressor.
         radius, gear_ratios, svr = dynamic_rolling_radius_m(spec.drivetrain.tyre_code), (), np.zeros(2)
@@ -182,7 +188,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         slip_kind, velocity, acceleration, engine_speed, gearbox_speed, gearbox_in, gears, idle.idle_speed_rpm(coolant)
     )
     if spec.drivetrain.gearbox_type == "automatic":
-        shifting, shifting_scores = calibrate_shifting(
+        shifting, shifting_scores, shift_offset = calibrate_shifting(
             gears, velocity, wheel_power, gearbox_out, engine_speed, svr,
             MIN_DRIVING_SPEED_IDLE_RATIO * idle.hot_idle_rpm, full_load,
         )
@@ -206,17 +212,12 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     )
     ctx = _engine_map_context(spec, idle.hot_idle_rpm, full_load)
     initial = initial_co2_parameters(spec.engine.ignition_type, spec.engine.is_turbo, spec.engine.stroke_mm, thermostat)
-    idle_point = None
-    if spec.engine.idle_fuel_g_s:
-        idle_power = float(
-            auxiliary_power_kw(np.array([idle.hot_idle_rpm]), spec.engine.capacity_cc)[0]
-            + alternator_power_kw(np.array([electrics.load_current_a]), electrics)[0]
-        )
-        idle_point = IdlePoint(idle.hot_idle_rpm, idle_power, spec.engine.idle_fuel_g_s)
-    series = OperatingSeries(times, velocity, running_speed, engine_power, coolant)
+    idling = disengaged & engine_on
+    series = OperatingSeries(times, velocity, running_speed, engine_power, coolant, idling)
     bags = np.array([test.bag_co2_g_km[p] for p in WLTP_PHASES])
-    co2_fit = calibrate_co2(series, bags, WLTC_PHASE_BOUNDS_S, ctx, initial, idle_point)
-    fuel = fuel_rate_g_s(engine_power, running_speed, coolant, co2_fit.parameters, ctx)
+    has_cold_start = bool(np.any(coolant[engine_on] < thermostat - HOT_START_MARGIN_K))
+    co2_fit = calibrate_co2(series, bags, WLTC_PHASE_BOUNDS_S, ctx, initial, has_cold_start, test.engine_load_pct)
+    fuel = fuel_rate_g_s(engine_power, running_speed, coolant, co2_fit.parameters, ctx, idling)
     thermal = calibrate_thermal(
         fuel * spec.fuel.lower_heating_value_kj_kg / 1000.0, engine_power, co2_fit.parameters.a,
         coolant, test.initial_temperature_c, thermostat,
@@ -266,6 +267,16 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
                                         alternator_mae, ALTERNATOR_MAE_LIMIT_A, alternator_mae <= ALTERNATOR_MAE_LIMIT_A)]
     else:
         quality_electrics = []
+    model = replace(model, uncertainty=CalibrationUncertainty(
+        co2_fitted=co2_fit.fitted,
+        co2_covariance=co2_fit.covariance,
+        engine_speed_rpm=MAE_TO_SIGMA * speed_mae,
+        coolant_temperature_k=coolant_rms,
+        alternator_current_a=(
+            MAE_TO_SIGMA * alternator_mae if test.alternator_current_a is not None
+            else UNMEASURED_CURRENT_SHARE * electrics.load_current_a
+        ),
+    ))
     resimulation_error = (resimulated.co2_g_km / measured_combined_g_km(test) - 1.0) * 100.0
     co2_phase_error_pct = max(abs(e) for e in co2_fit.phase_errors_pct)
     quality = [
@@ -283,18 +294,11 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         FitQuality("resimulation", "CO2 of the re-simulated measured test vs bags [%]", resimulation_error,
                    RESIMULATION_CO2_LIMIT_PCT, abs(resimulation_error) <= RESIMULATION_CO2_LIMIT_PCT),
     ]
-    # The declared idle consumption is an input, not a submodel: disagreeing with it is worth a warning
-    # (for automatic boxes the converter's drag at standstill in D is one honest reason), not a failure.
-    if co2_fit.idle_fuel_error_pct is not None and abs(co2_fit.idle_fuel_error_pct) > IDLE_FUEL_WARNING_PCT:
-        warnings.append(
-            f"{name}: the calibrated hot idle fuel differs {co2_fit.idle_fuel_error_pct:+.1f} % from the declared "
-            f"engine_idle_fuel_consumption ({spec.engine.idle_fuel_g_s:g} g/s)"
-        )
     parameters = {
         **{f"co2_{k}": float(getattr(co2_fit.parameters, k)) for k in ("a", "b", "c", "a2", "l", "l1", "l2", "t", "trg_c")},
-        "co2_rescaling_iterations": float(co2_fit.iterations),
-        "co2_rescaling_mean": co2_fit.rescaling_mean,
-        "co2_rescaling_std": co2_fit.rescaling_std,
+        "co2_load_signal_used": float(co2_fit.load_signal_used),
+        **({} if co2_fit.load_signal_r2 is None else {"co2_load_signal_r2": co2_fit.load_signal_r2}),
+        **{f"co2_{k}_identification": v for k, v in co2_fit.identification.items()},
         "dynamic_radius_m": radius,
         "idle_speed_rpm": idle.hot_idle_rpm,
         "cold_idle_limit_c": idle.cold_limit_c,
@@ -310,9 +314,9 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         "start_stop_min_coolant_c": start_stop.min_coolant_c,
         **{f"gear_ratio_{i + 1}": r for i, r in enumerate(gear_ratios)},
         **{f"shifting_mae_{k}_rpm": v for k, v in shifting_scores.items()},
+        **({} if shift_offset is None else {"shifting_limit_offset_kmh": shift_offset}),
         **({} if shifting_speed_mae is None else {"engine_speed_mae_predicted_gears_rpm": shifting_speed_mae}),
     }
-    co2_identified = co2_rate_g_s(fuel, ctx)
     report = CalibrationReport(
         cycle=name,
         parameters=parameters,
@@ -323,7 +327,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
             "engine_speed_simulated_rpm": resimulated.series["engine_speed_rpm"],
             "coolant_measured_c": coolant,
             "coolant_simulated_c": resimulated.series["coolant_temperature_c"],
-            "co2_identified_g_s": co2_identified,
+            "co2_identified_g_s": co2_fit.identified_co2_g_s,
             "co2_simulated_g_s": resimulated.series["co2_g_s"],
         },
         warnings=tuple(warnings),

@@ -3,8 +3,11 @@
 * CMV (corrected matrix velocity): per gear an up-shift and a down-shift velocity [km/h].
 * GSPV (gear shifting power-velocity): the same limits moving with the wheel power,
   v_limit(P) = v0 + s·P per gear and direction, so that the box holds a gear longer under load.
-* Cold/hot variants of both: one set of limits for the first ``COLD_HOT_TRANSITION_S`` seconds (a cold
-  box and engine shift later), another for the rest of the test.
+
+The official tool also offers cold/hot variants (one set of limits for the first 300 s); they are not used:
+on the WLTP the first 300 s are the stop-and-go low phase, so a separate set of limits there fits the driving
+pattern in sample (halving the engine-speed error of an official demo vehicle's WLTP) without carrying over to
+the NEDC, whose first urban cycles that same vehicle drives exactly like its later ones.
 
 Prediction walks the trace once (the shift decision depends on the current gear: hysteresis) and
 applies the paper's corrections: a gear is only allowed where the engine turns at least at its minimum
@@ -13,17 +16,16 @@ driving speed and its full-load power covers the demand; at standstill the box i
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from simcore.engine import full_load_power_kw
 
-# The official tool's split of cold/hot shifting models [s].
-COLD_HOT_TRANSITION_S = 300.0
-# Near the NEDC's constant speeds the limits are moved so that a steady cruise does not hunt between gears.
+# Near the NEDC's constant speeds the limits are moved so that a steady cruise runs in the higher gear.
 _NEDC_CRUISE_SPEEDS_UP_KMH = (15.0, 32.0, 50.0, 70.0)
 _NEDC_CRUISE_SPEEDS_DOWN_KMH = (35.0, 50.0)
+NEDC_CRUISE_WINDOW_KMH = 3.5
 
 
 @dataclass(frozen=True)
@@ -34,13 +36,11 @@ class ShiftLimits:
     slopes [km/h per kW of positive wheel power] move each limit with the load (GSPV); empty = 0 (CMV).
     """
 
-    kind: str  # "CMV" | "GSPV" | "CMV_Cold_Hot" | "GSPV_Cold_Hot"
+    kind: str  # "CMV" | "GSPV"
     up_kmh: tuple[float, ...]
     down_kmh: tuple[float, ...]
     up_slope_kmh_per_kw: tuple[float, ...] = ()
     down_slope_kmh_per_kw: tuple[float, ...] = ()
-    cold: ShiftLimits | None = None  # the limits before ``transition_s`` (cold/hot variants)
-    transition_s: float = 0.0
 
     def slopes(self) -> tuple[np.ndarray, np.ndarray]:
         """Per-gear (up, down) slopes, zeros where none are set."""
@@ -54,16 +54,12 @@ class ShiftLimits:
         return len(self.up_kmh)
 
 
-def nedc_corrected(limits: ShiftLimits) -> ShiftLimits:
-    """Limits moved off the NEDC cruise speeds (−0.5 km/h up-shift within 3.5 km/h, −1 km/h down-shift)."""
-    up = tuple(
-        u - 0.5 if any(abs(u - s) <= 3.5 for s in _NEDC_CRUISE_SPEEDS_UP_KMH) else u for u in limits.up_kmh
-    )
-    down = tuple(
-        d - 1.0 if any(abs(d - s) <= 3.5 for s in _NEDC_CRUISE_SPEEDS_DOWN_KMH) else d for d in limits.down_kmh
-    )
-    cold = nedc_corrected(limits.cold) if limits.cold is not None else None
-    return replace(limits, up_kmh=up, down_kmh=down, cold=cold)
+def _below_cruise(limit_kmh: float, cruise_speeds_kmh: tuple[float, ...], margin_kmh: float) -> float:
+    """The NEDC correction of one limit (``predict_gears``)."""
+    for cruise in cruise_speeds_kmh:
+        if cruise <= limit_kmh <= cruise + NEDC_CRUISE_WINDOW_KMH:
+            return cruise - margin_kmh
+    return limit_kmh
 
 
 def feasible_gears(
@@ -84,23 +80,27 @@ def feasible_gears(
 
 
 def predict_gears(
-    limits: ShiftLimits, velocity_kmh: np.ndarray, wheel_power_kw: np.ndarray, feasible: np.ndarray
+    limits: ShiftLimits,
+    velocity_kmh: np.ndarray,
+    wheel_power_kw: np.ndarray,
+    feasible: np.ndarray,
+    nedc_cruise_correction: bool = False,
 ) -> np.ndarray:
     """Gear per second [int, 1..G] for a speed trace at 1 Hz from t = 0.
 
-    With cold/hot limits the cold ones apply up to ``transition_s`` and the hot ones after, the gear
-    carrying over at the switch.
+    ``nedc_cruise_correction`` (the NEDC of a box declared to use a higher gear at constant speed,
+    ``fuel_saving_at_strategy``) moves each second's limit, at that second's power, below a cruise speed it
+    lies just above, so that a steady cruise runs in the higher gear: an up-shift limit within 3.5 km/h above
+    15, 32, 50 or 70 km/h counts as 0.5 km/h below that speed (the box shifts up as the car reaches the cruise
+    instead of holding the lower gear all along it), a down-shift limit within 3.5 km/h above 35 or 50 km/h as
+    1 km/h below it (the deceleration to the cruise does not shift down). On a load-dependent (GSPV) limit the
+    correction acts on the limit at the cruise's power: on the intercept alone it would depend on the slope
+    whether a cruise lies in the window.
     """
-    if limits.cold is None:
-        return _walk_gears(limits, velocity_kmh, wheel_power_kw, feasible, 1)
-    split = min(int(limits.transition_s), len(velocity_kmh))
-    cold = _walk_gears(limits.cold, velocity_kmh[:split], wheel_power_kw[:split], feasible[:split], 1)
-    start = int(cold[-1]) if cold.size else 1
-    hot = _walk_gears(limits, velocity_kmh[split:], wheel_power_kw[split:], feasible[split:], start)
-    return np.concatenate((cold, hot))
+    return _walk_gears(limits, velocity_kmh, wheel_power_kw, feasible, nedc_cruise_correction)
 
 
-def _walk_gears(limits: ShiftLimits, velocity_kmh, wheel_power_kw, feasible, initial_gear: int) -> np.ndarray:
+def _walk_gears(limits: ShiftLimits, velocity_kmh, wheel_power_kw, feasible, nedc_cruise_correction: bool) -> np.ndarray:
     """The shift decisions second by second (the state is the current gear: hysteresis)."""
     # Index by the 1-based gear number: position 0 is never read.
     up = [np.inf, *map(float, limits.up_kmh)]
@@ -115,16 +115,26 @@ def _walk_gears(limits: ShiftLimits, velocity_kmh, wheel_power_kw, feasible, ini
     feasible_bits = (feasible @ (1 << np.arange(feasible.shape[1]))).tolist()
     bit = [1 << g for g in range(top + 2)]
     gears = [1] * len(velocity)
-    gear = initial_gear
+    gear = 1
     for i, v in enumerate(velocity):
         if v <= 0.0:
             gear = 1
         else:
             allowed = feasible_bits[i]
             p = power[i]
-            while gear < top and v > up[gear] + up_slope[gear] * p and allowed & bit[gear + 1]:
+            while gear < top and allowed & bit[gear + 1]:
+                limit = up[gear] + up_slope[gear] * p
+                if nedc_cruise_correction:
+                    limit = _below_cruise(limit, _NEDC_CRUISE_SPEEDS_UP_KMH, 0.5)
+                if v <= limit:
+                    break
                 gear += 1
-            while gear > 1 and (v < down[gear] + down_slope[gear] * p or not allowed & bit[gear]):
+            while gear > 1:
+                limit = down[gear] + down_slope[gear] * p
+                if nedc_cruise_correction:
+                    limit = _below_cruise(limit, _NEDC_CRUISE_SPEEDS_DOWN_KMH, 1.0)
+                if v >= limit and allowed & bit[gear]:
+                    break
                 gear -= 1
         gears[i] = gear
     return np.asarray(gears, dtype=int)
@@ -204,7 +214,6 @@ def fit_limits(
     n_gears: int,
     kind: str,
     feasible: np.ndarray | None = None,
-    fallback: ShiftLimits | None = None,
 ) -> ShiftLimits:
     """Limits that reproduce the gears observed on a WLTP test second by second.
 
@@ -213,7 +222,7 @@ def fit_limits(
     limit. CMV: each limit is the velocity threshold that misclassifies the fewest of those seconds (a
     decision stump on held vs left). GSPV: each limit is a linear boundary in (velocity, wheel power), a
     per-gear intercept and power slope, with the fewest misclassified seconds. Gears never left upwards get a limit
-    proportional to their position, or those of ``fallback`` when given.
+    proportional to their position.
     """
     g = np.asarray(gears, dtype=int)
     velocity = np.asarray(velocity_kmh, dtype=float)
@@ -241,12 +250,6 @@ def fit_limits(
             else:
                 threshold = _best_threshold(v_now[mask], exceeds[mask])
                 limits[gear - 1] = threshold if threshold is not None else np.nan
-    if fallback is not None:
-        up = np.where(np.isfinite(up), up, fallback.up_kmh)
-        down = np.where(np.isfinite(down), down, fallback.down_kmh)
-        fallback_up_slope, fallback_down_slope = fallback.slopes()
-        up_slope = np.where(np.isfinite(up_slope) & (up_slope != 0.0), up_slope, fallback_up_slope)
-        down_slope = np.where(np.isfinite(down_slope) & (down_slope != 0.0), down_slope, fallback_down_slope)
     default_up = np.linspace(15.0, 15.0 * n_gears, n_gears)
     up = np.maximum.accumulate(np.where(np.isfinite(up), up, default_up))
     up[-1] = np.inf

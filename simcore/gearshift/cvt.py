@@ -9,9 +9,12 @@ paper uses). It is evaluated in batch over a whole trace.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from sklearn.ensemble import GradientBoostingRegressor
+
+if TYPE_CHECKING:
+    from sklearn.ensemble import GradientBoostingRegressor
 
 MIN_TRAINING_SAMPLES = 100
 
@@ -59,6 +62,9 @@ def fit_cvt(
             f"only {int(driving.sum())} driving samples with the engine running: "
             f"the CVT model needs at least {MIN_TRAINING_SAMPLES}"
         )
+    # imported here: scikit-learn takes 0.18 s to import, and only a CVT's calibration needs it
+    from sklearn.ensemble import GradientBoostingRegressor
+
     features = _features(velocity[driving], np.asarray(acceleration_ms2)[driving], np.asarray(wheel_power_kw)[driving])
     regressor = GradientBoostingRegressor(
         loss="huber", alpha=0.99, max_depth=3, n_estimators=150, learning_rate=0.1, random_state=0

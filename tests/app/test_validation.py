@@ -74,3 +74,38 @@ def test_validate_on_a_folder_without_cases_is_a_clear_error(tmp_path):
     assert completed.returncode != 0
     assert "no case folder" in completed.stderr
     assert "Traceback" not in completed.stderr
+
+
+def test_coverage_rebuilds_each_interval_with_a_structural_error_estimated_without_its_own_vehicle():
+    from app.validation import CaseOutcome, IntervalCheck, coverage, structural_error_pct, structural_table
+
+    def outcome(case, case_set, error, other=0.5):
+        return CaseOutcome(case, {}, {}, case_set=case_set,
+                           intervals=(IntervalCheck("nedc_h", "manual", error, other), IntervalCheck("wltp_h", "wltp", 0.1, 0.4)))
+
+    outcomes = [outcome("a", "one", 1.0), outcome("b", "one", -1.0), outcome("c", "two", 6.0)]
+    checks = [(o.case, check) for o in outcomes for check in o.intervals]
+
+    def likelihood_maximum(errors, others):  # by brute force on a fine grid
+        grid = np.linspace(0.0, 10.0, 100_001)
+        variance = grid[:, None] ** 2 + np.asarray(others) ** 2
+        return grid[np.argmin(np.sum(np.log(variance) + np.asarray(errors) ** 2 / variance, axis=1))]
+
+    # Left out, the large error of c does not widen its own interval.
+    assert structural_error_pct(checks, "manual", leave_out="c") == pytest.approx(likelihood_maximum([1, -1], [0.5, 0.5]), abs=1e-3)
+    assert structural_error_pct(checks, "manual") == pytest.approx(likelihood_maximum([1, -1, 6], [0.5] * 3), abs=1e-3)
+    assert structural_table(outcomes)["wltp"] == pytest.approx(0.0, abs=1e-3)  # the other sources explain them
+    table = coverage(outcomes)
+    half_width = 1.959964 * np.sqrt(0.25 + structural_error_pct(checks, "manual", leave_out="c") ** 2)
+    assert table["two manual"] == {"count": 1, "coverage_pct": 0.0, "mean_half_width_pct": pytest.approx(half_width)}
+    assert table["one manual"]["coverage_pct"] == 100.0 and table["all"]["count"] == 6
+
+
+def test_validate_reports_every_cases_intervals(two_cases):
+    from app.validation import validate
+
+    outcomes = validate(two_cases, workers=1)
+    for outcome in outcomes:
+        assert {check.value for check in outcome.intervals} == {"nedc_h", "nedc_l", "wltp_h", "wltp_l"}
+        assert all(check.other_sigma_pct > 0 for check in outcome.intervals)
+    assert {check.structural_key for o in outcomes for check in o.intervals} == {"manual", "automatic", "wltp"}

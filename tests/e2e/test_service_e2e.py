@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import subprocess
 import threading
 import time
@@ -187,6 +188,29 @@ def test_a_ta_submission_over_http_gives_result_report_and_a_verifiable_record(s
     assert server.api_key.split("_", 2)[2] not in server_log
 
 
+def test_a_family_of_vehicle_l_alone_goes_through_the_started_service(server, tmp_path):
+    """The JRC demo-2 workbook (input version 2.2.6, vehicle L only) as given: result and EC record."""
+    shared = Path(__file__).resolve().parents[3] / "shared"
+    workbook = (shared / "data" / "co2mpas-physics-cases" / "jrc-demo-2" / "case.xlsx").read_bytes()
+    with server.client() as client:
+        accepted = submit_workbook(client, workbook)
+        assert accepted.status_code == 202, accepted.text
+        job = wait_for(client, accepted.json()["job_url"])
+        assert job["status"] == "succeeded", job
+        result = client.get(job["result_url"]).json()
+        assert result["document"]["nedc_h"] is None and result["deviation_pct"]["nedc_h"] is None
+        assert result["verdict"]["vehicles"] == ["L"]
+        record = client.get(result["notification_url"]).json()["record"]
+    assert record["cycles"]["nedc_h"] is None
+    assert record["cycles"]["nedc_l"]["deviation_pct"] == result["deviation_pct"]["nedc_l"]
+    record_file = tmp_path / "record.json"
+    record_file.write_text(json.dumps(record))
+    verified = subprocess.run(
+        [*CO2TA, "verify", str(record_file), "--url", server.url], capture_output=True, text=True
+    )
+    assert verified.returncode == 0 and "valid" in verified.stdout, verified.stderr
+
+
 def test_invalid_input_is_a_422_with_every_error_and_nothing_is_queued(server):
     with server.client() as client:
         before = client.get("/readyz").json()["jobs"]
@@ -213,6 +237,7 @@ def test_the_cli_submits_and_prints_the_summary(server):
     )
     assert done.returncode == 0, done.stderr
     assert "NEDC-H: predicted" in done.stdout and "engineering runs never draw" in done.stdout
+    assert re.search(r"NEDC-L: predicted [\d.]+ g/km \(95 % interval [\d.]+-[\d.]+\)", done.stdout), done.stdout
 
 
 def test_the_embedded_worker_runs_at_a_lower_cpu_priority_than_the_api(server):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import httpx
 
-from app.procfs import child_pids, command_line
+from app.process.procfs import child_pids, command_line
 
 CO2TA = [sys.executable, "-m", "app.cli"]
 

@@ -324,3 +324,15 @@ def test_a_failed_check_names_its_reason_before_its_metric():
         "wltp_h: co2_params failed its quality check: parameters at their fitting bounds: t "
         "(max |phase error| [%] = 0.89, limit 2)"
     )
+
+
+def test_bags_no_engine_can_produce_fail_the_co2_check(known_vehicle, road_loads):
+    """The low and extra-high bags swapped: no fuel map makes the city cheapest per km and the motorway dearest
+    by that much, so the fit must miss the bags and say so."""
+    wltp, _ = road_loads
+    measured = measured_wltp(known_vehicle(), wltp)
+    bags = measured.bag_co2_g_km
+    swapped = replace(measured, bag_co2_g_km={**bags, "low": bags["extra_high"], "extra_high": bags["low"]})
+    _, report = calibrate_vehicle(known_vehicle().spec, swapped, "wltp_h")
+    co2_quality = next(q for q in report.quality if q.submodel == "co2_params")
+    assert not co2_quality.passed and co2_quality.value > 2.0

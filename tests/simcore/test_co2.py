@@ -31,17 +31,20 @@ FULL = CO2Parameters(a=0.39, b=0.0286, c=-0.00196, a2=-0.0012, l=-1.55, l2=-0.00
 NO_TECHNOLOGIES = Technologies()
 
 
-def context(technologies: Technologies = NO_TECHNOLOGIES, ignition_type: str = "compression") -> EngineMapContext:
+def context(
+    technologies: Technologies = NO_TECHNOLOGIES, ignition_type: str = "compression", idle_fuel_g_s: float | None = None
+) -> EngineMapContext:
     return EngineMapContext(
         capacity_cc=CAPACITY_CC,
         stroke_mm=STROKE_MM,
         lower_heating_value_kj_kg=LHV_KJ_KG,
         co2_per_fuel_g_per_g=CO2_PER_FUEL,
-        fuel_cut_speed_rpm=900.0,
         max_bmep_bar=20.0,
         max_piston_speed_ms=12.0,
         ignition_type=ignition_type,
         technologies=technologies,
+        idle_speed_rpm=800.0,
+        idle_fuel_g_s=idle_fuel_g_s,
     )
 
 
@@ -109,15 +112,30 @@ def test_cold_engine_burns_more_than_hot():
     assert fuel_at(10.0, 1500.0, 25.0, flat) == pytest.approx(fuel_at(10.0, 1500.0, 90.0, flat))
 
 
-def test_fuel_cut_off_on_overrun_above_the_cut_speed():
-    assert fuel_at(-5.0, 2000.0) == 0.0
-    assert fuel_at(0.0, 2000.0) == 0.0
-    # Below the cut speed the engine is fuelled to keep running even with negative brake power.
-    at_idle = fuel_at(-0.2, 850.0)
-    assert at_idle > 0.0
-    bmep = bmep_bar_by_hand(-0.2, 850.0)
-    expected = (bmep - SIMPLE.l) / SIMPLE.a * 1e5 * CAPACITY_CC * 1e-6 * 850.0 / 120.0 / LHV_KJ_KG
-    assert at_idle == pytest.approx(expected, rel=1e-12)
+def test_no_fuel_below_the_motoring_drag_and_the_map_between_it_and_zero_power():
+    # The motored engine absorbs −l bar of bmep: P0 = l · n · V / 1.2e6 kW (negative).
+    drag_kw = SIMPLE.l * 2000.0 * CAPACITY_CC / 1.2e6
+    assert fuel_at(drag_kw - 0.5, 2000.0) == 0.0
+    assert fuel_at(drag_kw, 2000.0) == pytest.approx(0.0, abs=1e-12)
+    # A gentle deceleration needs less braking than the motored engine gives: the driver keeps some throttle.
+    gentle = fuel_at(0.5 * drag_kw, 2000.0)
+    bmep = bmep_bar_by_hand(0.5 * drag_kw, 2000.0)
+    expected = (bmep - SIMPLE.l) / SIMPLE.a * 1e5 * CAPACITY_CC * 1e-6 * 2000.0 / 120.0 / LHV_KJ_KG
+    assert gentle > 0.0 and gentle == pytest.approx(expected, rel=1e-12)
+
+
+def test_idling_burns_the_declared_idle_fuel_raised_like_the_friction_when_cold():
+    ctx = context(idle_fuel_g_s=0.1)
+    speed = np.array([800.0, 800.0, 900.0, 800.0])
+    coolant = np.array([TRG_C, 25.0, TRG_C, TRG_C])
+    idling = np.array([True, True, True, False])
+    fuel = fuel_rate_g_s(np.full(4, 0.3), speed, coolant, SIMPLE, ctx, idling)
+    assert fuel[0] == pytest.approx(0.1)
+    assert fuel[1] == pytest.approx(0.1 * (298.0 / 363.0) ** -SIMPLE.t)
+    assert fuel[2] == pytest.approx(0.1 * 900.0 / 800.0)  # a cold engine's raised idle: friction power ∝ speed
+    assert fuel[3] == pytest.approx(fuel_at(0.3, 800.0))  # driving at idle speed follows the map
+    # Without a declared idle consumption idling follows the map too.
+    assert fuel_rate_g_s(np.full(4, 0.3), speed, coolant, SIMPLE, context(), idling)[0] == pytest.approx(fuel_at(0.3, 800.0))
 
 
 def test_no_fuel_with_the_engine_off():

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.signal import lfilter
 
 from simcore.clutch_tc import (
     LOCKUP_VELOCITY_KMH,
@@ -110,6 +111,23 @@ def test_gearbox_temperature_equals_a_plain_loop_of_its_ode():
     assert loop.max() < 90.0
     np.testing.assert_allclose(closed_form, loop, rtol=1e-9)
     assert closed_form[-1] > 40.0  # it does warm up
+
+
+def test_gearbox_temperature_is_to_the_bit_the_first_order_filter_it_replaced():
+    """The recurrence was solved by scipy.signal.lfilter; the loop that replaced it rounds each step the
+    same way, so the model's results did not change by a bit."""
+    rng = np.random.default_rng(30)
+    for _ in range(300):
+        loss = np.clip(rng.normal(rng.uniform(0.0, 2.0), 0.5, int(rng.integers(1, 2000))), 0.0, None)
+        params = GearboxLossParameters(heat_capacity_kj_k=rng.uniform(2.0, 20.0),
+                                       thermal_management_factor=rng.uniform(0.5, 1.0))
+        initial_c, ambient_c, dt_s = rng.uniform(-10.0, 95.0), rng.uniform(-10.0, 85.0), rng.choice([0.5, 1.0])
+        heat = params.thermal_management_factor * loss / params.heat_capacity_kj_k
+        decay = 1.0 - 1.0 / (params.heat_capacity_kj_k * (90.0 - ambient_c)) * dt_s
+        excess = lfilter([1.0], [1.0, -decay], np.concatenate(([initial_c - ambient_c], heat[:-1] * dt_s)))
+        np.testing.assert_array_equal(
+            gearbox_temperature_c(loss, initial_c, ambient_c, params, dt_s=dt_s), np.minimum(ambient_c + excess, 90.0)
+        )
 
 
 def test_gearbox_temperature_is_capped_and_settles_where_designed():

@@ -1,13 +1,12 @@
 """Automatic shifting: limits and hysteresis on synthetic traces, the NEDC correction, fitting limits back."""
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from simcore import cycles
-from simcore.gearshift.automatic import ShiftLimits, feasible_gears, fit_limits, nedc_corrected, predict_gears
+from simcore.gearshift.automatic import ShiftLimits, feasible_gears, fit_limits, predict_gears
 
 UP_KMH = (15.0, 30.0, 45.0, 60.0, 75.0, math.inf)
 DOWN_KMH = (0.0, 10.0, 25.0, 40.0, 55.0, 70.0)
@@ -90,17 +89,30 @@ def test_feasibility_from_minimum_speed_and_full_load():
     assert feasible_gears(np.array([40.0]), np.array([30.0]), svr, 900.0, *full_load)[0, 2]
 
 
-def test_nedc_correction_moves_limits_near_the_cruise_speeds_only():
-    limits = ShiftLimits("CMV", (13.0, 33.0, 45.0, 71.0, 90.0, math.inf), (0.0, 10.0, 32.0, 48.0, 60.0, 80.0))
-    corrected = nedc_corrected(limits)
-    # Up-shifts within 3.5 km/h of 15, 32, 50, 70 km/h: 13, 33, 71 (45 is 5 km/h off 50).
-    assert corrected.up_kmh == (12.5, 32.5, 45.0, 70.5, 90.0, math.inf)
-    # Down-shifts within 3.5 km/h of 35 and 50 km/h: 32 and 48.
-    assert corrected.down_kmh == (0.0, 10.0, 31.0, 47.0, 60.0, 80.0)
-    assert corrected.kind == limits.kind
-    sloped = replace(limits, kind="GSPV", up_slope_kmh_per_kw=(0.1,) * 6, down_slope_kmh_per_kw=(0.2,) * 6)
-    assert nedc_corrected(sloped).up_slope_kmh_per_kw == (0.1,) * 6
-    assert nedc_corrected(sloped).down_slope_kmh_per_kw == (0.2,) * 6
+def test_nedc_cruise_correction_shifts_up_at_a_cruise_just_below_the_limit_at_its_power():
+    cruise = np.concatenate((np.linspace(1.0, 32.0, 20), np.full(40, 32.0)))
+    all_feasible = np.ones((cruise.size, 4), dtype=bool)
+    # 2 -> 3 at 33 km/h: 1 km/h above the 32 km/h cruise, inside the 3.5 km/h window.
+    limits = ShiftLimits("CMV", (10.0, 33.0, math.inf), (0.0, 5.0, 20.0))
+    plain = predict_gears(limits, cruise, np.full(cruise.size, 2.0), all_feasible)
+    corrected = predict_gears(limits, cruise, np.full(cruise.size, 2.0), all_feasible, nedc_cruise_correction=True)
+    assert plain[-1] == 2 and corrected[-1] == 3
+    # A limit 4 km/h above the cruise is out of the window: the cruise stays in 2nd.
+    far = ShiftLimits("CMV", (10.0, 36.0, math.inf), (0.0, 5.0, 20.0))
+    assert predict_gears(far, cruise, np.full(cruise.size, 2.0), all_feasible, nedc_cruise_correction=True)[-1] == 2
+    # A load-dependent limit is judged at the cruise's power: 30 km/h + 0.5 km/h/kW · 6 kW = 33 km/h.
+    sloped = ShiftLimits("GSPV", (10.0, 30.0, math.inf), (0.0, 5.0, 20.0), (0.0, 0.5, 0.0), (0.0, 0.0, 0.0))
+    sloped_gears = predict_gears(sloped, cruise, np.full(cruise.size, 6.0), all_feasible, nedc_cruise_correction=True)
+    assert predict_gears(sloped, cruise, np.full(cruise.size, 6.0), all_feasible)[-1] == 2 and sloped_gears[-1] == 3
+
+
+def test_nedc_cruise_correction_keeps_the_gear_on_the_deceleration_to_a_cruise():
+    # 50 -> 35 km/h, then 35 km/h: the 3 -> 2 down-shift at 36 km/h lies within 3.5 km/h above 35.
+    trace = np.concatenate((np.full(10, 50.0), np.linspace(50.0, 35.0, 10), np.full(30, 35.0)))
+    limits = ShiftLimits("CMV", (10.0, 30.0, math.inf), (0.0, 5.0, 36.0))
+    feasible = np.ones((trace.size, 4), dtype=bool)
+    assert predict_gears(limits, trace, np.full(trace.size, 2.0), feasible)[-1] == 2
+    assert predict_gears(limits, trace, np.full(trace.size, 2.0), feasible, nedc_cruise_correction=True)[-1] == 3
 
 
 @pytest.mark.parametrize("wltc_class", ["3b", "2"])
@@ -141,3 +153,27 @@ def test_fit_limits_recovers_gspv_power_slopes():
     gspv_match = np.mean(predict_gears(gspv, velocity, power, feasible) == gears)
     cmv_match = np.mean(predict_gears(cmv, velocity, power, feasible) == gears)
     assert gspv_match > 0.97 and gspv_match > cmv_match
+
+
+def test_shifted_limits_move_together_and_the_calibration_keeps_the_offset_with_the_least_speed_error():
+    from simcore.calibrate.shifting import calibrate_shifting, shifted
+
+    limits = ShiftLimits("CMV", (17.0, 33.0, math.inf), (0.0, 11.0, 24.0))
+    moved = shifted(limits, 1.5)
+    assert moved.up_kmh == (18.5, 34.5, math.inf) and moved.down_kmh == (0.0, 12.5, 25.5)
+    # Gears from load-dependent limits that a plain CMV fits only on average: the offset must not lose to it.
+    cycle = cycles.wltc("3b")
+    velocity = np.asarray(cycle.velocity_kmh, dtype=float)
+    power = np.abs(np.gradient(velocity)) * 8.0 + 2.0
+    svr = np.array([0.0, 120.0, 65.0, 42.0, 31.0, 25.0, 21.0])
+    feasible = np.ones((velocity.size, 7), dtype=bool)
+    truth = ShiftLimits("GSPV", (15.0, 30.0, 45.0, 60.0, 78.0, math.inf), (0.0, 10.0, 22.0, 35.0, 50.0, 64.0),
+                        (0.4, 0.6, 0.6, 0.8, 0.8, 0.0), (0.0, 0.1, 0.2, 0.3, 0.3, 0.3))
+    gears = predict_gears(truth, velocity, power, feasible)
+    full_load = (np.array([0.0, 9000.0]), np.array([500.0, 500.0]))
+    chosen, scores, offset = calibrate_shifting(gears, velocity, power, power, velocity * svr[gears], svr, 0.0, full_load)
+    moving = velocity > 0.0
+    predicted = predict_gears(chosen, velocity, power, feasible)
+    error = float(np.mean(np.abs(velocity[moving] * (svr[predicted[moving]] - svr[gears[moving]]))))
+    assert error <= min(scores.values()) + 1e-9
+    assert offset in np.arange(-4.0, 4.01, 0.5)

@@ -193,6 +193,19 @@ JSON_CORPUS = {
                        "wltp_h.series.velocity_kmh", "value_error"),
     "negative velocity": (lambda d: _first_series(d)["velocity_kmh"].__setitem__(300, -3.0), "declaration",
                           "wltp_h.series.velocity_kmh[300]", "non_negative"),
+    "engine speed far above the full-load curve": (
+        lambda d: _first_series(d)["engine_speed_rpm"].__setitem__(500, 90_000.0), "declaration",
+        "wltp_h.series.engine_speed_rpm[500]", "engine_speed_limit"),
+    "velocity jump": (lambda d: _first_series(d)["velocity_kmh"].__setitem__(1000, 120.0), "declaration",
+                      "wltp_h.series.velocity_kmh[1000]", "velocity_step"),
+    "coolant below -40 °C": (lambda d: _first_series(d)["coolant_temperature_c"].__setitem__(300, -273.0),
+                             "declaration", "wltp_h.series.coolant_temperature_c[300]", "coolant_range"),
+    "alternator current beyond the alternator": (
+        lambda d: _first_series(d)["alternator_current_a"].__setitem__(1200, -400.0), "declaration",
+        "wltp_h.series.alternator_current_a[1200]", "alternator_current_limit"),
+    "battery current beyond the battery": (
+        lambda d: _first_series(d)["battery_current_a"].__setitem__(1500, 1500.0), "declaration",
+        "wltp_h.series.battery_current_a[1500]", "battery_current_limit"),
     "bag phases not contiguous": (lambda d: _first_series(d).update(
         bag_phases=[1] * 500 + [2] * 500 + [1] * 300 + [3] * 501), "declaration", "wltp_h.series.bag_phases",
         "bag_phases_contiguous"),
@@ -214,9 +227,6 @@ JSON_CORPUS = {
                                              "cylinder_deactivation_ratios"),
     "NEDC gears for automatic": (lambda d: d["nedc_h"]["trace"].update(gears=[0.0] * 1181), "declaration",
                                  "nedc_h.trace.gears", "nedc_gears_manual_only"),
-    "idle below the full-load curve": (lambda d: d["engine"].update(
-        idle_speed_rpm=700, full_load_speeds_rpm=[800, 2000, 4000], full_load_powers_kw=[10, 50, 88]),
-        "declaration", "engine.idle_speed_rpm", "idle_within_full_load"),
     "typo in a field name": (lambda d: d["engine"].update(capacity_ccm=2433), "declaration", "engine.capacity_ccm",
                              "extra_forbidden"),
     "missing required field": (lambda d: d["drivetrain"].pop("tyre_code"), "declaration", "drivetrain.tyre_code",

@@ -72,6 +72,20 @@ def test_bar_chart_prints_each_value_on_its_bar():
     assert {text.text for text in chart.iter(f"{SVG}text")} >= {"196.1", "188.5", "154.3", "UDC", "EUDC"}
 
 
+def test_bar_chart_draws_an_error_bar_spanning_the_interval():
+    chart = parsed(
+        bar_chart("NEDC", "CO2 [g/km]", ["NEDC-H", "NEDC-L"],
+                  [BarGroup("combined", [150.0, 140.0], [(144.0, 156.0), None])])
+    )
+    error_bars = [path for path in chart.iter(f"{SVG}path") if path.get("class") == "error-bar"]
+    assert len(error_bars) == 1
+    bar = next(rect for rect in chart.iter(f"{SVG}rect") if rect.get("height") and float(rect.get("width")) > 20)
+    top = float(bar.get("y"))  # the bar's top is the 150.0 value: the interval spans it, above and below
+    low_y, high_y = (float(value) for value in re.findall(r"M[\d.]+ ([\d.]+)V([\d.]+)", error_bars[0].get("d"))[0])
+    assert high_y < top < low_y
+    assert "95 % interval 144.0-156.0" in chart.find(f"{SVG}desc").text
+
+
 def test_histogram_counts_values_per_bin_and_marks_the_tolerance():
     chart = parsed(
         histogram("deviations", "deviation [%]", [0.2, 0.7, 1.5, -3.9, 5.0], 1.0, [(4.0, "tolerance 4 %")])

@@ -4,7 +4,7 @@
 provided ``KILL_EVERY_SUCCESSES`` jobs have succeeded since the previous kill, one of its worker
 processes (one that has started its claim loop) gets SIGKILL; the pool starts a replacement, the killed
 job's lease expires and another worker takes it over. The CI runs ``CO2TA_RELIABILITY_JOBS`` jobs (default 60); the issue's full run is
-``CO2TA_RELIABILITY_JOBS=200`` (figures in RELIABILITY.md).
+``CO2TA_RELIABILITY_JOBS=200`` (figures in docs/benchmarks.md).
 """
 
 from __future__ import annotations

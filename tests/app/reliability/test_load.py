@@ -1,6 +1,6 @@
 """The load script in its short form: concurrent closed-loop clients for 10 s against a started service
 (API and worker processes, loopback); no request fails and no accepted job is lost. The full run (50
-clients, 2 minutes) is ``python -m app.bench_load``; its figures are in RELIABILITY.md."""
+clients, 2 minutes) is ``python -m app.benchmarks.load``; its figures are in docs/benchmarks.md."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from app.bench_load import run_load
+from app.benchmarks.load import run_load
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 

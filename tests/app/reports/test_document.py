@@ -76,7 +76,7 @@ def test_plot_series_keep_the_resolution_a_plot_needs_and_no_more(demo_document)
     assert all(type(value) is int for value in wltp["times_s"] + wltp["engine_speed_simulated_rpm"])
     assert all(value == round(value, 2) for value in wltp["coolant_simulated_c"])
     assert all(type(value) is int for value in demo_document["series"]["nedc_h"]["gear"])
-    assert len(json.dumps(demo_document)) < 250_000
+    assert len(json.dumps(demo_document)) < 255_000
 
 
 def _plain_types(value, where="document") -> list[str]:

@@ -46,8 +46,11 @@ def test_report_has_the_summary_with_verdict_and_sampling(report, document):
     nedc_h = _find_row(summary, "NEDC-H")
     assert nedc_h[1].value == pytest.approx(document["nedc_h"]["declared_g_km"])
     assert nedc_h[2].value == pytest.approx(document["nedc_h"]["co2_g_km"])
-    assert nedc_h[3].value == pytest.approx(document["deviation_pct"]["nedc_h"])
-    assert nedc_h[4].value == "confirmed"
+    low, high = document["nedc_h"]["interval_g_km"]
+    assert (nedc_h[3].value, nedc_h[4].value) == (pytest.approx(low), pytest.approx(high)) and low < nedc_h[2].value < high
+    assert nedc_h[5].value == pytest.approx(document["deviation_pct"]["nedc_h"])
+    assert nedc_h[6].value == "confirmed"
+    assert "structural" in nedc_h[8].value
 
 
 def test_report_has_calibration_and_series_sheets(report, document):

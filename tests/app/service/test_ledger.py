@@ -67,9 +67,10 @@ def test_untouched_verifies_tampering_is_reported_with_the_entry_id_corrections_
         record = session.scalars(select(NotificationRecord).where(NotificationRecord.result_id == result_id)).one()
         facts = session.get(AuditFact, result_id)
         original = (dict(result.verdict), draw.draw, dict(record.record), facts.nedc_h_deviation_pct)
-    confirmed = {**original[0], "overall": "confirmed"}
+    # whatever the model concluded, the tampered verdict says the opposite
+    tampered = {**original[0], "overall": "not_confirmed" if original[0]["overall"] == "confirmed" else "confirmed"}
     tampering = [
-        ("result", result_id, update(Result).where(Result.id == result_id).values(verdict=confirmed),
+        ("result", result_id, update(Result).where(Result.id == result_id).values(verdict=tampered),
          update(Result).where(Result.id == result_id).values(verdict=original[0])),
         ("result", result_id, update(AuditFact).where(AuditFact.result_id == result_id).values(nedc_h_deviation_pct=0.5),
          update(AuditFact).where(AuditFact.result_id == result_id).values(nedc_h_deviation_pct=original[3])),

@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from sqlalchemy import func, select, text
 
 from app.api.submissions import server_timing
-from app.bench_service import server_timing_seconds
+from app.benchmarks.service import server_timing_seconds
 from app.config import Settings
 from app.db.models import Job, Submission
 from app.inputs.errors import InputErrors

@@ -64,3 +64,37 @@ def test_the_policy_is_configured_from_the_environment(monkeypatch):
     monkeypatch.setenv("CO2TA_VERDICT_POLICY__VERSION", "2027.1")
     policy = Settings().verdict_policy
     assert (policy.version, policy.tolerance_pct, policy.sampling_rate_pct) == ("2027.1", 3.5, 10)
+
+
+@pytest.mark.parametrize("present,absent", [("nedc_l", "nedc_h"), ("nedc_h", "nedc_l")])
+def test_a_one_vehicle_family_is_judged_on_its_vehicle_alone(present, absent):
+    one_vehicle = {present: {"co2_g_km": 103.0, "declared_g_km": 100.0}, absent: None, "failures": []}
+    verdict = decide(one_vehicle, VerdictPolicy())
+    assert verdict["overall"] == "confirmed" and verdict["cycles"][absent] is None
+    assert verdict["cycles"][present]["deviation_pct"] == pytest.approx(3.0)
+    vehicle = present[-1].upper()
+    assert verdict["vehicles"] == [vehicle]
+    assert verdict["message"] == f"declared values confirmed (a one-vehicle family: vehicle {vehicle} only)"
+    one_vehicle[present]["co2_g_km"] = 105.0
+    assert decide(one_vehicle, VerdictPolicy())["overall"] == "not_confirmed"
+    assert decide(document(100.0, 100.0, 100.0, 100.0), VerdictPolicy())["vehicles"] == ["H", "L"]
+
+
+def test_a_not_confirmed_verdict_says_whether_the_declared_value_lies_inside_the_interval():
+    inside = document(105.0, 100.0, 120.0, 120.0)
+    inside["nedc_h"]["interval_g_km"] = [99.0, 111.0]
+    verdict = decide(inside, VerdictPolicy())["cycles"]["nedc_h"]
+    assert verdict["outcome"] == "not_confirmed" and verdict["declared_in_interval"] is True
+    assert "inside the prediction's 95 % interval" in verdict["message"]
+    assert verdict["deviation_interval_pct"] == [pytest.approx(-1.0), pytest.approx(11.0)]
+    outside = document(108.0, 100.0, 120.0, 120.0)
+    outside["nedc_h"]["interval_g_km"] = [103.0, 113.0]
+    verdict = decide(outside, VerdictPolicy())["cycles"]["nedc_h"]
+    assert verdict["outcome"] == "not_confirmed" and verdict["declared_in_interval"] is False
+    assert "below the prediction's 95 % interval" in verdict["message"]
+    # The decision is the regulation's: a confirmed value whose interval misses it stays confirmed.
+    confirmed = document(103.0, 100.0, 120.0, 120.0)
+    confirmed["nedc_h"]["interval_g_km"] = [101.0, 105.0]
+    verdict = decide(confirmed, VerdictPolicy())["cycles"]["nedc_h"]
+    assert verdict["outcome"] == "confirmed" and verdict["declared_in_interval"] is False
+    assert VerdictPolicy().version == "2026.2"

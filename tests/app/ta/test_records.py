@@ -23,7 +23,7 @@ NOW = datetime(2026, 12, 13, 12, 0, tzinfo=UTC)
 def a_record(sequence=1, previous=None) -> dict:
     verdict = decide(
         {
-            "nedc_h": {"co2_g_km": 121.0, "declared_g_km": 120.0},
+            "nedc_h": {"co2_g_km": 121.0, "declared_g_km": 120.0, "interval_g_km": [117.0, 125.0]},
             "nedc_l": {"co2_g_km": 99.0, "declared_g_km": 101.0},
         },
         VerdictPolicy(),
@@ -63,6 +63,9 @@ def test_a_record_verifies_with_the_public_key_and_names_what_it_states():
     record = a_record()
     assert verify_record(record, KEY.public_key) == []
     assert record["cycles"]["nedc_h"]["outcome"] == "confirmed"
+    assert record["cycles"]["nedc_h"]["interval_g_km"] == [117.0, 125.0]
+    assert record["cycles"]["nedc_h"]["declared_in_interval"] is True
+    assert record["schema"] == "co2ta.ec-notification/2"
     assert record["draw"]["record"]["family_id"] == record["family_id"]
     published = load_public_key(KEY.public_description()["public_key_pem"])
     assert verify_record(record, published) == []

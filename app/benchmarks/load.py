@@ -1,6 +1,6 @@
 """Load test: N concurrent clients for a fixed time against a started service, on loopback.
 
-    python -m app.bench_load [--clients 50] [--duration 120] [--url URL --key KEY] [--json]
+    python -m app.benchmarks.load [--clients 50] [--duration 120] [--url URL --key KEY] [--json]
 
 Each client is a closed loop, as a manufacturer's system would be: submit the shipped TA demo case (its
 canonical JSON), poll its job every ``--poll`` seconds until it ends, submit the next. When the time is
@@ -37,9 +37,10 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from app.bench_service import demo_case_json, server_timing_seconds
+from app.benchmarks.service import demo_case_json, server_timing_seconds
 from app.jobs.worker import started_worker_pids
-from app.procfs import descendant_pids, pss_bytes, rss_bytes
+from app.process.cores import usable_cores
+from app.process.procfs import descendant_pids, pss_bytes, rss_bytes
 
 CO2TA = [sys.executable, "-m", "app.cli"]
 FINISHED = ("succeeded", "failed")
@@ -301,7 +302,7 @@ def run_load(
     key: str | None = None,
     database_url: str | None = None,
 ) -> LoadReport:
-    workers = workers or os.cpu_count() or 1
+    workers = workers or usable_cores()
     body = demo_case_json()
     if url is None:
         with own_service(clients, workers, database_url, body) as (base_url, keys, sampler):

@@ -1,6 +1,6 @@
 """Service benchmark: submission latency with concurrent clients, and jobs per minute.
 
-    python -m app.bench_service [--url URL | --database-url URL] [--clients 50] [--submissions 300]
+    python -m app.benchmarks.service [--url URL | --database-url URL] [--clients 50] [--submissions 300]
         [--rate R [R ...]] [--warm-up 20] [--settle 15] [--model-runs N]
 
 Without ``--url`` it starts its own service on a fresh SQLite database in a temporary folder (or the
@@ -63,7 +63,8 @@ from importlib.resources import files
 import httpx
 import numpy as np
 
-from app.procfs import tree_cpu_seconds
+from app.process.cores import usable_cores
+from app.process.procfs import tree_cpu_seconds
 
 DEMO_INPUT = "co2mpas_conventional_ta.xlsx"
 # A paced phase starts this long after the phase before it (``--settle``). The saturated phase leaves
@@ -92,7 +93,7 @@ def warm_model_seconds(body: bytes, runs: int = 5, barrier=None) -> float:
     too."""
     from threadpoolctl import threadpool_limits
 
-    from app.bench import median_seconds
+    from app.benchmarks.model import median_seconds
     from app.correlation import run_correlation
     from app.inputs import load_input
 
@@ -399,7 +400,7 @@ def main(argv: list[str] | None = None) -> None:
         "--settle", type=float, default=SETTLE_SECONDS, help="seconds of pause before each paced phase"
     )
     parser.add_argument(
-        "--concurrency", type=int, default=os.cpu_count() or 1, help="workers of the own service [one per core]"
+        "--concurrency", type=int, default=usable_cores(), help="workers of the own service [one per core]"
     )
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the jobs")
     parser.add_argument(
@@ -412,7 +413,7 @@ def main(argv: list[str] | None = None) -> None:
     body = demo_case_json()
     model_seconds = warm_model_seconds(body, options.model_runs or 5)
     model_cpu_seconds = model_cpu_seconds_per_case(body, options.model_runs or 5)
-    cores = min(options.concurrency, len(os.sched_getaffinity(0)))
+    cores = min(options.concurrency, usable_cores())
     busy_model_seconds = parallel_model_seconds(body, cores, options.model_runs or 15)
     print(
         f"input: {DEMO_INPUT} as canonical JSON ({len(body)} bytes); one correlation here "

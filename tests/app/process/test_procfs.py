@@ -6,7 +6,7 @@ import os
 import subprocess
 import sys
 
-from app.procfs import (
+from app.process.procfs import (
     child_pids,
     command_line,
     cpu_seconds,

@@ -9,7 +9,7 @@ import os
 import sys
 from multiprocessing.connection import Connection
 
-from app.forkserver import PRELOAD, fork_server_context
+from app.process.forkserver import PRELOAD, fork_server_context
 
 
 def _report_inherited_state(connection: Connection) -> None:

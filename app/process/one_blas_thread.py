@@ -1,4 +1,4 @@
-"""Imported before numpy and scipy, first in the fork server (``app.forkserver``) that forks the worker
+"""Imported before numpy and scipy, first in the fork server (``app.process.forkserver``) that forks the worker
 and submission processes: their numerical libraries then run on one thread each, as they read these
 variables when they load.
 

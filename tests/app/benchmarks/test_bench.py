@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 from sqlalchemy import func, select
 
-from app.bench import format_table, median_seconds
-from app.bench_service import server_timing_seconds
+from app.benchmarks.model import format_table, median_seconds
+from app.benchmarks.service import server_timing_seconds
 from app.db.models import Result
 
 CO2TA = Path(sys.executable).with_name("co2ta")
@@ -33,16 +33,19 @@ def test_bench_json_prints_one_object_of_numbers():
         "peak_memory_mb",
         "read_xlsx_ms",
         "correlate_traced_peak_mb",
+        "import_s",
     ):
         value = figures[key]
         assert isinstance(value, float) and 0.0 < value < 1e6, key
     # A WLTC is longer than an NEDC (1800 vs 1180 s) and a correlation simulates several cycles.
     assert figures["correlate_case_s"] * 1000.0 > figures["simulate_wltc_ms"]
     assert figures["correlate_traced_peak_mb"] < figures["peak_memory_mb"]
+    # importing the model and its libraries takes longer than one correlation simulates a WLTC
+    assert figures["import_s"] * 1000.0 > figures["simulate_wltc_ms"]
     assert figures["runs"] == {"simulate": 2, "correlate": 1}
     assert figures["machine"]["cpu_count"] >= 1 and figures["machine"]["python"].startswith("3.")
     table = format_table(figures)
-    assert "simulate WLTC" in table and "target ≤ 5" in table
+    assert "simulate WLTC" in table and "target ≤ 5" in table and "import for run" in table
 
 
 def test_median_seconds_times_each_run_after_a_warm_up():
@@ -61,9 +64,9 @@ def test_the_service_bench_reads_the_durations_of_a_server_timing_header():
 
 @pytest.mark.slow
 def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time(database_url, session_factory):
-    """``python -m app.bench_service`` on its own small service: every phase prints its figures."""
+    """``python -m app.benchmarks.service`` on its own small service: every phase prints its figures."""
     completed = subprocess.run(
-        [sys.executable, "-m", "app.bench_service", "--clients", "2", "--submissions", "5", "--warm-up", "2"]
+        [sys.executable, "-m", "app.benchmarks.service", "--clients", "2", "--submissions", "5", "--warm-up", "2"]
         + ["--rate", "4", "6", "--settle", "0", "--model-runs", "1", "--database-url", database_url],
         capture_output=True,
         text=True,
@@ -94,3 +97,23 @@ def test_service_bench_reports_latency_per_phase_and_jobs_against_the_model_time
     assert any(line.startswith("CPU per job in the workers") for line in lines), completed.stdout
     with session_factory() as session:  # the bench's service ran on the database it was given
         assert session.scalar(select(func.count()).select_from(Result)) == 22
+
+
+def test_the_reader_bench_times_both_libraries_on_the_same_cells_of_the_demo():
+    completed = subprocess.run(
+        [sys.executable, "-m", "app.benchmarks.inputs", "--json", "--repeats", "1"],
+        capture_output=True, text=True, timeout=300, check=True,
+    )
+    (demo,) = json.loads(completed.stdout)["workbooks"]
+    assert demo["file"].endswith("co2mpas_conventional.xlsx")
+    for key in ("read_workbook_ms", "openpyxl_ms", "calamine_ms"):
+        assert 0.0 < demo[key] < 1e5, key
+    assert demo["differing_cells"] == 0  # calamine reads the values openpyxl reads
+
+
+def test_cells_read_differently_are_counted_cell_by_cell():
+    from app.benchmarks.inputs import differing_cells
+
+    openpyxl = {"WLTP-H": [["times", None], [0, 1.5]], "Inputs.mt": [["fuel_type", "diesel"]]}
+    assert differing_cells(openpyxl, {"WLTP-H": [["times", ""], [0.0, 1.5]], "Inputs.mt": [["fuel_type", "diesel"]]}) == 0
+    assert differing_cells(openpyxl, {"WLTP-H": [["times", ""], [0.0, 1.25, 7]]}) == 4  # 1.25, the 7, 2 lost cells

@@ -8,6 +8,8 @@ figure is the median of repeated runs (simulate after one warm-up run).
 ``peak_memory_mb`` is the peak resident set size of this process after the correlation runs (it
 includes the interpreter, the imported libraries and the workbook reading: what a worker process
 needs); ``correlate_traced_peak_mb`` the peak of the memory one correlation allocates (tracemalloc).
+``import_s`` is the median time a fresh interpreter takes to import what ``co2ta run`` imports
+(``RUN_IMPORTS``), timed inside that interpreter, each run in a new process.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import os
 import platform
 import resource
 import statistics
+import subprocess
 import sys
 import time
 import tracemalloc
@@ -23,6 +26,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 TARGETS = {"simulate_wltc_ms": 5.0, "simulate_nedc_ms": 3.0, "correlate_case_s": 0.5}
+RUN_IMPORTS = ("app.cli", "app.inputs", "app.correlation", "app.canonical", "app.reports.document")
+"""The modules ``co2ta run FILE --json`` imports (``app.cli``'s ``run``), with all they import."""
 MIN_SIMULATE_RUNS = 20
 MIN_CORRELATE_RUNS = 5
 
@@ -39,12 +44,28 @@ def median_seconds(action: Callable[[], object], runs: int, warm_up: bool = True
     return statistics.median(timings)
 
 
+def run_import_statement() -> str:
+    return f"import {', '.join(RUN_IMPORTS)}"
+
+
+def import_seconds(runs: int) -> float:
+    """Median wall time [s] of a fresh interpreter importing ``RUN_IMPORTS``, each run a new process."""
+    timed = f"import time\nstarted = time.perf_counter()\n{run_import_statement()}\nprint(time.perf_counter() - started)"
+    timings = [
+        float(subprocess.run([sys.executable, "-c", timed], capture_output=True, text=True, check=True).stdout)
+        for _ in range(max(runs, 1))
+    ]
+    return statistics.median(timings)
+
+
 def machine() -> dict[str, object]:
     from threadpoolctl import threadpool_info
 
+    from app.process.cores import usable_cores
+
     return {
         "cpu_count": os.cpu_count(),
-        "usable_cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "usable_cpus": usable_cores(),
         "platform": platform.platform(),
         "processor": platform.machine(),
         "python": platform.python_version(),
@@ -74,6 +95,7 @@ def traced_peak_mb(action: Callable[[], object]) -> float:
 def run_bench(input_path: Path | None = None, simulate_runs: int = MIN_SIMULATE_RUNS,
               correlate_runs: int = MIN_CORRELATE_RUNS) -> dict[str, object]:
     """All figures as one JSON-ready dict (times in the unit their key names)."""
+    from app.benchmarks.inputs import read_demo_ms
     from app.inputs import demo_path, load_input_path
     from simcore.calibrate.vehicle import calibrate_vehicle
     from simcore.correlate import correlate, nedc_conditions, theoretical_wltc_conditions
@@ -97,12 +119,8 @@ def run_bench(input_path: Path | None = None, simulate_runs: int = MIN_SIMULATE_
         "peak_memory_mb": _peak_rss_mb(),
         "correlate_traced_peak_mb": traced_peak_mb(lambda: correlate(case)),
     }
-    try:
-        from app.inputs.bench import read_demo_ms
-    except ImportError:
-        pass
-    else:
-        figures["read_xlsx_ms"] = read_demo_ms(max(correlate_runs, 1))
+    figures["read_xlsx_ms"] = read_demo_ms(max(correlate_runs, 1))
+    figures["import_s"] = import_seconds(correlate_runs)
     figures["runs"] = {"simulate": max(simulate_runs, 1), "correlate": max(correlate_runs, 1)}
     figures["targets"] = dict(TARGETS)
     figures["machine"] = machine()
@@ -118,9 +136,9 @@ def format_table(figures: dict[str, object]) -> str:
         ("correlate case", f"{figures['correlate_case_s']:.3f} s", f"median of {runs['correlate']}", "correlate_case_s"),
         ("peak memory", f"{figures['peak_memory_mb']:.0f} MB", "process peak RSS", None),
         ("correlate alloc", f"{figures['correlate_traced_peak_mb']:.1f} MB", "tracemalloc peak", None),
+        ("read demo xlsx", f"{figures['read_xlsx_ms']:.0f} ms", "median", None),
+        ("import for run", f"{figures['import_s']:.3f} s", "fresh interpreter", None),
     ]
-    if "read_xlsx_ms" in figures:
-        rows.append(("read demo xlsx", f"{figures['read_xlsx_ms']:.0f} ms", "median", None))
     lines = [f"{'input':<16}{figures['input']} ({figures['gearbox_type']} gearbox)"]
     for label, value, note, key in rows:
         target = ""

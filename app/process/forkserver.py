@@ -2,7 +2,7 @@
 
 It is ``multiprocessing``'s forkserver: a clean process, started once per service process, that imports
 ``PRELOAD`` once and then forks each child from that state. A child starts in milliseconds; spawned, each
-imported numpy, scipy, scikit-learn and the input layer itself, 1-3 s of CPU, side by side at the
+imported numpy, scikit-learn and the input layer itself, 1-3 s of CPU, side by side at the
 service's start and as late for the replacement of a killed one. The server holds no database
 connection, thread or lock of the service's: each child opens its own connections. The children share
 the libraries' memory pages with it until they write to them.
@@ -15,12 +15,14 @@ import multiprocessing.forkserver
 from multiprocessing.context import ForkServerContext
 
 # In this order: the one-thread BLAS settings before numpy loads, the objects frozen once all are loaded.
+# scikit-learn is imported by simcore only when a CVT is calibrated: here once, not in each worker.
 PRELOAD = [
-    "app.jobs.one_blas_thread",
+    "app.process.one_blas_thread",
     "app.correlation",
+    "sklearn.ensemble",
     "app.jobs.worker",
     "app.services.submission_pool",
-    "app.preloaded",
+    "app.process.preloaded",
 ]
 
 

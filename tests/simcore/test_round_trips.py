@@ -1,0 +1,189 @@
+"""Round trips: a known vehicle driven forward through simcore on the WLTC, its WLTP series and bags fed back
+to the calibration, its NEDC predicted and compared with the NEDC the same vehicle drives forward.
+
+Three fuel-map shapes (``SHAPES``), each with a manual, an automatic and a CVT box:
+
+* the official tool's diesel map: indicated efficiency rising with piston speed (b > 0), little friction
+  rise (the shape of its JRC demo vehicles);
+* the official tool's petrol (turbo) map: a flatter efficiency, more load curvature;
+* an indicated-efficiency map: efficiency flat in speed, friction rising with it (the classic friction
+  correlation);
+* simcore's prior (a blend of the two families, ``simcore.co2.initial_co2_parameters``).
+
+The WLTP test carries the engine load (the fuel flow scaled to 100 %, as the official tool's demo files do),
+so that the shape is identified, except for the prior's own shape, which is recovered from the bags alone.
+The NEDC must come back within 1 %, its urban part within 1.5 %.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from simcore import cycles
+from simcore.calibrate.vehicle import calibrate_vehicle
+from simcore.clutch_tc import SlipModel
+from simcore.co2 import CO2Parameters, initial_co2_parameters
+from simcore.correlate import nedc_conditions as nedc_conditions_for
+from simcore.correlate import with_uncertainty
+from simcore.gearshift.cvt import CVTModel
+from simcore.simulate import VehicleModel, simulate
+from simcore.types import CycleConditions, RoadLoad, WltpMeasurement
+
+NEDC_TOLERANCE_PCT = 1.0
+UDC_TOLERANCE_PCT = 1.5
+
+
+def _official_diesel(base: CO2Parameters, stroke_mm: float) -> CO2Parameters:
+    return replace(base, a=0.394, b=0.0302, c=-0.0022, a2=-0.00133, l=-1.548, l1=0.0, l2=-0.00944, t=0.9)
+
+
+def _official_petrol(base: CO2Parameters, stroke_mm: float) -> CO2Parameters:
+    return replace(base, a=0.4687, b=0.01186, c=-0.00069, a2=-0.00266, l=-2.1406, l1=0.0, l2=-0.0025, t=1.5)
+
+
+def _indicated_efficiency(base: CO2Parameters, stroke_mm: float) -> CO2Parameters:
+    return replace(base, a=0.42, b=0.0, c=0.0, l=-1.1, l1=-4.5 / stroke_mm, l2=-45.0 / stroke_mm**2, t=2.2)
+
+
+def _prior(base: CO2Parameters, stroke_mm: float) -> CO2Parameters:
+    return replace(base, a=0.42, l=-1.1, t=2.2)
+
+
+SHAPES = {
+    "official_diesel": _official_diesel,
+    "official_petrol": _official_petrol,
+    "indicated": _indicated_efficiency,
+    "prior": _prior,
+}
+NEEDS_LOAD_SIGNAL = {"official_diesel": True, "official_petrol": True, "indicated": True, "prior": False}
+
+
+class _VariatorLaw:
+    """A CVT control law: engine speed [rpm] rising with velocity and load (features v, a, P⁺)."""
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        velocity, _, power = features.T
+        return np.clip(1150.0 + 9.0 * velocity + 45.0 * power, 1150.0, 4200.0)
+
+
+def _vehicle(diesel_model: VehicleModel, shape: str, gearbox_type: str) -> VehicleModel:
+    engine = diesel_model.spec.engine
+    prior = initial_co2_parameters(engine.ignition_type, engine.is_turbo, engine.stroke_mm, diesel_model.co2.trg_c)
+    model = replace(diesel_model, co2=SHAPES[shape](prior, engine.stroke_mm))
+    if gearbox_type == "automatic":
+        drivetrain = replace(model.spec.drivetrain, gearbox_type="automatic", has_torque_converter=True)
+        return replace(
+            model,
+            spec=replace(model.spec, drivetrain=drivetrain),
+            slip=SlipModel("torque_converter", c0_rpm=40.0, c_power_rpm_per_kw=6.0, c_accel_rpm_per_ms2=80.0),
+        )
+    if gearbox_type == "cvt":
+        drivetrain = replace(model.spec.drivetrain, gearbox_type="cvt", gear_ratios=())
+        return replace(
+            model,
+            spec=replace(model.spec, drivetrain=drivetrain),
+            gear_ratios=(),
+            shifting=None,
+            slip=SlipModel("none"),
+            cvt=CVTModel(_VariatorLaw(), min_speed_rpm=1150.0),
+        )
+    return model
+
+
+def _measured_wltp(model: VehicleModel, road_load: RoadLoad, with_load_signal: bool) -> WltpMeasurement:
+    cycle = cycles.wltc("3b")
+    conditions = CycleConditions(
+        name="wltp", road_load=road_load, times_s=cycle.times_s, velocity_kmh=cycle.velocity_kmh,
+        phase_names=cycle.phase_names, phase_bounds_s=cycle.phase_bounds_s,
+        initial_temperature_c=23.0, initial_state_of_charge_pct=90.0,
+    )
+    series = simulate(model, conditions).series
+    fuel = series["fuel_g_s"]
+    return WltpMeasurement(
+        road_load=road_load,
+        times_s=np.asarray(cycle.times_s, dtype=float),
+        velocity_kmh=np.asarray(cycle.velocity_kmh, dtype=float),
+        engine_speed_rpm=series["engine_speed_rpm"],
+        coolant_temperature_c=series["coolant_temperature_c"],
+        bag_co2_g_km=dict(simulate(model, conditions).phases_g_km),
+        gears=None if model.cvt is not None else series["gear"],
+        alternator_current_a=series["alternator_current_a"],
+        battery_current_a=series["battery_current_a"],
+        engine_load_pct=100.0 * fuel / fuel.max() if with_load_signal else None,
+    )
+
+
+def _nedc(model: VehicleModel, road_load: RoadLoad):
+    conditions, cycle = nedc_conditions_for(model, road_load, "nedc_h", None)
+    return simulate(model, conditions, cycle.clutch_disengaged)
+
+
+@pytest.mark.parametrize("gearbox_type", ["manual", "automatic", "cvt"])
+@pytest.mark.parametrize("shape", list(SHAPES))
+def test_a_known_vehicle_comes_back_with_its_nedc(shape, gearbox_type, diesel_model, wltc_conditions, nedc_conditions):
+    known = _vehicle(diesel_model, shape, gearbox_type)
+    wltp_road_load, nedc_road_load = wltc_conditions.road_load, nedc_conditions.road_load
+    measured = _measured_wltp(known, wltp_road_load, NEEDS_LOAD_SIGNAL[shape])
+    recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
+    truth, predicted = _nedc(known, nedc_road_load), _nedc(recovered, nedc_road_load)
+    assert (predicted.co2_g_km / truth.co2_g_km - 1.0) * 100.0 == pytest.approx(0.0, abs=NEDC_TOLERANCE_PCT)
+    udc_error_pct = (predicted.phases_g_km["udc"] / truth.phases_g_km["udc"] - 1.0) * 100.0
+    assert udc_error_pct == pytest.approx(0.0, abs=UDC_TOLERANCE_PCT)
+    assert report.parameters["co2_load_signal_used"] == float(NEEDS_LOAD_SIGNAL[shape])
+    assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
+
+
+@pytest.mark.parametrize("gearbox_type", ["manual", "automatic", "cvt"])
+@pytest.mark.parametrize("shape", ["official_diesel", "official_petrol", "indicated"])
+def test_without_the_engine_load_the_prior_shape_holds_on_the_other_maps(
+    shape, gearbox_type, diesel_model, wltc_conditions, nedc_conditions
+):
+    """Bags alone cannot see the map's shape: the prior must still carry a map of either family to the NEDC
+    within 1.5 %."""
+    known = _vehicle(diesel_model, shape, gearbox_type)
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=False)
+    recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
+    truth, predicted = _nedc(known, nedc_conditions.road_load), _nedc(recovered, nedc_conditions.road_load)
+    assert report.parameters["co2_load_signal_used"] == 0.0
+    assert (predicted.co2_g_km / truth.co2_g_km - 1.0) * 100.0 == pytest.approx(0.0, abs=1.5)
+
+
+@pytest.mark.parametrize("shape", list(SHAPES))
+def test_the_known_vehicles_nedc_lies_inside_the_predicted_interval(shape, diesel_model, wltc_conditions, nedc_conditions):
+    known = _vehicle(diesel_model, shape, "manual")
+    measured = _measured_wltp(known, wltc_conditions.road_load, NEEDS_LOAD_SIGNAL[shape])
+    recovered, _ = calibrate_vehicle(known.spec, measured, "wltp_h")
+    conditions, cycle = nedc_conditions_for(recovered, nedc_conditions.road_load, "nedc_h", None)
+    predicted = with_uncertainty(recovered, simulate(recovered, conditions, cycle.clutch_disengaged), conditions, "manual")
+    low, high = predicted.uncertainty.interval_g_km
+    assert low < _nedc(known, nedc_conditions.road_load).co2_g_km < high
+    assert sum(predicted.uncertainty.variance_shares.values()) == pytest.approx(1.0)
+
+
+def test_more_bag_noise_widens_the_interval(diesel_model, wltc_conditions, nedc_conditions):
+    known = _vehicle(diesel_model, "indicated", "manual")
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=False)
+    noise = dict(zip(measured.bag_co2_g_km, (1.03, 0.97, 1.025, 0.98), strict=True))
+    noisy = replace(measured, bag_co2_g_km={phase: value * noise[phase] for phase, value in measured.bag_co2_g_km.items()})
+
+    def co2_parameter_sigma_g_km(test: WltpMeasurement) -> float:
+        model, _ = calibrate_vehicle(known.spec, test, "wltp_h")
+        conditions, cycle = nedc_conditions_for(model, nedc_conditions.road_load, "nedc_h", None)
+        uncertainty = with_uncertainty(model, simulate(model, conditions, cycle.clutch_disengaged), conditions, "manual").uncertainty
+        return uncertainty.sigma_g_km * np.sqrt(uncertainty.variance_shares["co2_parameters"])
+
+    assert co2_parameter_sigma_g_km(noisy) > 3.0 * co2_parameter_sigma_g_km(measured)
+
+
+def test_a_load_signal_that_does_not_follow_the_engine_is_set_aside(diesel_model, wltc_conditions):
+    """Noise in the load column (a mis-mapped channel) must not bend the map: the bags alone decide, and say so."""
+    known = _vehicle(diesel_model, "prior", "manual")
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=False)
+    noise = np.random.default_rng(7).uniform(0.0, 100.0, measured.times_s.size)
+    recovered, report = calibrate_vehicle(known.spec, replace(measured, engine_load_pct=noise), "wltp_h")
+    bags_only, _ = calibrate_vehicle(known.spec, measured, "wltp_h")
+    assert report.parameters["co2_load_signal_used"] == 0.0 and report.parameters["co2_load_signal_r2"] < 0.8
+    assert recovered.co2 == bags_only.co2
