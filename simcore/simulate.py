@@ -36,7 +36,7 @@ from simcore.engine import (
     engine_inertia_power_kw,
     engine_speed_rpm,
 )
-from simcore.final_drive import final_drive_power_in_kw
+from simcore.final_drive import final_drive_efficiency, final_drive_power_in_kw
 from simcore.gearbox import (
     GearboxLossParameters,
     gearbox_loss_kw,
@@ -100,7 +100,7 @@ def predict_driveline(
     velocity = np.asarray(conditions.velocity_kmh, dtype=float)
     acceleration = acceleration_ms2(times, velocity)
     wheel_power = motive_power_kw(velocity, acceleration, conditions.road_load)
-    gearbox_out = final_drive_power_in_kw(wheel_power)
+    gearbox_out = final_drive_power_in_kw(wheel_power, final_drive_efficiency(conditions.road_load.n_wheel_drive))
     if model.cvt is not None:
         gears = (velocity > 0.0).astype(int)
         gearbox_speed = model.cvt.engine_speed_rpm(velocity, acceleration, wheel_power)
@@ -108,7 +108,7 @@ def predict_driveline(
         if conditions.gears is not None:
             gears = np.clip(np.asarray(conditions.gears, dtype=int), 0, len(model.gear_ratios))
         else:
-            gears = predict_automatic_gears(model, velocity, wheel_power, conditions.name)
+            gears = predict_automatic_gears(model, velocity, wheel_power, gearbox_out, conditions.name)
         gearbox_speed = gearbox_speed_in_rpm(velocity, gears, model.speed_velocity_ratios)
     disengaged = (gears == 0) | (velocity <= 0.0)
     if clutch_disengaged is not None:
@@ -130,14 +130,15 @@ def predict_driveline(
 
 
 def predict_automatic_gears(
-    model: VehicleModel, velocity_kmh: np.ndarray, wheel_power_kw: np.ndarray, cycle_name: str
+    model: VehicleModel, velocity_kmh: np.ndarray, wheel_power_kw: np.ndarray, gearbox_power_out_kw: np.ndarray,
+    cycle_name: str,
 ) -> np.ndarray:
     """Gears of an automatic box from its calibrated shifting model, with the full-load and minimum-speed checks."""
     if model.shifting is None:
         raise ValueError("the vehicle model has no automatic shifting model: give gears for this cycle")
     feasible = feasible_gears(
         velocity_kmh,
-        final_drive_power_in_kw(wheel_power_kw),
+        gearbox_power_out_kw,
         model.speed_velocity_ratios,
         MIN_DRIVING_SPEED_IDLE_RATIO * model.idle.hot_idle_rpm,
         model.full_load_speeds_rpm,

@@ -41,7 +41,7 @@ from simcore.engine import (
     full_load_curve,
     mean_piston_speed_ms,
 )
-from simcore.final_drive import final_drive_power_in_kw
+from simcore.final_drive import final_drive_efficiency, final_drive_power_in_kw
 from simcore.gearbox import (
     gearbox_power_in_kw,
     gearbox_speed_in_rpm,
@@ -148,7 +148,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     thermostat = identify_thermostat_c(coolant)
     idle = identify_idle(velocity, engine_speed, coolant, thermostat, spec.engine.idle_speed_rpm)
     wheel_power = motive_power_kw(velocity, acceleration, test.road_load)
-    gearbox_out = final_drive_power_in_kw(wheel_power)
+    gearbox_out = final_drive_power_in_kw(wheel_power, final_drive_efficiency(test.road_load.n_wheel_drive))
     full_load = full_load_curve(
         spec.engine.ignition_type,
         spec.engine.max_power_kw,

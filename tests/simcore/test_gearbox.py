@@ -13,7 +13,7 @@ from simcore.clutch_tc import (
     slip_speed_rpm,
     torque_converter_efficiency,
 )
-from simcore.final_drive import final_drive_power_in_kw
+from simcore.final_drive import final_drive_efficiency, final_drive_power_in_kw
 from simcore.gearbox import (
     GearboxLossParameters,
     gearbox_loss_kw,
@@ -184,3 +184,10 @@ def test_a_coupled_converter_loses_its_slip_power():
     np.testing.assert_allclose(torque_converter_efficiency(coupled), coupled)
     below, above = torque_converter_efficiency(np.array([0.87 - 1e-9, 0.87]))
     assert below == pytest.approx(above, abs=1e-6)
+
+
+def test_four_driven_wheels_lose_two_points_more_than_two():
+    assert final_drive_efficiency(2) == pytest.approx(0.98)
+    assert final_drive_efficiency(4) == pytest.approx(0.96)
+    with pytest.raises(ValueError, match="n_wheel_drive=3 must be 2 or 4"):
+        final_drive_efficiency(3)

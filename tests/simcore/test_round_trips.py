@@ -187,3 +187,20 @@ def test_a_load_signal_that_does_not_follow_the_engine_is_set_aside(diesel_model
     bags_only, _ = calibrate_vehicle(known.spec, measured, "wltp_h")
     assert report.parameters["co2_load_signal_used"] == 0.0 and report.parameters["co2_load_signal_r2"] < 0.8
     assert recovered.co2 == bags_only.co2
+
+
+def test_a_4wd_car_tested_2wd_on_the_nedc_comes_back_only_with_its_drive_setting(
+    diesel_model, wltc_conditions, nedc_conditions
+):
+    """The transfer case and second axle lose power on the 4WD WLTP test and not on the 2WD NEDC: the
+    calibration must take the loss out of the engine, or the NEDC inherits it."""
+    known = _vehicle(diesel_model, "official_diesel", "automatic")
+    four_wheel = replace(wltc_conditions.road_load, n_wheel_drive=4, n_dyno_axes=2)
+    measured = _measured_wltp(known, four_wheel, with_load_signal=True)
+    truth = _nedc(known, nedc_conditions.road_load)
+    recovered, _ = calibrate_vehicle(known.spec, measured, "wltp_h")
+    taken_as_2wd, _ = calibrate_vehicle(known.spec, replace(measured, road_load=replace(four_wheel, n_wheel_drive=2)), "wltp_h")
+    error_pct = (_nedc(recovered, nedc_conditions.road_load).co2_g_km / truth.co2_g_km - 1.0) * 100.0
+    error_as_2wd_pct = (_nedc(taken_as_2wd, nedc_conditions.road_load).co2_g_km / truth.co2_g_km - 1.0) * 100.0
+    assert error_pct == pytest.approx(0.0, abs=NEDC_TOLERANCE_PCT)
+    assert error_as_2wd_pct > error_pct + 0.5
