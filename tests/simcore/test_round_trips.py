@@ -12,7 +12,8 @@ Three fuel-map shapes (``SHAPES``), each with a manual, an automatic and a CVT b
 
 The WLTP test carries the engine load (the fuel flow scaled to 100 %, as the official tool's demo files do),
 so that the shape is identified, except for the prior's own shape, which is recovered from the bags alone.
-The NEDC must come back within 1 %, its urban part within 1.5 %.
+The NEDC must come back within 1 %, its urban part within 1.5 %; so must an 8-speed automatic (a fixed and a
+load-dependent shift map) and a 4WD car tested 4WD on the WLTP and 2WD on the NEDC.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from simcore.clutch_tc import SlipModel
 from simcore.co2 import CO2Parameters, initial_co2_parameters
 from simcore.correlate import nedc_conditions as nedc_conditions_for
 from simcore.correlate import with_uncertainty
+from simcore.gearbox import speed_velocity_ratios_rpm_per_kmh
+from simcore.gearshift.automatic import ShiftLimits
 from simcore.gearshift.cvt import CVTModel
 from simcore.simulate import VehicleModel, simulate
 from simcore.types import CycleConditions, RoadLoad, WltpMeasurement
@@ -204,3 +207,34 @@ def test_a_4wd_car_tested_2wd_on_the_nedc_comes_back_only_with_its_drive_setting
     error_as_2wd_pct = (_nedc(taken_as_2wd, nedc_conditions.road_load).co2_g_km / truth.co2_g_km - 1.0) * 100.0
     assert error_pct == pytest.approx(0.0, abs=NEDC_TOLERANCE_PCT)
     assert error_as_2wd_pct > error_pct + 0.5
+
+
+@pytest.mark.parametrize("shift_kind", ["CMV", "GSPV"])
+def test_an_eight_speed_automatic_comes_back_with_its_nedc(shift_kind, diesel_model, wltc_conditions, nedc_conditions):
+    """Close ratios (an 8-speed box steps 1.2–1.5 between gears) must still be told apart on the WLTP test, and
+    a shift map that moves with the load (GSPV) recovered from it."""
+    ratios = (4.71, 3.14, 2.11, 1.67, 1.29, 1.00, 0.84, 0.67)
+    automatic = _vehicle(diesel_model, "official_petrol", "automatic")
+    drivetrain = replace(automatic.spec.drivetrain, gear_ratios=ratios, final_drive_ratio=3.2)
+    load_slopes = {"up_slope_kmh_per_kw": (0.3,) * 8, "down_slope_kmh_per_kw": (0.2,) * 8} if shift_kind == "GSPV" else {}
+    known = replace(
+        automatic,
+        spec=replace(automatic.spec, drivetrain=drivetrain),
+        gear_ratios=ratios,
+        speed_velocity_ratios=speed_velocity_ratios_rpm_per_kmh(ratios, 3.2, automatic.dynamic_radius_m),
+        shifting=ShiftLimits(
+            shift_kind,
+            up_kmh=(12.0, 20.0, 30.0, 40.0, 52.0, 64.0, 78.0, np.inf),
+            down_kmh=(0.0, 7.0, 14.0, 24.0, 33.0, 44.0, 55.0, 68.0),
+            **load_slopes,
+        ),
+    )
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=True)
+    recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
+    truth, predicted = _nedc(known, nedc_conditions.road_load), _nedc(recovered, nedc_conditions.road_load)
+    assert recovered.gear_ratios == pytest.approx(ratios, rel=1e-3)
+    assert recovered.shifting.kind == shift_kind
+    assert (predicted.co2_g_km / truth.co2_g_km - 1.0) * 100.0 == pytest.approx(0.0, abs=NEDC_TOLERANCE_PCT)
+    udc_error_pct = (predicted.phases_g_km["udc"] / truth.phases_g_km["udc"] - 1.0) * 100.0
+    assert udc_error_pct == pytest.approx(0.0, abs=UDC_TOLERANCE_PCT)
+    assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
