@@ -13,7 +13,8 @@ Three fuel-map shapes (``SHAPES``), each with a manual, an automatic and a CVT b
 The WLTP test carries the engine load (the fuel flow scaled to 100 %, as the official tool's demo files do),
 so that the shape is identified, except for the prior's own shape, which is recovered from the bags alone.
 The NEDC must come back within 1 %, its urban part within 1.5 %; so must an 8-speed automatic (a fixed and a
-load-dependent shift map) and a 4WD car tested 4WD on the WLTP and 2WD on the NEDC.
+load-dependent shift map), a 4WD car tested 4WD on the WLTP and 2WD on the NEDC, and every vehicle again
+through the dev cases' sensor noise and a 0.5 % error on each bag.
 """
 
 from __future__ import annotations
@@ -234,6 +235,31 @@ def test_an_eight_speed_automatic_comes_back_with_its_nedc(shift_kind, diesel_mo
     truth, predicted = _nedc(known, nedc_conditions.road_load), _nedc(recovered, nedc_conditions.road_load)
     assert recovered.gear_ratios == pytest.approx(ratios, rel=1e-3)
     assert recovered.shifting.kind == shift_kind
+    assert (predicted.co2_g_km / truth.co2_g_km - 1.0) * 100.0 == pytest.approx(0.0, abs=NEDC_TOLERANCE_PCT)
+    udc_error_pct = (predicted.phases_g_km["udc"] / truth.phases_g_km["udc"] - 1.0) * 100.0
+    assert udc_error_pct == pytest.approx(0.0, abs=UDC_TOLERANCE_PCT)
+    assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
+
+
+@pytest.mark.parametrize("gearbox_type", ["manual", "automatic", "cvt"])
+@pytest.mark.parametrize("shape", list(SHAPES))
+def test_a_known_vehicle_comes_back_through_sensor_and_bag_noise(shape, gearbox_type, diesel_model, wltc_conditions, nedc_conditions):
+    """The measured channels carry sensor noise (±10 rpm, ±0.3 °C, ±0.5 A, as the dev cases' inputs do) and
+    each bag its measurement error (0.5 %, 1 σ): the calibration must not amplify them into the NEDC."""
+    rng = np.random.default_rng(sorted(SHAPES).index(shape) * 3 + ["manual", "automatic", "cvt"].index(gearbox_type))
+    known = _vehicle(diesel_model, shape, gearbox_type)
+    measured = _measured_wltp(known, wltc_conditions.road_load, NEEDS_LOAD_SIGNAL[shape])
+    samples = measured.times_s.size
+    noisy = replace(
+        measured,
+        engine_speed_rpm=np.where(measured.engine_speed_rpm > 0.0, measured.engine_speed_rpm + 10.0 * rng.standard_normal(samples), 0.0),
+        coolant_temperature_c=measured.coolant_temperature_c + 0.3 * rng.standard_normal(samples),
+        alternator_current_a=measured.alternator_current_a + 0.5 * rng.standard_normal(samples),
+        battery_current_a=measured.battery_current_a + 0.5 * rng.standard_normal(samples),
+        bag_co2_g_km={phase: value * (1.0 + 0.005 * rng.standard_normal()) for phase, value in measured.bag_co2_g_km.items()},
+    )
+    recovered, report = calibrate_vehicle(known.spec, noisy, "wltp_h")
+    truth, predicted = _nedc(known, nedc_conditions.road_load), _nedc(recovered, nedc_conditions.road_load)
     assert (predicted.co2_g_km / truth.co2_g_km - 1.0) * 100.0 == pytest.approx(0.0, abs=NEDC_TOLERANCE_PCT)
     udc_error_pct = (predicted.phases_g_km["udc"] / truth.phases_g_km["udc"] - 1.0) * 100.0
     assert udc_error_pct == pytest.approx(0.0, abs=UDC_TOLERANCE_PCT)
