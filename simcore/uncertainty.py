@@ -34,8 +34,8 @@ MAE_TO_SIGMA = 1.2533
 # tool's demo vehicles with a truth) beside the variance the other sources give each, as ``co2ta validate``
 # prints it (``app.validation.structural_table``). Automatic and CVT boxes are pooled. Their 1.16 % is the
 # estimate of simcore-0.3.0 before the 4WD driveline loss; with it their own estimate falls to 0.00 on five
-# values, too few to bound it from below, and the official 4.x demo (an automatic whose declared NEDC-L is its
-# simulated one, +2.95 %) would lie outside its interval: the larger value is kept.
+# values, too few to bound it from below (one automatic more or less moves it by a percent): the larger value
+# is kept until more automatics with a known NEDC say otherwise.
 # On the WLTP self-check the other sources explain the whole error.
 STRUCTURAL_ERROR_PCT = {"manual": 0.40, "automatic": 1.16, "cvt": 1.16, "wltp": 0.0}
 SOURCES = ("co2_parameters", "engine_speed", "coolant_temperature", "alternator", "structural")
