@@ -28,6 +28,7 @@ import functools
 
 import numpy as np
 
+from app.inputs.excel import CYCLE_KEYS
 from app.inputs.plausibility import KELVIN_MEDIAN_C, check_plausibility
 from app.inputs.rules import Findings, expected_wltc_class
 from app.inputs.schema import CaseInput, WltpBagCo2, WltpTest
@@ -57,7 +58,7 @@ MPH_TO_KMH = 1.609344
 def check_quality(case: CaseInput, findings: Findings) -> None:
     """Run every data-quality check on every WLTP test of ``case``."""
     for cycle, test in case.wltp_tests().items():
-        key = cycle.lower().replace("-", "_")
+        key = CYCLE_KEYS[cycle]
         wltc_class = expected_wltc_class(case, test)
         wltc = cycles.wltc(wltc_class)
         series = test.series

@@ -32,7 +32,7 @@ from collections.abc import Callable
 import numpy as np
 
 from app.inputs.errors import InputError, InputWarning
-from app.inputs.excel import WLTP_SERIES_COLUMNS
+from app.inputs.excel import CYCLE_KEYS, WLTP_SERIES_COLUMNS
 from app.inputs.schema import FAMILY_ID_FORMAT, CaseInput, ExtraCycle, NedcTest, WltpTest
 from simcore import cycles
 from simcore.engine import full_load_extended_to_idle
@@ -109,10 +109,6 @@ def series_column(cycle: str, name: str) -> str:
     return f"{cycle}!{WLTP_SERIES_COLUMNS[name]}"
 
 
-def _key(cycle: str) -> str:
-    return cycle.lower().replace("-", "_")
-
-
 def check_vehicles(present: dict[str, bool], findings: Findings) -> None:
     """A family is vehicle H, vehicle L or both (the regulation allows an interpolation family of one
     vehicle), each with its WLTP test (to calibrate on) and its NEDC (to predict); ``present`` tells
@@ -145,7 +141,7 @@ def check_mandatory(case: CaseInput, mode: str, findings: Findings) -> None:
     required_test = case.nedc_tests().get(declared_required)
     if ta and required_test is not None and required_test.declared_co2_g_km is None:
         family = "" if declared_required == "NEDC-H" else " of this one-vehicle family (vehicle L only)"
-        findings.error(f"{_key(declared_required)}.declared_co2_g_km", None, "ta_required",
+        findings.error(f"{CYCLE_KEYS[declared_required]}.declared_co2_g_km", None, "ta_required",
                        f"The declared {declared_required} CO2 value{family} (target declared_co2_emission_value, "
                        f"{declared_required}) is required in type-approval mode.")
     technologies = case.technologies
@@ -160,7 +156,7 @@ def check_mandatory(case: CaseInput, mode: str, findings: Findings) -> None:
             findings.warn("technologies.ki_multiplicative", "default_applied", message + "; Ki = 1 is used.")
     calibrating_cycle = "WLTP-H" if case.wltp_h is not None else "WLTP-L"
     for cycle, test in case.wltp_tests().items():
-        key = cycle.lower().replace("-", "_")
+        key = CYCLE_KEYS[cycle]
         if case.drivetrain.gearbox_type == "manual" and test.series.gears is None:
             message = (f"{cycle}: the theoretical WLTP gears (target.calibration.gears) of a manual gearbox "
                        "are not given")
@@ -239,12 +235,12 @@ def maximum_velocity_kmh(test: WltpTest) -> float | None:
 def check_series(case: CaseInput, findings: Findings) -> None:
     """The WLTP series and the NEDC traces: sampling, order, gaps, finiteness, length, signs, phases."""
     for cycle, test in case.wltp_tests().items():
-        key = cycle.lower().replace("-", "_")
+        key = CYCLE_KEYS[cycle]
         wltc = cycles.wltc(expected_wltc_class(case, test))
         _check_wltp_series(cycle, key, test, len(wltc.times_s), wltc.name, findings)
     for cycle, test in case.nedc_tests().items():
         if test.trace is not None:
-            _check_nedc_trace(case, cycle, cycle.lower().replace("-", "_"), test, findings)
+            _check_nedc_trace(case, cycle, CYCLE_KEYS[cycle], test, findings)
     if case.engineering is not None:
         for index, extra in enumerate(case.engineering.extra_cycles):
             _check_extra_cycle(f"engineering.extra_cycles.{index}", extra, findings)
