@@ -20,38 +20,26 @@ import argparse
 import datetime
 import io
 import json
-import statistics
-import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
 
+from app.benchmarks.model import median_seconds
 from app.inputs import demo_path, load_input
 
 UNREAD_SHEETS = {"About"}
 """Sheets of the CO2MPAS template whose cells no reader needs (the template's notes)."""
 
 
-def median_ms(action: Callable[[], object], repeats: int) -> float:
-    """Median wall time [ms] of ``repeats`` calls of ``action``, after one untimed call."""
-    action()
-    timings = []
-    for _ in range(max(repeats, 1)):
-        started = time.perf_counter()
-        action()
-        timings.append((time.perf_counter() - started) * 1000.0)
-    return statistics.median(timings)
+def median_ms(action: Callable[[], object], repeats: int, warm_up: bool = True) -> float:
+    """Median wall time [ms] of ``repeats`` calls of ``action`` (``model.median_seconds``)."""
+    return 1000.0 * median_seconds(action, repeats, warm_up)
 
 
 def read_demo_ms(repeats: int = 5) -> float:
     """Median wall time [ms] to read and validate the shipped demo workbook (bytes in memory)."""
     data = demo_path().read_bytes()
-    timings = []
-    for _ in range(max(repeats, 1)):
-        started = time.perf_counter()
-        load_input(data, filename="co2mpas_conventional.xlsx")
-        timings.append((time.perf_counter() - started) * 1000.0)
-    return statistics.median(timings)
+    return median_ms(lambda: load_input(data, filename="co2mpas_conventional.xlsx"), repeats, warm_up=False)
 
 
 def _plain(value: object) -> object:
