@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 # Imported with this module, before the worker processes are forked from it: each starts with the input
 # layer and the model loaded instead of importing them itself (0.7 s of CPU each).
@@ -200,6 +199,8 @@ def structural_error_pct(checks: list[tuple[str, IntervalCheck]], key: str, leav
     others = np.array([check.other_sigma_pct for case, check in checks if check.structural_key == key and case != leave_out])
     if not errors.size:
         return float("nan")
+    # here, not with the module: the worker processes forked from it never need scipy.optimize (0.4 s)
+    from scipy.optimize import minimize_scalar
 
     def negative_log_likelihood(sigma: float) -> float:
         variance = sigma**2 + others**2
