@@ -1,0 +1,107 @@
+"""``co2ta run`` beside the official tool on the same workbook, whole processes, in one run.
+
+    python -m app.benchmarks.official --co2mpas PATH/TO/co2mpas [FILE.xlsx] [--rounds 3] [--co2ta-runs 3] [--json]
+
+Each round runs ``co2ta run FILE --json`` ``--co2ta-runs`` times, then ``co2mpas run FILE`` once (into a
+temporary output folder), so that both tools see the same drift of the machine's pace. Every process is
+timed from its start to its exit and its peak resident memory read from the kernel (``os.wait4``). It
+prints the median wall time and peak of each tool, their range, and the ratio of the medians: the
+figure the speed target names (the official tool at least 70× slower on the shipped demo).
+
+The official tool is not a dependency of co2ta: it is installed apart (CO2MPAS 4.3.7 needs numpy 1.26,
+scipy 1.11, scikit-learn 1.3, pandas 2.1 and xlref in its own virtualenv) and named by ``--co2mpas``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from app.benchmarks.model import machine
+from app.inputs import demo_path
+
+
+@dataclass(frozen=True)
+class ProcessRun:
+    wall_s: float
+    peak_mib: float
+    returncode: int
+
+
+def timed_process(command: list[str], cwd: Path | None = None) -> ProcessRun:
+    """Wall time from spawn to exit and the peak resident set size of one process (output discarded)."""
+    started = time.perf_counter()
+    process = subprocess.Popen(command, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(process.pid, 0)
+    wall = time.perf_counter() - started
+    process.returncode = os.waitstatus_to_exitcode(status)  # reaped here: Popen must not wait for it again
+    return ProcessRun(wall, usage.ru_maxrss / 1024.0, process.returncode)
+
+
+def _summary(runs: list[ProcessRun]) -> dict[str, object]:
+    walls = [run.wall_s for run in runs]
+    return {
+        "runs": len(runs),
+        "median_s": statistics.median(walls),
+        "min_s": min(walls),
+        "max_s": max(walls),
+        "peak_mib": max(run.peak_mib for run in runs),
+        "failed": sum(run.returncode != 0 for run in runs),
+    }
+
+
+def side_by_side(co2mpas: Path, workbook: Path, rounds: int, co2ta_runs: int) -> dict[str, object]:
+    ours: list[ProcessRun] = []
+    official: list[ProcessRun] = []
+    co2ta_command = [sys.executable, "-m", "app.cli", "run", str(workbook), "--json"]
+    for _ in range(rounds):
+        ours.extend(timed_process(co2ta_command) for _ in range(co2ta_runs))
+        with tempfile.TemporaryDirectory(prefix="co2mpas-") as folder:
+            # its cache and key folders default to the working directory: keep them in the temporary one
+            official.append(timed_process([str(co2mpas), "run", str(workbook), "-O", folder], cwd=Path(folder)))
+    co2ta, reference = _summary(ours), _summary(official)
+    return {
+        "workbook": str(workbook),
+        "co2ta": co2ta,
+        "official": reference,
+        "official_over_co2ta": reference["median_s"] / co2ta["median_s"],
+        "machine": machine(),
+        "runs": [{"tool": "co2ta", **asdict(run)} for run in ours] + [{"tool": "official", **asdict(run)} for run in official],
+    }
+
+
+def format_table(figures: dict[str, object]) -> str:
+    lines = [f"{Path(figures['workbook']).name}, whole processes (os.wait4)"]
+    for name in ("co2ta", "official"):
+        row = figures[name]
+        lines.append(f"  {name:<9} {row['median_s']:8.3f} s median ({row['min_s']:.3f}–{row['max_s']:.3f}) of "
+                     f"{row['runs']}, peak {row['peak_mib']:.0f} MiB, {row['failed']} failed")
+    lines.append(f"  the official tool takes {figures['official_over_co2ta']:.0f}× co2ta's time "
+                 f"(load {figures['machine']['load_average_1min']:.2f})")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("workbook", nargs="?", type=Path, default=None, help="input workbook [the shipped demo]")
+    parser.add_argument("--co2mpas", type=Path, required=True, help="the official tool's co2mpas executable")
+    parser.add_argument("--rounds", type=int, default=3, help="rounds of co2ta runs followed by one official run")
+    parser.add_argument("--co2ta-runs", type=int, default=3, help="co2ta runs in each round")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    options = parser.parse_args(argv)
+    if not options.co2mpas.is_file():
+        parser.error(f"--co2mpas {options.co2mpas}: no such executable")
+    figures = side_by_side(options.co2mpas, (options.workbook or demo_path()).resolve(), options.rounds, options.co2ta_runs)
+    print(json.dumps(figures, indent=1) if options.json else format_table(figures))
+
+
+if __name__ == "__main__":
+    main()
