@@ -4,7 +4,10 @@
 
 Each round runs ``co2ta run FILE --json`` ``--co2ta-runs`` times, then ``co2mpas run FILE`` once (into a
 temporary output folder), so that both tools see the same drift of the machine's pace. Every process is
-timed from its start to its exit and its peak resident memory read from the kernel (``os.wait4``). It
+timed from its start to its exit and its peak resident memory read from the kernel (``os.wait4``). A child
+forked from this process counts this process's resident memory as its own until it executes the command,
+so this module imports nothing heavy: ``parent_peak_mib``, printed with the figures, is the floor below
+which no child's peak can be read. It
 prints the median wall time and peak of each tool, their range, and the ratio of the medians: the
 figure the speed target names (the official tool at least 70× slower on the shipped demo).
 
@@ -26,7 +29,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from app.benchmarks.model import machine
-from app.inputs import demo_path
+from app.data import demo_path
+from app.process.procfs import peak_rss_bytes
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,7 @@ def _summary(runs: list[ProcessRun]) -> dict[str, object]:
 
 
 def side_by_side(co2mpas: Path, workbook: Path, rounds: int, co2ta_runs: int) -> dict[str, object]:
+    parent_peak_mib = peak_rss_bytes(os.getpid()) / 2**20
     ours: list[ProcessRun] = []
     official: list[ProcessRun] = []
     co2ta_command = [sys.executable, "-m", "app.cli", "run", str(workbook), "--json"]
@@ -70,6 +75,7 @@ def side_by_side(co2mpas: Path, workbook: Path, rounds: int, co2ta_runs: int) ->
     co2ta, reference = _summary(ours), _summary(official)
     return {
         "workbook": str(workbook),
+        "parent_peak_mib": parent_peak_mib,
         "co2ta": co2ta,
         "official": reference,
         "official_over_co2ta": reference["median_s"] / co2ta["median_s"],
@@ -85,7 +91,8 @@ def format_table(figures: dict[str, object]) -> str:
         lines.append(f"  {name:<9} {row['median_s']:8.3f} s median ({row['min_s']:.3f}–{row['max_s']:.3f}) of "
                      f"{row['runs']}, peak {row['peak_mib']:.0f} MiB, {row['failed']} failed")
     lines.append(f"  the official tool takes {figures['official_over_co2ta']:.0f}× co2ta's time "
-                 f"(load {figures['machine']['load_average_1min']:.2f})")
+                 f"(load {figures['machine']['load_average_1min']:.2f}; no peak reads below this process's "
+                 f"{figures['parent_peak_mib']:.0f} MiB)")
     return "\n".join(lines)
 
 

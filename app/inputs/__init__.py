@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Literal, get_args
 
 from app.canonical import large_canonical_json
+from app.data import demo_path
 from app.inputs.derived import derive_rated_power
 from app.inputs.errors import InputError, InputErrors, InputWarning, Locator
 from app.inputs.excel import read_workbook
@@ -232,9 +232,3 @@ def load_input_path(path: str | Path, *, mode: Mode = "declaration") -> Validate
             [InputError("file", str(path), "file", f"Cannot read {path}: {error.strerror}.")]
         ) from None
     return load_input(data, filename=path.name, mode=mode)
-
-
-def demo_path(ta: bool = False) -> Path:
-    """The shipped official demo input (``app/data``); ``ta=True`` for its copy with a family id."""
-    name = "co2mpas_conventional_ta.xlsx" if ta else "co2mpas_conventional.xlsx"
-    return Path(str(resources.files("app") / "data" / name))

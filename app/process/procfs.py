@@ -62,6 +62,14 @@ def rss_bytes(pid: int) -> int:
     return _kib_field(f"/proc/{pid}/status", "VmRSS:")
 
 
+def peak_rss_bytes(pid: int) -> int:
+    """The most resident memory of ``pid`` since it last executed a program (the kernel's high-water mark).
+
+    Unlike ``getrusage``'s ``ru_maxrss``, which a forked process starts with its parent's, this counts only
+    the program ``pid`` runs now."""
+    return _kib_field(f"/proc/{pid}/status", "VmHWM:")
+
+
 def pss_bytes(pid: int) -> int:
     """Proportional resident memory of ``pid`` now: each page it shares divided by the number of processes
     sharing it, so that the figures of a process tree add up to the memory it occupies (processes forked

@@ -11,6 +11,7 @@ from app.process.procfs import (
     command_line,
     cpu_seconds,
     descendant_pids,
+    peak_rss_bytes,
     pss_bytes,
     rss_bytes,
     tree_cpu_seconds,
@@ -46,6 +47,8 @@ def test_a_tree_of_processes_is_found_and_measured():
         assert rss_bytes(grandchild_pid) > 1_000_000
         # the interpreter's pages are shared with the other Pythons running: a share of each is its own
         assert 0 < pss_bytes(grandchild_pid) <= rss_bytes(grandchild_pid)
+        # its own program's high-water mark: not this (larger) test process's memory it was forked with
+        assert rss_bytes(grandchild_pid) <= peak_rss_bytes(grandchild_pid) < peak_rss_bytes(os.getpid())
         process.stdin.close()
 
 
@@ -57,3 +60,4 @@ def test_a_process_that_is_gone_reads_as_nothing():
     assert tree_cpu_seconds(NO_SUCH_PROCESS) == 0.0
     assert rss_bytes(NO_SUCH_PROCESS) == 0
     assert pss_bytes(NO_SUCH_PROCESS) == 0
+    assert peak_rss_bytes(NO_SUCH_PROCESS) == 0
