@@ -9,7 +9,9 @@ forked from this process counts this process's resident memory as its own until 
 so this module imports nothing heavy: ``parent_peak_mib``, printed with the figures, is the floor below
 which no child's peak can be read. It
 prints the median wall time and peak of each tool, their range, and the ratio of the medians: the
-figure the speed target names (the official tool at least 70× slower on the shipped demo).
+figure the speed target names (the official tool at least 70× slower on the shipped demo). Beside them, what
+each tool predicts for the workbook's NEDCs (co2ta's ``--json`` document from one more, untimed run; the
+official tool's summary workbook of its last run) and the declared values.
 
 The official tool is not a dependency of co2ta: it is installed apart (CO2MPAS 4.3.7 needs numpy 1.26,
 scipy 1.11, scikit-learn 1.3, pandas 2.1 and xlref in its own virtualenv) and named by ``--co2mpas``.
@@ -31,6 +33,10 @@ from pathlib import Path
 from app.benchmarks.model import machine
 from app.data import demo_path
 from app.process.procfs import peak_rss_bytes
+
+NEDC_CYCLES = ("nedc_h", "nedc_l")
+OFFICIAL_FIELDS = {"value": "combined", "UDC": "udc", "EUDC": "eudc"}
+"""The official summary's fields of a predicted NEDC, by the names this benchmark gives them."""
 
 
 @dataclass(frozen=True)
@@ -62,16 +68,61 @@ def _summary(runs: list[ProcessRun]) -> dict[str, object]:
     }
 
 
+def co2ta_predictions(workbook: Path) -> dict[str, dict[str, float | None]]:
+    """Per NEDC of the workbook: co2ta's combined, UDC and EUDC CO2 and the declared value [g/km]."""
+    completed = subprocess.run(
+        [sys.executable, "-m", "app.cli", "run", str(workbook), "--json"], capture_output=True, check=True
+    )
+    document = json.loads(completed.stdout)
+    return {
+        cycle: {"combined": result["co2_g_km"], **result["phases_g_km"], "declared": result["declared_g_km"]}
+        for cycle in NEDC_CYCLES
+        if (result := document.get(cycle))
+    }
+
+
+def official_predictions(summary: Path) -> dict[str, dict[str, float]]:
+    """Per NEDC: the official tool's predicted combined, UDC and EUDC CO2 [g/km], from its summary workbook.
+
+    The summary's first four rows name each column (cycle, stage, kind, field), each name written once over
+    the columns it spans; below them, the first row with numbers holds the file's values.
+    """
+    from openpyxl import load_workbook
+
+    rows = list(load_workbook(summary, read_only=True, data_only=True)["summary"].iter_rows(values_only=True))
+    spans = [_filled_forward(row) for row in rows[:3]]
+    values = next(row for row in rows[4:] if any(isinstance(cell, int | float) for cell in row))
+    predictions: dict[str, dict[str, float]] = {}
+    for column, field in enumerate(rows[3]):
+        cycle, stage, kind = (span[column] for span in spans)
+        if cycle in NEDC_CYCLES and (stage, kind) == ("prediction", "output") and field in OFFICIAL_FIELDS:
+            predictions.setdefault(cycle, {})[OFFICIAL_FIELDS[field]] = float(values[column])
+    return predictions
+
+
+def _filled_forward(row: tuple[object, ...]) -> list[object]:
+    filled, last = [], None
+    for cell in row:
+        last = cell if cell is not None else last
+        filled.append(last)
+    return filled
+
+
 def side_by_side(co2mpas: Path, workbook: Path, rounds: int, co2ta_runs: int) -> dict[str, object]:
     parent_peak_mib = peak_rss_bytes(os.getpid()) / 2**20
     ours: list[ProcessRun] = []
     official: list[ProcessRun] = []
     co2ta_command = [sys.executable, "-m", "app.cli", "run", str(workbook), "--json"]
-    for _ in range(rounds):
-        ours.extend(timed_process(co2ta_command) for _ in range(co2ta_runs))
-        with tempfile.TemporaryDirectory(prefix="co2mpas-") as folder:
+    with tempfile.TemporaryDirectory(prefix="co2mpas-") as folder:
+        for round_number in range(rounds):
+            ours.extend(timed_process(co2ta_command) for _ in range(co2ta_runs))
             # its cache and key folders default to the working directory: keep them in the temporary one
-            official.append(timed_process([str(co2mpas), "run", str(workbook), "-O", folder], cwd=Path(folder)))
+            output = Path(folder) / f"round-{round_number}"
+            output.mkdir()
+            official.append(timed_process([str(co2mpas), "run", str(workbook), "-O", str(output)], cwd=output))
+        # read after every timed run, so that no process starts from a parent grown by openpyxl
+        summaries = sorted(Path(folder).glob("round-*/*summary.xlsx"))
+        reference_predictions = official_predictions(summaries[-1]) if summaries else {}
     co2ta, reference = _summary(ours), _summary(official)
     return {
         "workbook": str(workbook),
@@ -79,6 +130,7 @@ def side_by_side(co2mpas: Path, workbook: Path, rounds: int, co2ta_runs: int) ->
         "co2ta": co2ta,
         "official": reference,
         "official_over_co2ta": reference["median_s"] / co2ta["median_s"],
+        "predictions_g_km": {"co2ta": co2ta_predictions(workbook), "official": reference_predictions},
         "machine": machine(),
         "runs": [{"tool": "co2ta", **asdict(run)} for run in ours] + [{"tool": "official", **asdict(run)} for run in official],
     }
@@ -93,6 +145,15 @@ def format_table(figures: dict[str, object]) -> str:
     lines.append(f"  the official tool takes {figures['official_over_co2ta']:.0f}× co2ta's time "
                  f"(load {figures['machine']['load_average_1min']:.2f}; no peak reads below this process's "
                  f"{figures['parent_peak_mib']:.0f} MiB)")
+    predictions = figures["predictions_g_km"]
+    for cycle in NEDC_CYCLES:
+        ours, theirs = predictions["co2ta"].get(cycle), predictions["official"].get(cycle)
+        if ours is None:
+            continue
+        official = f"{theirs['combined']:.2f} ({theirs['udc']:.2f} / {theirs['eudc']:.2f})" if theirs else "none"
+        declared = f"{ours['declared']:.2f}" if ours["declared"] is not None else "none"
+        lines.append(f"  {cycle.upper().replace('_', '-')} [g/km] (UDC / EUDC): co2ta {ours['combined']:.2f} "
+                     f"({ours['udc']:.2f} / {ours['eudc']:.2f}), official {official}, declared {declared}")
     return "\n".join(lines)
 
 

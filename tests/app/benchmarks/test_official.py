@@ -1,12 +1,15 @@
-"""The side-by-side benchmark's measurement of one whole process, and its refusal of a missing tool."""
+"""The side-by-side benchmark: its measurement of one whole process, the predictions it reads from both tools,
+and its refusal of a missing tool."""
 
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from app.benchmarks.official import main
+from app.benchmarks.official import co2ta_predictions, main, official_predictions
+from app.data import demo_path
 
 # A child counts its parent's memory until it executes its command: time it from a fresh interpreter that
 # imports the benchmark and nothing else, as `python -m app.benchmarks.official` does, not from this one.
@@ -34,3 +37,20 @@ def test_a_missing_official_tool_is_named_before_anything_runs(tmp_path, capsys)
         main(["--co2mpas", str(missing)])
     assert stopped.value.code == 2
     assert f"--co2mpas {missing}: no such executable" in capsys.readouterr().err
+
+
+def test_the_official_predictions_are_read_from_its_summary_workbook():
+    # the summary CO2MPAS 4.3.7 wrote for the shipped demo (co2mpas run co2mpas_conventional.xlsx, 2026-12-24)
+    summary = Path(__file__).with_name("data") / "co2mpas-4.3.7-demo-summary.xlsx"
+    predictions = official_predictions(summary)
+    assert predictions["nedc_h"] == pytest.approx({"combined": 132.0761, "udc": 166.6373, "eudc": 112.0362}, abs=1e-4)
+    assert predictions["nedc_l"] == pytest.approx({"combined": 149.7938, "udc": 172.5617, "eudc": 136.5921}, abs=1e-4)
+
+
+def test_co2ta_predictions_come_from_its_own_run_of_the_workbook():
+    predictions = co2ta_predictions(demo_path())
+    assert set(predictions) == {"nedc_h", "nedc_l"}
+    for cycle, declared in (("nedc_h", 160.58), ("nedc_l", 144.79)):
+        assert predictions[cycle]["declared"] == pytest.approx(declared, abs=0.01)
+        # the combined value lies between its urban and extra-urban parts
+        assert predictions[cycle]["eudc"] < predictions[cycle]["combined"] < predictions[cycle]["udc"]
