@@ -231,10 +231,10 @@ def validate(folder: Path, workers: int | None, as_json: bool) -> None:
     workers = min(workers or usable_cores(), total)
     with click.progressbar(length=total, label="cases", file=click.get_text_stream("stderr")) as bar:
         outcomes = validate_cases(folder, workers, on_done=lambda _: bar.update(1))
-    seconds = time.perf_counter() - started
-    speed = {"cases": total, "workers": workers, "seconds": seconds, "cases_per_s": total / seconds}
     table, phase_table = summary(outcomes), phase_summary(outcomes)
     intervals, structural = coverage(outcomes), structural_table(outcomes)
+    seconds = time.perf_counter() - started
+    speed = {"cases": total, "workers": workers, "seconds": seconds, "cases_per_s": total / seconds}
     if as_json:
         cases = [
             {
@@ -257,19 +257,19 @@ def validate(folder: Path, workers: int | None, as_json: bool) -> None:
             f"{c} {e:+6.2f} %" if (e := o.error_pct(c)) is not None else f"{c}    n/a" for c in CYCLES
         )
         click.echo(f"{o.case:<16} {errors}" + (f"  ERROR {o.error}" if o.error else ""))
-    click.echo(f"\n{'':12}{'n':>4}{'mean':>8}{'std':>8}{'min':>8}{'max':>8}{'±2.5%':>8}{'±4%':>8}{'IQR':>8}")
+    click.echo(f"\n{'':12}{'n':>6}{'mean':>8}{'std':>8}{'min':>8}{'max':>8}{'±2.5%':>8}{'±4%':>8}{'IQR':>8}")
     for cycle, row in (table | phase_table).items():
         click.echo(
-            f"{cycle:<12}{row['count']:>4}{row['mean_pct']:>8.2f}{row['std_pct']:>8.2f}{row['min_pct']:>8.2f}"
+            f"{cycle:<12}{row['count']:>6}{row['mean_pct']:>8.2f}{row['std_pct']:>8.2f}{row['min_pct']:>8.2f}"
             f"{row['max_pct']:>8.2f}{row['within_2_5_pct']:>7.0f}%{row['within_4_pct']:>7.0f}%{row['iqr_pct']:>8.2f}"
         )
     click.echo(f"\n95 % intervals (structural part left out of sample per vehicle){'n':>10}{'coverage':>10}{'half-width':>12}")
     for group, row in intervals.items():
-        click.echo(f"  {group:<62}{row['count']:>4}{row['coverage_pct']:>9.0f}%{row['mean_half_width_pct']:>11.2f}%")
+        click.echo(f"  {group:<60}{row['count']:>6}{row['coverage_pct']:>9.0f}%{row['mean_half_width_pct']:>11.2f}%")
     click.echo("structural error from these cases [%, 1 σ]: "
                + ", ".join(f"{key} {value:.2f}" for key, value in structural.items()))
     click.echo(f"\n{total} cases in {seconds:.1f} s on {workers} processes: {speed['cases_per_s']:.1f} cases/s "
-               "(from the command's start: imports, reading, correlations)")
+               "(from the command's start: imports, reading, correlations, statistics)")
 
 
 INPUT_MODES = click.Choice(["ta", "declaration", "engineering"])

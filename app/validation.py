@@ -195,8 +195,19 @@ def structural_error_pct(checks: list[tuple[str, IntervalCheck]], key: str, leav
     """The structural σ [%] of ``key`` from the checks of every case but ``leave_out``: the maximum-likelihood
     σ_s of errors e_i ~ N(0, σ_s² + σ_i²), each with the σ_i its other sources give (0 where they explain
     the errors). ``checks`` pairs each check with its case."""
-    errors = np.array([check.error_pct for case, check in checks if check.structural_key == key and case != leave_out])
-    others = np.array([check.other_sigma_pct for case, check in checks if check.structural_key == key and case != leave_out])
+    cases, errors, others = _key_errors(checks, key)
+    kept = cases != leave_out
+    return _likelihood_sigma_pct(errors[kept], others[kept])
+
+
+def _key_errors(checks: list[tuple[str, IntervalCheck]], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The case, the error [%] and the other sources' σ [%] of every check of ``key``, in the checks' order."""
+    rows = [(case, check.error_pct, check.other_sigma_pct) for case, check in checks if check.structural_key == key]
+    cases, errors, others = zip(*rows, strict=True) if rows else ((), (), ())
+    return np.array(cases, dtype=object), np.array(errors, dtype=float), np.array(others, dtype=float)
+
+
+def _likelihood_sigma_pct(errors: np.ndarray, others: np.ndarray) -> float:
     if not errors.size:
         return float("nan")
     # here, not with the module: the worker processes forked from it never need scipy.optimize (0.4 s)
@@ -221,9 +232,17 @@ def coverage(outcomes: list[CaseOutcome]) -> dict[str, dict[str, float]]:
     the 95 % interval rebuilt with the structural σ left out of sample, and the mean half-width [%]."""
     checks = [(o.case, _pooled(check)) for o in outcomes for check in o.intervals]
     sets = {o.case: o.case_set for o in outcomes}
+    # one estimate per case and key, not per value: a case's values share it (a campaign of 7 916 cases
+    # holds 31 664 values, and each estimate reads every value of its key)
+    left_out: dict[tuple[str, str], float] = {}
+    for key in sorted({check.structural_key for _, check in checks}):
+        cases, errors, others = _key_errors(checks, key)
+        for case in dict.fromkeys(cases):
+            kept = cases != case
+            left_out[case, key] = _likelihood_sigma_pct(errors[kept], others[kept])
     rows: dict[str, list[tuple[bool, float]]] = {}
     for case, check in checks:
-        structural = structural_error_pct(checks, check.structural_key, leave_out=case)
+        structural = left_out[case, check.structural_key]
         half_width = Z_95 * float(np.sqrt(check.other_sigma_pct**2 + (0.0 if np.isnan(structural) else structural**2)))
         inside = abs(check.error_pct) <= half_width
         for group in (f"{sets[case]} {check.structural_key}", sets[case], "all"):

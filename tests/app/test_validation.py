@@ -101,6 +101,28 @@ def test_coverage_rebuilds_each_interval_with_a_structural_error_estimated_witho
     assert table["one manual"]["coverage_pct"] == 100.0 and table["all"]["count"] == 6
 
 
+def test_coverage_estimates_once_per_vehicle_what_each_of_its_values_would_get_alone():
+    from app.validation import Z_95, CaseOutcome, IntervalCheck, coverage, structural_error_pct
+
+    rng = np.random.default_rng(7)
+    outcomes = [
+        CaseOutcome(f"case-{i}", {}, {}, case_set="campaign", intervals=(
+            IntervalCheck("nedc_h", "manual" if i % 3 else "automatic", float(rng.normal(0, 1.5)), 0.5),
+            IntervalCheck("nedc_l", "manual" if i % 3 else "automatic", float(rng.normal(0, 1.5)), 0.6),
+            IntervalCheck("wltp_h", "wltp", float(rng.normal(0, 0.3)), 0.4),
+        ))
+        for i in range(30)
+    ]
+    checks = [(o.case, check) for o in outcomes for check in o.intervals]
+    half_widths = [
+        Z_95 * np.sqrt(check.other_sigma_pct**2 + structural_error_pct(checks, check.structural_key, leave_out=case) ** 2)
+        for case, check in checks
+    ]
+    inside = [abs(check.error_pct) <= width for (_, check), width in zip(checks, half_widths, strict=True)]
+    table = coverage(outcomes)
+    assert table["all"] == {"count": 90, "coverage_pct": 100.0 * np.mean(inside), "mean_half_width_pct": np.mean(half_widths)}
+
+
 def test_validate_reports_every_cases_intervals(two_cases):
     from app.validation import validate
 
