@@ -4,14 +4,15 @@
 
 Each round runs ``co2ta run FILE --json`` ``--co2ta-runs`` times, then ``co2mpas run FILE`` once (into a
 temporary output folder), so that both tools see the same drift of the machine's pace. Every process is
-timed from its start to its exit and its peak resident memory read from the kernel (``os.wait4``). A child
-forked from this process counts this process's resident memory as its own until it executes the command,
-so this module imports nothing heavy: ``parent_peak_mib``, printed with the figures, is the floor below
-which no child's peak can be read. It
-prints the median wall time and peak of each tool, their range, and the ratio of the medians: the
-figure the speed target names (the official tool at least 70× slower on the shipped demo). Beside them, what
-each tool predicts for the workbook's NEDCs (co2ta's ``--json`` document from one more, untimed run; the
+timed from its start to its exit and its peak resident memory read from the kernel (``os.wait4``). It
+prints the median wall time and peak of each tool, their range, and the ratio of the medians: the figure
+the speed target names (the official tool at least 70× slower on the shipped demo). Beside them, what each
+tool predicts for the workbook's NEDCs (co2ta's ``--json`` document from one more, untimed run; the
 official tool's summary workbook of its last run) and the declared values.
+
+A child forked from this process counts this process's resident memory as its own until it executes its
+command, so this module imports nothing heavy: ``parent_peak_mib``, printed with the figures, is the floor
+below which no child's peak can be read.
 
 The official tool is not a dependency of co2ta: it is installed apart (CO2MPAS 4.3.7 needs numpy 1.26,
 scipy 1.11, scikit-learn 1.3, pandas 2.1 and xlref in its own virtualenv) and named by ``--co2mpas``.
@@ -68,11 +69,13 @@ def _summary(runs: list[ProcessRun]) -> dict[str, object]:
     }
 
 
+def co2ta_run_command(workbook: Path) -> list[str]:
+    return [sys.executable, "-m", "app.cli", "run", str(workbook), "--json"]
+
+
 def co2ta_predictions(workbook: Path) -> dict[str, dict[str, float | None]]:
     """Per NEDC of the workbook: co2ta's combined, UDC and EUDC CO2 and the declared value [g/km]."""
-    completed = subprocess.run(
-        [sys.executable, "-m", "app.cli", "run", str(workbook), "--json"], capture_output=True, check=True
-    )
+    completed = subprocess.run(co2ta_run_command(workbook), capture_output=True, check=True)
     document = json.loads(completed.stdout)
     return {
         cycle: {"combined": result["co2_g_km"], **result["phases_g_km"], "declared": result["declared_g_km"]}
@@ -112,7 +115,7 @@ def side_by_side(co2mpas: Path, workbook: Path, rounds: int, co2ta_runs: int) ->
     parent_peak_mib = peak_rss_bytes(os.getpid()) / 2**20
     ours: list[ProcessRun] = []
     official: list[ProcessRun] = []
-    co2ta_command = [sys.executable, "-m", "app.cli", "run", str(workbook), "--json"]
+    co2ta_command = co2ta_run_command(workbook)
     with tempfile.TemporaryDirectory(prefix="co2mpas-") as folder:
         for round_number in range(rounds):
             ours.extend(timed_process(co2ta_command) for _ in range(co2ta_runs))
@@ -167,6 +170,9 @@ def main(argv: list[str] | None = None) -> None:
     options = parser.parse_args(argv)
     if not options.co2mpas.is_file():
         parser.error(f"--co2mpas {options.co2mpas}: no such executable")
+    for name in ("rounds", "co2ta_runs"):
+        if getattr(options, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} {getattr(options, name)}: must be at least 1")
     figures = side_by_side(options.co2mpas, (options.workbook or demo_path()).resolve(), options.rounds, options.co2ta_runs)
     print(json.dumps(figures, indent=1) if options.json else format_table(figures))
 

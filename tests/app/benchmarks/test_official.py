@@ -39,6 +39,13 @@ def test_a_missing_official_tool_is_named_before_anything_runs(tmp_path, capsys)
     assert f"--co2mpas {missing}: no such executable" in capsys.readouterr().err
 
 
+def test_a_round_count_below_one_is_refused_by_name(capsys):
+    with pytest.raises(SystemExit) as stopped:
+        main(["--co2mpas", sys.executable, "--co2ta-runs", "0"])
+    assert stopped.value.code == 2
+    assert "--co2ta-runs 0: must be at least 1" in capsys.readouterr().err
+
+
 def test_the_official_predictions_are_read_from_its_summary_workbook():
     # the summary CO2MPAS 4.3.7 wrote for the shipped demo (co2mpas run co2mpas_conventional.xlsx, 2026-12-24)
     summary = Path(__file__).with_name("data") / "co2mpas-4.3.7-demo-summary.xlsx"
