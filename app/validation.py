@@ -195,9 +195,7 @@ def structural_error_pct(checks: list[tuple[str, IntervalCheck]], key: str, leav
     """The structural σ [%] of ``key`` from the checks of every case but ``leave_out``: the maximum-likelihood
     σ_s of errors e_i ~ N(0, σ_s² + σ_i²), each with the σ_i its other sources give (0 where they explain
     the errors). ``checks`` pairs each check with its case."""
-    cases, errors, others = _key_errors(checks, key)
-    kept = cases != leave_out
-    return _likelihood_sigma_pct(errors[kept], others[kept])
+    return _sigma_without(*_key_errors(checks, key), leave_out)
 
 
 def _key_errors(checks: list[tuple[str, IntervalCheck]], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -205,6 +203,12 @@ def _key_errors(checks: list[tuple[str, IntervalCheck]], key: str) -> tuple[np.n
     rows = [(case, check.error_pct, check.other_sigma_pct) for case, check in checks if check.structural_key == key]
     cases, errors, others = zip(*rows, strict=True) if rows else ((), (), ())
     return np.array(cases, dtype=object), np.array(errors, dtype=float), np.array(others, dtype=float)
+
+
+def _sigma_without(cases: np.ndarray, errors: np.ndarray, others: np.ndarray, leave_out: str | None) -> float:
+    """The maximum-likelihood structural σ [%] of the checks of every case but ``leave_out``."""
+    kept = cases != leave_out
+    return _likelihood_sigma_pct(errors[kept], others[kept])
 
 
 def _likelihood_sigma_pct(errors: np.ndarray, others: np.ndarray) -> float:
@@ -236,10 +240,9 @@ def coverage(outcomes: list[CaseOutcome]) -> dict[str, dict[str, float]]:
     # holds 31 664 values, and each estimate reads every value of its key)
     left_out: dict[tuple[str, str], float] = {}
     for key in sorted({check.structural_key for _, check in checks}):
-        cases, errors, others = _key_errors(checks, key)
-        for case in dict.fromkeys(cases):
-            kept = cases != case
-            left_out[case, key] = _likelihood_sigma_pct(errors[kept], others[kept])
+        key_errors = _key_errors(checks, key)
+        for case in dict.fromkeys(key_errors[0]):
+            left_out[case, key] = _sigma_without(*key_errors, case)
     rows: dict[str, list[tuple[bool, float]]] = {}
     for case, check in checks:
         structural = left_out[case, check.structural_key]
