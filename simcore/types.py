@@ -238,7 +238,9 @@ class CalibrationReport:
     ``parameters`` are the identified scalars (CO2 parameters a, b, c, a2, l, l2, t, idle speed,
     dynamic radius …); ``series`` holds measured and simulated WLTP series for comparison plots
     (``engine_speed_measured_rpm``, ``engine_speed_simulated_rpm``, ``coolant_measured_c``,
-    ``coolant_simulated_c``, ``co2_identified_g_s``, ``co2_simulated_g_s``).
+    ``coolant_simulated_c``, ``co2_identified_g_s``, ``co2_simulated_g_s``). ``load_signal_used`` says
+    whether the engine-load column shaped the fuel map; ``load_signal_note`` why a given column was left out
+    (empty where none was given or it was used).
     """
 
     cycle: str
@@ -246,6 +248,8 @@ class CalibrationReport:
     quality: tuple[FitQuality, ...]
     series: dict[str, np.ndarray]
     warnings: tuple[str, ...] = ()
+    load_signal_used: bool = True
+    load_signal_note: str = ""
 
 
 @dataclass(frozen=True)

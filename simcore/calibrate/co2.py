@@ -3,13 +3,29 @@
 The fit is a maximum a posteriori estimate: one weighted least-squares problem over the parameters with
 
 * the measured bags: each phase's simulated CO2 against its bag, within the bags' measurement uncertainty;
-* the OBD engine load, where given: within each phase the bag is apportioned second by second in proportion
-  to the load (the official tool's ``co2_normalization_references``), which rebuilds the instantaneous CO2;
-  the simulated CO2 is fitted to it over blocks of a few seconds, with an uncertainty that leaves the bags
-  in charge of the totals;
-* without the load, the declared hot idle consumption continued by the warm map at idle speed;
+* the OBD engine load, where given and where it reads as a fuel flow (below): within each phase the bag is
+  apportioned second by second along the fuel flow the signal stands for, which rebuilds the instantaneous
+  CO2; the simulated CO2 is fitted to it over blocks of a few seconds, with an uncertainty that leaves the
+  bags in charge of the totals;
+* without a usable load signal, the declared hot idle consumption continued by the warm map at idle speed,
+  where the bags agree with that continuity (below);
 * a prior per parameter (``co2_priors``): its engine-type value and a width saying how far the data may
   move it cheaply.
+
+What an engine-load column means depends on the car: the official demo files carry a column proportional to
+the fuel rate; an OBD *calculated load* (SAE J1979 PID 0x04) is the air or fuel per stroke over its maximum,
+so the fuel rate is that load times the engine speed; a percent-torque signal is the brake torque over the
+full-load torque, which says nothing about fuel the power model does not already know. The column is read
+in each fuel form (``LOAD_SIGNAL_FORMS``) and kept in the form the evidence supports: the fitted map must
+explain the rebuilt CO2 block by block (``MIN_LOAD_SIGNAL_R2``), and the rebuilt CO2 at warm idle must agree
+with the declared hot idle consumption (``IDLE_AGREEMENT_RATIO``), the one operating point measured apart.
+A column that agrees in no form is left out, and the calibration says so (``LoadSignalReading``): a wrong
+reading would shape the map after a signal that is not the fuel flow, and a bags-only fit is accurate.
+
+The continuity of the warm map at idle is a hypothesis, not a fact: some engines idle on a separate branch
+of their control, well below their driving map. It is kept where the bags allow it: the fit with it is
+compared with the fit without it, and dropped where it costs more than a 95 % likelihood-ratio test of one
+constraint allows (``IDLE_CONTINUITY_CHI2_95``); forcing it there is what made the bags miss their check.
 
 With four bags the levels (efficiency ``a``, friction ``l``, cold exponent ``t``) are fitted and the shape
 terms held at their priors; with the engine load the speed and load shape of the map is seen within the
@@ -51,14 +67,31 @@ LOAD_BLOCK_S = 5.0
 # The rebuilt CO2 of one block against the model (1 σ, relative to the phase's mean per block): the load
 # signal is a proxy of the fuel flow, not a measurement of it.
 BLOCK_SIGMA_RELATIVE = 0.15
-# The load signal is only used where it follows the engine: at least this share of the rebuilt CO2's
-# block-to-block variance must be explained by the fitted model.
-MIN_LOAD_SIGNAL_R2 = 0.8
+# The fuel flows an engine-load column may stand for: the load itself (a signal proportional to the fuel
+# rate, as in the official demo files), or the load times the engine speed (a calculated load: fuel per stroke).
+LOAD_SIGNAL_FORMS = ("fuel_rate", "fuel_per_revolution")
+# A reading of the load column is kept only where the fitted map explains this share of the rebuilt CO2's
+# block-to-block variance. The right reading of the shared files explains 0.9985-0.9994, a wrong one
+# 0.962-0.991 (``co2ta constants`` prints them per set); a noisier true signal that falls below is left out
+# and the bags alone decide, which is accurate, while a wrong reading kept shapes the map after the wrong flow.
+MIN_LOAD_SIGNAL_R2 = 0.995
+# The rebuilt CO2 at warm idle over the declared hot idle consumption must lie within this ratio of 1 (either
+# way): a right reading of the shared files gives 1.00, a wrong one 0.15-0.58 (percent torque) or 1.87-1.88
+# (fuel per revolution read as a fuel rate). The declared idle consumption is itself a measurement with its own
+# conditions (balanced battery, hot engine): a 30 % disagreement is beyond what those explain.
+IDLE_AGREEMENT_RATIO = 1.3
+# Warm idle seconds needed for the idle agreement to be judged (fewer: the R² alone decides).
+MIN_IDLE_SAMPLES = 10
+# The coolant within this margin of the thermostat counts as warm for the idle agreement [K].
+WARM_MARGIN_K = 5.0
 # Without the engine load, the warm map at zero load and idle speed continues the declared hot idle
 # consumption (1 σ, relative): a fuel map is continuous, so the idle pins the friction at low speed, where the
 # NEDC idles and cruises. With the load the data show the map there and the constraint is dropped: the
 # official tool's own engines idle on a separate branch, up to 40 % below their map.
 IDLE_CONTINUITY_SIGMA_RELATIVE = 0.05
+# The 95 % quantile of χ² with one degree of freedom: the continuity is one constraint, dropped where the
+# fit's objective rises by more than this when it is imposed (a likelihood-ratio test, not a fitted constant).
+IDLE_CONTINUITY_CHI2_95 = 3.841
 # Shape terms: the spread of real engines around the engine-type values (1 σ). It covers both the official
 # tool's default maps (efficiency rising with piston speed, b ≈ 0.01-0.03) and an indicated-efficiency map
 # whose friction alone rises with speed (b = 0, l1 and l2 from the classic friction correlation).
@@ -86,6 +119,37 @@ class OperatingSeries:
 
 
 @dataclass(frozen=True)
+class LoadSignalReading:
+    """One reading of the engine-load column as a fuel flow, and the evidence for it.
+
+    ``explained_share`` is the block R² of the map fitted on it; ``idle_ratio`` the rebuilt CO2 at warm idle
+    over the declared hot idle consumption's (None where that cannot be judged).
+    """
+
+    form: str
+    explained_share: float
+    idle_ratio: float | None
+
+    @property
+    def agrees(self) -> bool:
+        idle_ok = self.idle_ratio is None or 1.0 / IDLE_AGREEMENT_RATIO <= self.idle_ratio <= IDLE_AGREEMENT_RATIO
+        return self.explained_share >= MIN_LOAD_SIGNAL_R2 and idle_ok
+
+    def describe(self) -> str:
+        idle = "" if self.idle_ratio is None else f", warm idle at {self.idle_ratio:.2f} × the declared idle consumption"
+        return f"as {self.form.replace('_', ' ')} it explains {100 * self.explained_share:.1f} % of the block-to-block CO2{idle}"
+
+
+def left_out_load_signal_note(readings: tuple[LoadSignalReading, ...]) -> str:
+    """Why a load column agreeing in no form was left out, in one sentence."""
+    return (
+        "the engine-load column was left out: it cannot be reconciled with the bags and the engine ("
+        + "; ".join(reading.describe() for reading in readings)
+        + f"; a reading is kept at {100 * MIN_LOAD_SIGNAL_R2:.1f} % and a warm idle within ×/÷ {IDLE_AGREEMENT_RATIO:g})"
+    )
+
+
+@dataclass(frozen=True)
 class CO2Fit:
     """The calibrated parameters and what the fit knows about them.
 
@@ -101,9 +165,21 @@ class CO2Fit:
     covariance: np.ndarray
     identification: dict[str, float]
     at_bounds: tuple[str, ...]
-    load_signal_used: bool
-    load_signal_r2: float | None
+    load_signal_readings: tuple[LoadSignalReading, ...]
+    load_signal_form: str | None  # the reading used; None: the bags alone
+    idle_continuity_used: bool
     identified_co2_g_s: np.ndarray
+
+    @property
+    def load_signal_used(self) -> bool:
+        return self.load_signal_form is not None
+
+    @property
+    def load_signal_r2(self) -> float | None:
+        """The explained share of the reading used, or of the best one where none was."""
+        shares = [r.explained_share for r in self.load_signal_readings
+                  if self.load_signal_form is None or r.form == self.load_signal_form]
+        return max(shares) if shares else None
 
 
 def co2_priors(initial: CO2Parameters, has_cold_start: bool, has_load_signal: bool) -> dict[str, Prior]:
@@ -124,14 +200,24 @@ def co2_priors(initial: CO2Parameters, has_cold_start: bool, has_load_signal: bo
     }
 
 
-def rebuilt_instantaneous_co2_g_s(
-    times_s: np.ndarray, engine_load_pct: np.ndarray, phase_bounds_s: tuple[float, ...], bag_g: np.ndarray
-) -> np.ndarray:
-    """Each phase's bag [g] apportioned second by second in proportion to the engine load [g/s]."""
+def fuel_flow_proxy(form: str, engine_load_pct: np.ndarray, engine_speed_rpm: np.ndarray) -> np.ndarray:
+    """The fuel flow, up to a factor, that an engine-load column stands for in ``form`` (``LOAD_SIGNAL_FORMS``)."""
     load = np.maximum(np.asarray(engine_load_pct, dtype=float), 0.0)
-    per_phase = phase_integrals(times_s, load, phase_bounds_s)
+    if form == "fuel_rate":
+        return load
+    if form == "fuel_per_revolution":
+        return load * np.maximum(np.asarray(engine_speed_rpm, dtype=float), 0.0)
+    raise ValueError(f"unknown load-signal form {form!r}")
+
+
+def rebuilt_instantaneous_co2_g_s(
+    times_s: np.ndarray, fuel_flow_proxy: np.ndarray, phase_bounds_s: tuple[float, ...], bag_g: np.ndarray
+) -> np.ndarray:
+    """Each phase's bag [g] apportioned second by second in proportion to a fuel-flow proxy [g/s]."""
+    proxy = np.maximum(np.asarray(fuel_flow_proxy, dtype=float), 0.0)
+    per_phase = phase_integrals(times_s, proxy, phase_bounds_s)
     scale = np.divide(bag_g, per_phase, out=np.zeros_like(bag_g), where=per_phase > 0.0)
-    return load * scale[_phase_index(times_s, phase_bounds_s)]
+    return proxy * scale[_phase_index(times_s, phase_bounds_s)]
 
 
 def _phase_index(times_s: np.ndarray, bounds: tuple[float, ...]) -> np.ndarray:
@@ -157,24 +243,37 @@ def calibrate_co2(
     """Willans parameters reproducing the measured bags (see the module docstring for the estimate)."""
     distances = phase_distances_km(series.times_s, series.velocity_kmh, phase_bounds_s)
     bag_g = np.asarray(bag_co2_g_km, dtype=float) * distances
-    rebuilt, r2 = None, None
+    readings: list[LoadSignalReading] = []
+    chosen = None
     if engine_load_pct is not None:
-        rebuilt = rebuilt_instantaneous_co2_g_s(series.times_s, engine_load_pct, phase_bounds_s, bag_g)
         priors = co2_priors(initial, has_cold_start, has_load_signal=True)
-        fit = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, rebuilt)
         blocks = _blocks(series.times_s, phase_bounds_s)
-        r2 = _explained_share(_block_sums(_co2_g_s(series, fit[0], ctx), blocks), _block_sums(rebuilt, blocks))
-    load_used = r2 is not None and r2 >= MIN_LOAD_SIGNAL_R2
-    if not load_used:  # no signal, or one that does not follow the engine: the bags alone decide
+        for form in LOAD_SIGNAL_FORMS:
+            proxy = fuel_flow_proxy(form, engine_load_pct, series.engine_speed_rpm)
+            rebuilt = rebuilt_instantaneous_co2_g_s(series.times_s, proxy, phase_bounds_s, bag_g)
+            fit = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, rebuilt, idle_continuity=False)
+            r2 = _explained_share(_block_sums(_co2_g_s(series, fit[0], ctx), blocks), _block_sums(rebuilt, blocks))
+            reading = LoadSignalReading(form, r2, _warm_idle_ratio(series, rebuilt, ctx, initial.trg_c))
+            readings.append(reading)
+            if reading.agrees and (chosen is None or r2 > chosen[0].explained_share):
+                chosen = (reading, fit, rebuilt)
+    idle_continuity = False
+    if chosen is None:  # no signal, or none that reads as the fuel flow: the bags alone decide
         priors = co2_priors(initial, has_cold_start, has_load_signal=False)
-        fit = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, None)
-    params, names, covariance, data_chi2, data_count = fit
+        fit = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, None, idle_continuity=False)
+        if ctx.idle_fuel_g_s is not None:
+            continuous = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, None, idle_continuity=True)
+            if continuous[5] - fit[5] <= IDLE_CONTINUITY_CHI2_95:
+                fit, idle_continuity = continuous, True
+    else:
+        fit = chosen[1]
+    params, names, covariance, data_chi2, data_count, _ = fit
     # The bags (and load blocks) scattering more than their stated uncertainty widen the covariance.
     covariance = covariance * max(1.0, data_chi2 / max(data_count - len(names), 1))
     co2 = _co2_g_s(series, params, ctx)
     simulated = phase_integrals(series.times_s, co2, phase_bounds_s)
-    if load_used:
-        identified = rebuilt
+    if chosen is not None:
+        identified = chosen[2]
     else:
         scale = np.divide(bag_g, simulated, out=np.ones_like(bag_g), where=simulated > 0.0)
         identified = co2 * scale[_phase_index(series.times_s, phase_bounds_s)]
@@ -189,10 +288,20 @@ def calibrate_co2(
             name for name in names
             if any(bound != 0.0 and np.isclose(getattr(params, name), bound) for bound in BOUNDS[name])
         ),
-        load_signal_used=load_used,
-        load_signal_r2=r2,
+        load_signal_readings=tuple(readings),
+        load_signal_form=None if chosen is None else chosen[0].form,
+        idle_continuity_used=idle_continuity,
         identified_co2_g_s=identified,
     )
+
+
+def _warm_idle_ratio(series: OperatingSeries, rebuilt_co2_g_s: np.ndarray, ctx: EngineMapContext, trg_c: float) -> float | None:
+    """The rebuilt CO2 at warm idle over the declared hot idle consumption's; None without both."""
+    warm_idle = series.idling & (series.engine_speed_rpm > 0.0) & (series.coolant_temperature_c >= trg_c - WARM_MARGIN_K)
+    if ctx.idle_fuel_g_s is None or int(warm_idle.sum()) < MIN_IDLE_SAMPLES:
+        return None
+    declared = co2_rate_g_s(np.array([ctx.idle_fuel_g_s]), ctx)[0]
+    return float(np.mean(rebuilt_co2_g_s[warm_idle]) / declared)
 
 
 def _blocks(times_s: np.ndarray, phase_bounds_s: tuple[float, ...]) -> np.ndarray:
@@ -221,9 +330,9 @@ def _map_idle_fuel_g_s(params: CO2Parameters, ctx: EngineMapContext) -> float:
     return float(fuel_rate_g_s(np.array([1e-6]), speed, np.array([params.trg_c]), params, ctx)[0])
 
 
-def _map_fit(series, bag_g, bounds, ctx, priors, start: CO2Parameters, rebuilt):
+def _map_fit(series, bag_g, bounds, ctx, priors, start: CO2Parameters, rebuilt, idle_continuity: bool):
     """The weighted least squares of the module docstring: (parameters, fitted names, their covariance, the χ²
-    of the data residuals and their number)."""
+    of the data residuals, their number, the whole objective with the priors)."""
     names = tuple(name for name, prior in priors.items() if prior.sigma > 0.0)
     fixed = {name: prior.mean for name, prior in priors.items() if prior.sigma == 0.0}
     base = replace(start, **fixed)
@@ -247,7 +356,7 @@ def _map_fit(series, bag_g, bounds, ctx, priors, start: CO2Parameters, rebuilt):
         parts = [(phase_integrals(series.times_s, co2, bounds) / bag_g - 1.0) / BAG_SIGMA_RELATIVE]
         if rebuilt is not None:
             parts.append((_block_sums(co2, blocks) - observed) / block_sigma)
-        elif ctx.idle_fuel_g_s is not None:
+        elif idle_continuity:
             parts.append([(_map_idle_fuel_g_s(parameters_of(x), ctx) / ctx.idle_fuel_g_s - 1.0) / IDLE_CONTINUITY_SIGMA_RELATIVE])
         return np.concatenate(parts)
 
@@ -257,4 +366,5 @@ def _map_fit(series, bag_g, bounds, ctx, priors, start: CO2Parameters, rebuilt):
     fit = bounded_least_squares(residuals, x0, lower, upper, sigma)
     covariance = np.linalg.pinv(fit.jacobian.T @ fit.jacobian)
     data = data_residuals(fit.x)
-    return parameters_of(fit.x), names, covariance, float(data @ data), data.size
+    whole = residuals(fit.x)
+    return parameters_of(fit.x), names, covariance, float(data @ data), data.size, float(whole @ whole)

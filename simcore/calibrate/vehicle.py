@@ -11,7 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from simcore.calibrate.co2 import OperatingSeries, calibrate_co2
+from simcore.calibrate.co2 import OperatingSeries, calibrate_co2, left_out_load_signal_note
 from simcore.calibrate.electrics import calibrate_electrics
 from simcore.calibrate.engine_speed import (
     ENGINE_RUNNING_MIN_RPM,
@@ -217,6 +217,10 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     bags = np.array([test.bag_co2_g_km[p] for p in WLTP_PHASES])
     has_cold_start = bool(np.any(coolant[engine_on] < thermostat - HOT_START_MARGIN_K))
     co2_fit = calibrate_co2(series, bags, WLTC_PHASE_BOUNDS_S, ctx, initial, has_cold_start, test.engine_load_pct)
+    load_signal_note = ""
+    if co2_fit.load_signal_readings and not co2_fit.load_signal_used:
+        load_signal_note = left_out_load_signal_note(co2_fit.load_signal_readings)
+        warnings.append(f"{name}: {load_signal_note}")
     fuel = fuel_rate_g_s(engine_power, running_speed, coolant, co2_fit.parameters, ctx, idling)
     thermal = calibrate_thermal(
         fuel * spec.fuel.lower_heating_value_kj_kg / 1000.0, engine_power, co2_fit.parameters.a,
@@ -298,6 +302,10 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         **{f"co2_{k}": float(getattr(co2_fit.parameters, k)) for k in ("a", "b", "c", "a2", "l", "l1", "l2", "t", "trg_c")},
         "co2_load_signal_used": float(co2_fit.load_signal_used),
         **({} if co2_fit.load_signal_r2 is None else {"co2_load_signal_r2": co2_fit.load_signal_r2}),
+        **{f"co2_load_signal_r2_{r.form}": r.explained_share for r in co2_fit.load_signal_readings},
+        **{f"co2_load_signal_idle_ratio_{r.form}": r.idle_ratio for r in co2_fit.load_signal_readings
+           if r.idle_ratio is not None},
+        "co2_idle_continuity_used": float(co2_fit.idle_continuity_used),
         **{f"co2_{k}_identification": v for k, v in co2_fit.identification.items()},
         "dynamic_radius_m": radius,
         "idle_speed_rpm": idle.hot_idle_rpm,
@@ -331,6 +339,8 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
             "co2_simulated_g_s": resimulated.series["co2_g_s"],
         },
         warnings=tuple(warnings),
+        load_signal_used=co2_fit.load_signal_used,
+        load_signal_note=load_signal_note,
     )
     return model, report
 

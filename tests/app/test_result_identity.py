@@ -1,7 +1,7 @@
 """The paths a correlation takes give the same result to the bit: ``co2ta run --json`` in a fresh
 interpreter (which imports no scikit-learn, scipy.signal or scipy.ndimage, and runs BLAS on every core),
 a worker process forked by the service's fork server (everything preloaded, one BLAS thread), this
-process, and ``co2ta validate`` on processes forked from it, on the demo and the eight dev cases. A speed
+process, and ``co2ta validate`` on processes forked from it, on the demo and every shared dev case. A speed
 change that moved a result by one ulp on any path fails here."""
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def _fresh_interpreter(path: Path) -> bytes:
 
 @pytest.fixture(scope="module")
 def documents() -> list[bytes]:
-    assert len(CASES) == 9, "the demo and the eight dev cases"
+    assert len(CASES) > 1, "the demo and the shared dev cases"
     return _documents(CASES)
 
 

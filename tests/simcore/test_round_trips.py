@@ -27,9 +27,10 @@ import pytest
 from simcore import cycles
 from simcore.calibrate.vehicle import calibrate_vehicle
 from simcore.clutch_tc import SlipModel
-from simcore.co2 import CO2Parameters, initial_co2_parameters
+from simcore.co2 import CO2Parameters, fuel_rate_g_s, initial_co2_parameters
 from simcore.correlate import nedc_conditions as nedc_conditions_for
 from simcore.correlate import with_uncertainty
+from simcore.engine import full_load_power_kw
 from simcore.gearbox import speed_velocity_ratios_rpm_per_kmh
 from simcore.gearshift.automatic import ShiftLimits
 from simcore.gearshift.cvt import CVTModel
@@ -264,3 +265,87 @@ def test_a_known_vehicle_comes_back_through_sensor_and_bag_noise(shape, gearbox_
     udc_error_pct = (predicted.phases_g_km["udc"] / truth.phases_g_km["udc"] - 1.0) * 100.0
     assert udc_error_pct == pytest.approx(0.0, abs=UDC_TOLERANCE_PCT)
     assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
+
+
+def _load_column(form: str, series: dict[str, np.ndarray], model: VehicleModel) -> np.ndarray:
+    """The engine-load column a car's OBD would report in ``form`` (as ``load-signal-cases`` re-derives them)."""
+    fuel, speed, power = series["fuel_g_s"], series["engine_speed_rpm"], series["engine_power_kw"]
+    if form == "fuel_rate":
+        column = fuel
+    elif form == "fuel_per_revolution":
+        column = np.divide(fuel, speed, out=np.zeros_like(fuel), where=speed > 300.0)
+    else:  # percent of the full-load torque at that speed: 0 on overrun
+        full_load = full_load_power_kw(speed, (model.full_load_speeds_rpm, model.full_load_powers_kw))
+        column = np.clip(np.divide(power, full_load, out=np.zeros_like(power), where=full_load > 0.0), 0.0, 1.0)
+    return 100.0 * column / column.max()
+
+
+def _wltp_with_load_column(model: VehicleModel, road_load: RoadLoad, form: str) -> WltpMeasurement:
+    measured = _measured_wltp(model, road_load, with_load_signal=False)
+    cycle = cycles.wltc("3b")
+    conditions = CycleConditions(
+        name="wltp", road_load=road_load, times_s=cycle.times_s, velocity_kmh=cycle.velocity_kmh,
+        phase_names=cycle.phase_names, phase_bounds_s=cycle.phase_bounds_s,
+        initial_temperature_c=23.0, initial_state_of_charge_pct=90.0,
+    )
+    return replace(measured, engine_load_pct=_load_column(form, simulate(model, conditions).series, model))
+
+
+@pytest.mark.parametrize("form", ["fuel_rate", "fuel_per_revolution"])
+@pytest.mark.parametrize("shape", ["official_diesel", "indicated"])
+def test_a_load_column_of_either_fuel_form_is_read_as_the_fuel_flow(form, shape, diesel_model, wltc_conditions, nedc_conditions):
+    """A column proportional to the fuel rate (the demo files) and an OBD calculated load (fuel per stroke)
+    carry the same information: each is recognised for what it is and brings the NEDC back."""
+    known = _vehicle(diesel_model, shape, "manual")
+    measured = _wltp_with_load_column(known, wltc_conditions.road_load, form)
+    recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
+    truth, predicted = _nedc(known, nedc_conditions.road_load), _nedc(recovered, nedc_conditions.road_load)
+    assert report.load_signal_used and report.load_signal_note == ""
+    assert report.parameters[f"co2_load_signal_r2_{form}"] == max(
+        value for name, value in report.parameters.items() if name.startswith("co2_load_signal_r2_")
+    )
+    assert (predicted.co2_g_km / truth.co2_g_km - 1.0) * 100.0 == pytest.approx(0.0, abs=NEDC_TOLERANCE_PCT)
+    assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
+
+
+@pytest.mark.parametrize("shape", ["official_diesel", "indicated", "prior"])
+def test_a_percent_torque_column_is_left_out_and_named(shape, diesel_model, wltc_conditions, nedc_conditions):
+    """Brake torque over full-load torque is not a fuel flow in any form: the calibration leaves it out, says why
+    in a warning, and predicts exactly what it predicts without the column."""
+    known = _vehicle(diesel_model, shape, "manual")
+    measured = _wltp_with_load_column(known, wltc_conditions.road_load, "percent_torque")
+    recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
+    without, _ = calibrate_vehicle(known.spec, replace(measured, engine_load_pct=None), "wltp_h")
+    assert not report.load_signal_used
+    assert "the engine-load column was left out" in report.load_signal_note
+    assert any(report.load_signal_note in warning for warning in report.warnings)
+    assert recovered.co2 == without.co2
+    assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
+
+
+def _with_declared_idle(model: VehicleModel, share_of_map: float) -> VehicleModel:
+    """``model`` idling on ``share_of_map`` of its warm map's fuel at idle speed, with that consumption declared."""
+    idle_rpm = model.idle.hot_idle_rpm
+    on_map = float(fuel_rate_g_s(np.array([1e-6]), np.array([idle_rpm]), np.array([model.co2.trg_c]),
+                                 model.co2, replace(model.engine_map, idle_speed_rpm=idle_rpm))[0])
+    declared = share_of_map * on_map
+    engine = replace(model.spec.engine, idle_fuel_g_s=declared)
+    return replace(model, spec=replace(model.spec, engine=engine),
+                   engine_map=replace(model.engine_map, idle_speed_rpm=idle_rpm, idle_fuel_g_s=declared))
+
+
+@pytest.mark.parametrize(("share_of_map", "continuity_kept"), [(1.0, True), (0.6, False)])
+def test_the_idle_continuity_is_kept_only_where_the_bags_agree(
+    share_of_map, continuity_kept, diesel_model, wltc_conditions, nedc_conditions
+):
+    """The official tool's engines idle on a separate branch, well below their driving map (0.6 here). Forcing
+    the map through the declared idle consumption then bends it until the bags miss their check: the
+    calibration tests the continuity against the bags, drops it there, keeps it on an engine whose idle is on its
+    map, and brings the NEDC back either way."""
+    known = _with_declared_idle(_vehicle(diesel_model, "indicated", "manual"), share_of_map)
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=False)
+    recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
+    assert report.parameters["co2_idle_continuity_used"] == float(continuity_kept)
+    assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
+    truth, predicted = _nedc(known, nedc_conditions.road_load), _nedc(recovered, nedc_conditions.road_load)
+    assert (predicted.co2_g_km / truth.co2_g_km - 1.0) * 100.0 == pytest.approx(0.0, abs=1.5)

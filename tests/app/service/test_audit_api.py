@@ -1,4 +1,4 @@
-"""The audit API on SQLite and PostgreSQL, over eight dev cases run through the real pipeline (two
+"""The audit API on SQLite and PostgreSQL, over the shared dev cases run through the real pipeline (two
 manufacturers): statistics equal numpy's on the same results, filters and pagination select the right
 rows, CSV and xlsx exports hold the listed rows, and the access log records who read or exported what."""
 
