@@ -272,6 +272,22 @@ def validate(folder: Path, workers: int | None, as_json: bool) -> None:
                "(from the command's start: imports, reading, correlations, statistics)")
 
 
+@main.command()
+@click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--workers", type=click.IntRange(min=1), help="worker processes [one per usable core]")
+def checks(folder: Path, workers: int | None) -> None:
+    """The calibration checks' false alarms on every case under FOLDER and their detection of broken copies."""
+    import app.process.one_blas_thread  # noqa: F401 - before numpy loads: the processes are the parallelism
+    from app.evidence.broken_inputs import check_corpus, format_rates
+    from app.process.cores import usable_cores
+
+    try:
+        outcomes = check_corpus(folder, workers or usable_cores())
+    except FileNotFoundError as error:
+        raise click.ClickException(str(error)) from None
+    click.echo(format_rates(outcomes))
+
+
 INPUT_MODES = click.Choice(["ta", "declaration", "engineering"])
 EXIT_INVALID_INPUT = 2
 

@@ -74,6 +74,11 @@ GEAR_CONSISTENCY_LIMIT = 0.8
 CVT_MAE_LIMIT_RPM = 150.0
 ALTERNATOR_MAE_LIMIT_A = 60.0
 RESIMULATION_CO2_LIMIT_PCT = 3.0
+# The highest brake mean effective pressure a production engine reaches at full load [bar]: about 13-14 bar
+# naturally aspirated and 25-30 bar turbocharged (Heywood, Internal Combustion Engine Fundamentals, 2nd ed.,
+# 2018, §1.8 and ch. 6). A full-load curve beyond it over the declared capacity means the capacity or the curve
+# is wrong, and the fuel map, which works in mean effective pressures, is fitted on a wrong engine.
+MAX_FULL_LOAD_BMEP_BAR = {False: 15.0, True: 32.0}  # by is_turbo
 # Without measured currents the alternator's current is known to about half the default load.
 UNMEASURED_CURRENT_SHARE = 0.5
 # A test whose coolant starts this far below the thermostat has a cold start to fit the cold exponent on.
@@ -283,7 +288,13 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     ))
     resimulation_error = (resimulated.co2_g_km / measured_combined_g_km(test) - 1.0) * 100.0
     co2_phase_error_pct = max(abs(e) for e in co2_fit.phase_errors_pct)
+    max_bmep_limit = MAX_FULL_LOAD_BMEP_BAR[spec.engine.is_turbo]
     quality = [
+        FitQuality("engine_capacity", "full-load bmep over the declared capacity [bar]", ctx.max_bmep_bar,
+                   max_bmep_limit, ctx.max_bmep_bar <= max_bmep_limit,
+                   f"the full-load curve over {spec.engine.capacity_cc:.0f} cm³ needs {ctx.max_bmep_bar:.1f} bar, beyond "
+                   f"what a {'turbocharged' if spec.engine.is_turbo else 'naturally aspirated'} engine reaches"
+                   if ctx.max_bmep_bar > max_bmep_limit else ""),
         kinematics_quality,
         FitQuality("co2_params", "max |phase error| [%]", co2_phase_error_pct, CO2_PHASE_ERROR_LIMIT_PCT,
                    co2_phase_error_pct <= CO2_PHASE_ERROR_LIMIT_PCT and not co2_fit.at_bounds,
