@@ -288,6 +288,18 @@ def checks(folder: Path, workers: int | None) -> None:
     click.echo(format_rates(outcomes))
 
 
+@main.command()
+@click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--workers", type=click.IntRange(min=1), help="worker processes [one per usable core]")
+def constants(folder: Path, workers: int | None) -> None:
+    """Every constant fitted on development data, and its choice with each set under FOLDER left out."""
+    import app.process.one_blas_thread  # noqa: F401 - before numpy loads: the processes are the parallelism
+    from app.evidence.constants import format_tables, run_grid
+    from app.process.cores import usable_cores
+
+    click.echo(format_tables(run_grid(folder, workers or usable_cores())))
+
+
 INPUT_MODES = click.Choice(["ta", "declaration", "engineering"])
 EXIT_INVALID_INPUT = 2
 

@@ -1,0 +1,40 @@
+"""``co2ta constants``: the fitted constants' table and their choice with one set left out, on a small copy of
+two shared sets (a dev case and the official demo vehicles with their three load-column kinds)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from app.evidence.constants import KNOWN_COLUMN_FORMS, format_tables, run_grid, threshold_table, weight_table
+
+SHARED = Path(__file__).resolve().parents[4] / "shared" / "data"
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sets")
+    shutil.copytree(SHARED / "dev-cases" / "case-002", root / "dev-cases" / "case-002")
+    for case_set in KNOWN_COLUMN_FORMS:
+        shutil.copytree(SHARED / case_set / "jrc-demo-0", root / case_set / "jrc-demo-0")
+    return run_grid(root, workers=2)
+
+
+def test_each_set_left_out_gets_a_weight_chosen_without_it(runs):
+    rows = {row["left_out"]: row for row in weight_table(runs)}
+    assert set(rows) == {"dev-cases", *KNOWN_COLUMN_FORMS}
+    assert rows["dev-cases"]["n"] == 2 and all(row["n"] == 1 for name, row in rows.items() if name != "dev-cases")
+
+
+def test_the_load_thresholds_from_the_other_sets_sort_each_left_out_sets_readings(runs):
+    rows = threshold_table(runs)
+    assert {row["left_out"] for row in rows} == set(KNOWN_COLUMN_FORMS)
+    assert all(row["sorts_left_out_right"] for row in rows), rows
+
+
+def test_the_printed_table_lists_every_fitted_constant(runs):
+    text = format_tables(runs)
+    for name in ("OFFICIAL_SHAPE_WEIGHT", "SHAPE_PRIOR_SIGMA", "MIN_LOAD_SIGNAL_R2", "IDLE_AGREEMENT_RATIO"):
+        assert name in text
