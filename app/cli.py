@@ -281,6 +281,7 @@ def _load_or_exit(file: Path, mode: str, as_json: bool):
     import json
 
     from app.inputs import InputErrors, load_input_path
+    from app.inputs.errors import refusal_line
 
     try:
         return load_input_path(file, mode=mode)
@@ -295,7 +296,7 @@ def _load_or_exit(file: Path, mode: str, as_json: bool):
     else:
         click.echo(f"{file}: INVALID in {mode} mode, {len(errors)} error(s):", err=True)
         for item in errors:
-            click.echo(f"  - {item['loc']}: {item['message']} [rule {item['rule']}; value {item['value']!r}]", err=True)
+            click.echo(f"  - {refusal_line(item)}", err=True)
     raise SystemExit(EXIT_INVALID_INPUT)
 
 

@@ -18,7 +18,8 @@ from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException
 
 from app.db.session import DatabaseNotMigrated
-from app.inputs.errors import InputErrors
+from app.inputs.errors import InputErrors, jsonable
+from app.inputs.jsonform import found_value, plain_message
 from app.services.lookup import NotFound
 from app.services.submission_pool import SubmissionUnavailable
 
@@ -44,9 +45,9 @@ def install_error_handlers(app: FastAPI) -> None:
             [
                 {
                     "loc": ".".join(str(part) for part in problem["loc"]),
-                    "value": _short(problem.get("input")),
+                    "value": jsonable(found_value(problem)),
                     "rule": problem["type"],
-                    "message": problem["msg"],
+                    "message": plain_message(problem),
                 }
                 for problem in error.errors()
             ]
@@ -86,9 +87,3 @@ def _unavailable(detail: str) -> JSONResponse:
         {"detail": detail}, status_code=503, headers={"Retry-After": str(DATABASE_RETRY_AFTER_SECONDS)}
     )
 
-
-def _short(value: object) -> object:
-    if value is None or isinstance(value, bool | int | float):
-        return value
-    text = value if isinstance(value, str) else repr(value)
-    return text if len(text) <= 200 else text[:197] + "..."

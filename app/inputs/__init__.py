@@ -118,9 +118,9 @@ def _format_of(data: bytes, filename: str | None, content_type: str | None) -> S
             [
                 InputError(
                     "file",
-                    filename,
+                    "an old binary .xls workbook",
                     "format",
-                    "This is an old binary .xls workbook; save it as .xlsx (Excel 2007+).",
+                    "This is an old binary .xls workbook; save it as .xlsx (Excel 2007 or later).",
                 )
             ]
         )
@@ -128,13 +128,14 @@ def _format_of(data: bytes, filename: str | None, content_type: str | None) -> S
         content_type or ""
     )
     if declared_xlsx:
+        declared = filename if (filename or "").lower().endswith((".xlsx", ".xlsm")) else content_type
         raise InputErrors(
             [
                 InputError(
                     "file",
-                    filename,
+                    declared,
                     "xlsx_container",
-                    "The file is named or typed as xlsx but is not a zip workbook (truncated or damaged).",
+                    f"{declared!r} says xlsx, but the file is not a zip workbook (truncated or damaged).",
                 )
             ]
         )
@@ -147,15 +148,15 @@ def load_input(
     """Read and validate one input (xlsx workbook or JSON form). Raises ``InputErrors`` with all errors."""
     if mode not in MODES:
         raise InputErrors(
-            [InputError("mode", mode, "mode", f"Mode {mode!r} is not one of {', '.join(MODES)}.")]
+            [InputError("mode", mode, "mode", f"{mode!r} is not one of {', '.join(MODES)}.")]
         )
     if not isinstance(data, bytes | bytearray | memoryview):
         raise InputErrors(
-            [InputError("file", type(data).__name__, "bytes", "The input must be the file's bytes.")]
+            [InputError("file", type(data).__name__, "bytes", f"A {type(data).__name__} is not the file's bytes.")]
         )
     data = bytes(data)
     if not data:
-        raise InputErrors([InputError("file", 0, "empty", "The input is empty.")])
+        raise InputErrors([InputError("file", 0, "empty", "0 bytes: the input is empty.")])
     if len(data) > MAX_UPLOAD_BYTES:
         raise InputErrors(
             [
@@ -163,7 +164,7 @@ def load_input(
                     "file",
                     len(data),
                     "max_upload_size",
-                    f"The input has {len(data) / 2**20:.1f} MiB, more than the limit of "
+                    f"{len(data)} bytes ({len(data) / 2**20:.1f} MiB) are more than the limit of "
                     f"{MAX_UPLOAD_BYTES / 2**20:.0f} MiB.",
                 )
             ]
@@ -221,7 +222,7 @@ def load_input_path(path: str | Path, *, mode: Mode = "declaration") -> Validate
                         "file",
                         size,
                         "max_upload_size",
-                        f"{path.name} has {size / 2**20:.1f} MiB, more than the limit of "
+                        f"{path.name} has {size} bytes ({size / 2**20:.1f} MiB), more than the limit of "
                         f"{MAX_UPLOAD_BYTES / 2**20:.0f} MiB.",
                     )
                 ]

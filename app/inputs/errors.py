@@ -2,7 +2,9 @@
 
 ``loc`` names where the problem is: a path in the JSON form (``wltp_h.road_load.test_mass_kg``,
 ``wltp_h.series.times_s[56]``) or, for a workbook, the sheet, cell and template id
-(``Inputs.mt!D31 test_mass [WLTP-H]``, ``WLTP-H!A59 times``).
+(``Inputs.mt!D31 test_mass [WLTP-H]``, ``WLTP-H!A59 times``). An error's ``message`` says what is wrong
+with the value found there and which rule it breaks, and never names the place again: a person reads
+``loc`` and ``message`` together as one sentence (``refusal_line``), in the CLI as in the API's 422.
 """
 
 from __future__ import annotations
@@ -12,7 +14,10 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class InputError:
-    """One reason the input cannot be used: where, the offending value, the rule broken, and why."""
+    """One reason the input cannot be used: where, the offending value, the rule broken, and why.
+
+    ``value`` is what was found at ``loc`` (``None`` when nothing was: a missing value has none to show)
+    and ``message`` shows it as ``shown(value)`` does."""
 
     loc: str
     value: object
@@ -20,7 +25,7 @@ class InputError:
     message: str
 
     def as_dict(self) -> dict:
-        return {"loc": self.loc, "value": _jsonable(self.value), "rule": self.rule, "message": self.message}
+        return {"loc": self.loc, "value": jsonable(self.value), "rule": self.rule, "message": self.message}
 
 
 @dataclass(frozen=True)
@@ -50,7 +55,30 @@ class InputErrors(Exception):
         return [error.as_dict() for error in self.errors]
 
 
-def _jsonable(value: object) -> object:
+def refusal_line(error: dict) -> str:
+    """One error (``InputError.as_dict()``, or an error of the API's 422) as the sentence a person reads:
+    where, then what is wrong there (its value and rule), then the rule's id to look it up."""
+    return f"{error['loc']}: {error['message']} [rule {error['rule']}]"
+
+
+def shown(value: object) -> str:
+    """A value as a message quotes it: numbers as ``:g``, text quoted, a structure by its size."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, str):
+        return repr(value if len(value) <= 60 else value[:57] + "...")
+    if isinstance(value, dict):
+        return f"an object of {len(value)} field{'' if len(value) == 1 else 's'}"
+    if isinstance(value, list | tuple) or hasattr(value, "shape"):
+        return f"a list of {len(value)} value{'' if len(value) == 1 else 's'}"
+    return repr(value)
+
+
+def jsonable(value: object) -> object:
     """A short JSON-able rendering of an offending value (arrays and long strings are cut)."""
     if value is None or isinstance(value, bool | int | float):
         if isinstance(value, float) and value != value:  # NaN is not JSON

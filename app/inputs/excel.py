@@ -218,8 +218,8 @@ def check_zip_container(data: bytes) -> list[InputError]:
     try:
         archive = zipfile.ZipFile(io.BytesIO(data))
     except (zipfile.BadZipFile, ValueError, OSError) as error:
-        return [InputError("file", f"{len(data)} bytes", "xlsx_container",
-                           f"The file is not a readable xlsx workbook (truncated or damaged zip: {error}).")]
+        return [InputError("file", len(data), "xlsx_container",
+                           f"{len(data)} bytes are no readable xlsx workbook (a truncated or damaged zip: {error}).")]
     entries = archive.infolist()
     if len(entries) > MAX_ZIP_ENTRIES:
         return [InputError("file", len(entries), "zip_entries",
@@ -227,7 +227,7 @@ def check_zip_container(data: bytes) -> list[InputError]:
     total = sum(entry.file_size for entry in entries)
     if total > MAX_UNCOMPRESSED_BYTES:
         return [InputError("file", total, "zip_uncompressed_size",
-                           f"The workbook would expand to {total / 2**20:.0f} MiB, more than the limit of "
+                           f"The workbook would expand to {total} bytes ({total / 2**20:.0f} MiB), more than the limit of "
                            f"{MAX_UNCOMPRESSED_BYTES / 2**20:.0f} MiB (zip bomb guard).")]
     for entry in entries:
         ratio = entry.file_size / max(entry.compress_size, 1)
@@ -306,7 +306,7 @@ class _Reader:
         if leaf in target and not _same(target[leaf], value):
             previous = self.cells.get(path)
             self.error(cell.at(), value, "conflicting_values",
-                       f"{cell.template_id} = {value!r} here, but {_display(target[leaf])!r} at "
+                       f"{_display(value)!r} here, but {_display(target[leaf])!r} at "
                        f"{previous.at() if previous else 'another cell'}: a value must be the same "
                        "for every cycle it applies to.")
             return
@@ -329,7 +329,7 @@ class _Reader:
         if isinstance(value, str):
             if value.upper() in EXCEL_ERROR_VALUES:
                 self.error(cell.at(), value, "formula_error",
-                           f"{cell.template_id}: the cell holds the Excel error {value}; enter a value.")
+                           f"the Excel error {value} is no value; enter one.")
                 return None
             if value.startswith("#"):
                 return self.vector(value, cell)
@@ -339,12 +339,12 @@ class _Reader:
         match = _REFERENCE.match(reference)
         if match is None:
             self.error(cell.at(), reference, "reference",
-                       f"{cell.template_id}: {reference!r} is not a sheet reference like '#T1_map!A3:..:D'.")
+                       f"{reference!r} is not a sheet reference like '#T1_map!A3:..:D'.")
             return None
         sheet = match["sheet"].strip("'")
         if sheet not in self.workbook.sheetnames:
             self.error(cell.at(), reference, "missing_sheet",
-                       f"{cell.template_id} refers to the sheet {sheet!r}, which the workbook does not have.")
+                       f"{reference!r} refers to the sheet {sheet!r}, which the workbook does not have.")
             return None
         column = column_number(match["column"])
         first_row = int(match["row"])
@@ -357,8 +357,7 @@ class _Reader:
                 break
             if isinstance(value, bool) or not isinstance(value, int | float):
                 self.error(f"{sheet}!{match['column']}{first_row + offset} {cell.template_id}", value,
-                           "number", f"{cell.template_id}: {value!r} in {sheet}!{match['column']}"
-                           f"{first_row + offset} is not a number.")
+                           "number", f"{value!r} is not a number.")
                 return None
             values.append(value)
         return values
@@ -409,8 +408,8 @@ class _Reader:
         if template_id.scope == "dice":
             if name == "input_type" and str(value).strip().lower() not in ("pure ice", "ice"):
                 self.error(cell.at(), value, "unsupported_powertrain",
-                           f"dice.input_type is {value!r}: this service correlates conventional (pure ICE) "
-                           "vehicles only.")
+                           f"{value!r} is not a conventional (pure ICE) vehicle, the only kind this service "
+                           "correlates.")
             return
         if template_id.scope == "meta":
             self.warn(cell.at(), "unused_input", f"{template_id.raw.strip()} is not used by this model.")
@@ -466,8 +465,10 @@ class _Reader:
         ids = [value if isinstance(value, str) else None for value in ids]
         width = max((index + 1 for index, value in enumerate(ids) if value), default=0)
         if not width or ids[0] is None or parse_template_id(ids[0]).name != "times":
-            self.error(f"{sheet_name}!A2", ids[0] if ids else None, "series_header",
-                       f"Sheet {sheet_name}: row 2 must hold the series ids, starting with 'times' in A2.")
+            found = ids[0] if ids else None
+            self.error(f"{sheet_name}!A2", found, "series_header",
+                       f"{'nothing' if found is None else repr(found)} is here instead of 'times', the first of "
+                       "the series ids row 2 must hold.")
             return {}
         columns = self.workbook.series(sheet_name, SERIES_FIRST_ROW, width)
         series: dict[str, np.ndarray] = {}
@@ -506,15 +507,12 @@ class _Reader:
         for offset, value in enumerate(values):
             if value is None:
                 self.error(cell.at(offset), None, "series_gap",
-                           f"{cell.template_id}: empty cell {cell.sheet}!{cell.column}{cell.row + offset} "
-                           "inside the series; every second needs a value.")
+                           "an empty cell inside the series: every second needs a value.")
                 return None
             if isinstance(value, bool) or not isinstance(value, int | float):
                 shown = value.strip() if isinstance(value, str) else value
                 rule = "formula_error" if isinstance(shown, str) and shown.upper() in EXCEL_ERROR_VALUES else "number"
-                self.error(cell.at(offset), shown, rule,
-                           f"{cell.template_id}: {shown!r} in {cell.sheet}!{cell.column}{cell.row + offset} "
-                           "is not a number.")
+                self.error(cell.at(offset), shown, rule, f"{shown!r} is not a number.")
                 return None
         return None
 
@@ -537,7 +535,8 @@ def read_workbook(data: bytes) -> WorkbookCase:
     except (XlsxError, KeyError, ValueError, TypeError, IndexError, SyntaxError, zipfile.BadZipFile, EOFError,
             OSError, zlib.error) as error:  # a damaged part found while reading it (SyntaxError: XML ParseError)
         return WorkbookCase({}, Locator(), [InputError("file", None, "xlsx_unreadable",
-                                                       f"The workbook cannot be read: {type(error).__name__}: {error}")])
+                                                       f"The workbook cannot be read: {type(error).__name__}: {error}"
+                                                       + ("" if str(error).endswith(".") else "."))])
 
 
 class InputReadAbort(Exception):
@@ -553,8 +552,9 @@ def _read(workbook: Workbook) -> WorkbookCase:
     inputs_sheet = next((name for name in ("Inputs.mt", "Inputs") if name in workbook.sheetnames), None)
     if inputs_sheet is None:
         raise InputReadAbort(InputError("sheet Inputs.mt", None, "missing_sheet",
-                                        f"The workbook has no 'Inputs.mt' (or 'Inputs') sheet; its sheets are "
-                                        f"{', '.join(workbook.sheetnames)}. Use the CO2MPAS input template."))
+                                        "missing, and no 'Inputs' sheet either: this is not the CO2MPAS input "
+                                        f"template, whose scalar sheet it is (the workbook's sheets are "
+                                        f"{', '.join(workbook.sheetnames)})."))
     explicit, scalar_items = reader.read_inputs(inputs_sheet)
     wltp_series: dict[str, dict[str, np.ndarray]] = {}
     for cycle in WLTP_CYCLES:
@@ -570,8 +570,7 @@ def _read(workbook: Workbook) -> WorkbookCase:
             reader.document.setdefault(CYCLE_KEYS[cycle], {})["series"] = wltp_series.get(cycle, {})
         if cycle in present and cycle not in workbook.sheetnames:
             reader.error(f"sheet {cycle}", None, "missing_sheet",
-                         f"The workbook gives {cycle} values on {inputs_sheet} but has no '{cycle}' sheet with "
-                         "its time series.")
+                         f"missing, while {inputs_sheet} gives values for this test: its time series are needed.")
             reader.unreadable.add(f"{CYCLE_KEYS[cycle]}.series")
     for cycle in NEDC_CYCLES:
         if cycle in present and cycle in workbook.sheetnames:
@@ -581,7 +580,7 @@ def _read(workbook: Workbook) -> WorkbookCase:
                 reader.document.setdefault(CYCLE_KEYS[cycle], {})["trace"] = trace
             elif "gears" in trace:
                 reader.error(reader.cells[CYCLE_KEYS[cycle] + ".trace.gears"].at(), None, "nedc_trace",
-                             f"Sheet {cycle} gives gears without velocities.")
+                             "gears are given without velocities.")
     if "prediction.WLTP" in workbook.sheetnames:
         rows = workbook.rows("prediction.WLTP", min_row=3, max_row=3, max_col=6)
         if rows and any(value is not None for value in rows[0]):

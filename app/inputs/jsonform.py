@@ -11,31 +11,45 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from app.inputs.errors import InputError, Locator
+from app.inputs.errors import InputError, Locator, shown
 from app.inputs.schema import CaseInput
 
 MAX_JSON_DEPTH = 32
 
 
+ACCEPTED_FORMATS = (
+    "co2ta reads the CO2MPAS input template as an .xlsx workbook (input versions 2.x to 4.x) or the JSON "
+    "form of the case (see the OpenAPI schema)"
+)
+FILE_SIGNATURES = {
+    b"\x89PNG": "a PNG image",
+    b"\xff\xd8\xff": "a JPEG image",
+    b"GIF8": "a GIF image",
+    b"%PDF": "a PDF document",
+    b"\x1f\x8b": "a gzip archive",
+}
+"""The first bytes of the files most often uploaded by mistake, to say what was sent."""
+
+
 def parse_json(data: bytes) -> tuple[dict[str, Any] | None, list[InputError]]:
-    """Decode a JSON document; a clear error for bad encoding, bad syntax or a non-object."""
+    """Decode a JSON document; a clear error for a file that is no JSON at all, bad syntax or a
+    non-object."""
     try:
         text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as error:
-        return None, [
-            InputError(
-                "file", None, "json_encoding", f"The JSON input is not UTF-8 text (byte {error.start})."
-            )
-        ]
+    except UnicodeDecodeError:
+        kind = next((name for magic, name in FILE_SIGNATURES.items() if data.startswith(magic)), "binary data")
+        return None, [_not_an_input(kind, f"it begins with the bytes {data[:4].hex(' ')}")]
     try:
         document = json.loads(text)
     except json.JSONDecodeError as error:
+        if error.pos == len(text) - len(text.lstrip()):  # not even its first character is JSON
+            return None, [_not_an_input("text", f"it begins {text.lstrip()[:20]!r}")]
         return None, [
             InputError(
                 f"line {error.lineno} column {error.colno}",
-                None,
+                text[error.pos : error.pos + 20],
                 "json_syntax",
-                f"The input is not valid JSON: {error.msg} at line {error.lineno}, column {error.colno}.",
+                f"{text[error.pos : error.pos + 20]!r} is not valid JSON: {error.msg[0].lower()}{error.msg[1:]}.",
             )
         ]
     except RecursionError:
@@ -44,9 +58,10 @@ def parse_json(data: bytes) -> tuple[dict[str, Any] | None, list[InputError]]:
         return None, [
             InputError(
                 "file",
-                type(document).__name__,
+                shown(document),
                 "json_object",
-                "The JSON input must be an object with the case fields (see the OpenAPI schema).",
+                f"The JSON input is {shown(document)}, not an object with the case fields (see the OpenAPI "
+                "schema).",
             )
         ]
     if _depth(document) > MAX_JSON_DEPTH:
@@ -56,6 +71,12 @@ def parse_json(data: bytes) -> tuple[dict[str, Any] | None, list[InputError]]:
             )
         ]
     return document, []
+
+
+def _not_an_input(kind: str, evidence: str) -> InputError:
+    return InputError(
+        "file", kind, "format", f"This is {kind} ({evidence}), neither an xlsx workbook nor JSON: {ACCEPTED_FORMATS}."
+    )
 
 
 def parse_valid_case(data: bytes) -> CaseInput | None:
@@ -94,11 +115,7 @@ def build_case(
             path = ".".join(str(part) if part != "" else '""' for part in item["loc"]) or "(document)"
             if any(path == skipped or path.startswith(skipped + ".") for skipped in skip_paths):
                 continue  # the reader already said why this part is missing
-            errors.append(
-                InputError(
-                    locator(path), _short(item.get("input")), item["type"], f"{path}: {_message(item)}"
-                )
-            )
+            errors.append(InputError(locator(path), found_value(item), item["type"], plain_message(item)))
         return None, errors
 
 
@@ -109,22 +126,59 @@ MISSING_HINTS = {
 }
 """What else gives a required value, for the message that it is missing."""
 
+# pydantic's words for a broken constraint, said of the value found (``{value}``) with the limits of
+# the constraint (pydantic's ``ctx``); its own words name Python types ("instance of EngineInput").
+CONSTRAINT_MESSAGES = {
+    "greater_than_equal": "{value} is below the lowest value allowed, {ge:g}.",
+    "greater_than": "{value} is not above {gt:g}, the limit it must exceed.",
+    "less_than_equal": "{value} is above the highest value allowed, {le:g}.",
+    "less_than": "{value} is not below {lt:g}, the limit it must stay under.",
+    "literal_error": "{value} is not one of {expected}.",
+    "float_parsing": "{value} is not a number.",
+    "float_type": "{value} is not a number.",
+    "int_parsing": "{value} is not a whole number.",
+    "int_type": "{value} is not a whole number.",
+    "int_from_float": "{value} is not a whole number.",
+    "finite_number": "{value} is not a finite number.",
+    "bool_parsing": "{value} is not true or false.",
+    "bool_type": "{value} is not true or false.",
+    "string_type": "{value} is not text.",
+    "string_too_long": "{value} is longer than the {max_length} characters allowed.",
+    "string_too_short": "{value} is shorter than the {min_length} character(s) needed.",
+    "too_long": "{value} is more than the {max_length} allowed.",
+    "too_short": "{value} is fewer than the {min_length} needed.",
+    "list_type": "{value} is not a list.",
+    "model_type": "{value} is not an object of fields (see the OpenAPI schema).",
+    "model_attributes_type": "{value} is not an object of fields (see the OpenAPI schema).",
+    "dict_type": "{value} is not an object of fields (see the OpenAPI schema).",
+    "extra_forbidden": "{value} is given for a field the case does not have (check the spelling; see the "
+    "OpenAPI schema).",
+}
 
-def _message(item: dict) -> str:
-    if item["type"] == "missing":
+
+def plain_message(item: dict) -> str:
+    """A pydantic error (``ValidationError.errors()``) as what is wrong with the value found, without
+    its place (the error's ``loc`` names that)."""
+    kind = item["type"]
+    if kind == "missing":
         return MISSING_HINTS.get(tuple(item["loc"]), "a value is required.")
-    if item["type"] == "extra_forbidden":
-        return "is not a field of the case (check the spelling; see the OpenAPI schema)."
-    message = item["msg"]
-    if message.startswith("Value error, "):
-        message = message[len("Value error, ") :]
+    template = CONSTRAINT_MESSAGES.get(kind)
+    if template is not None:
+        return template.format(value=shown(item.get("input")), **item.get("ctx", {}))
+    message = item["msg"].removeprefix("Value error, ")
+    if kind != "value_error":  # a validator of the schema words its refusal with the value; pydantic does not
+        message = f"{shown(item.get('input'))} is refused: {message[0].lower()}{message[1:]}"
     return message + ("" if message.endswith(".") else ".")
 
 
-def _short(value: Any) -> Any:
-    """The offending value, unless it is a whole structure (a series or a section)."""
+def found_value(item: dict) -> Any:
+    """The value a pydantic error found: nothing for a missing one (pydantic gives the parent), a
+    structure by its size."""
+    if item["type"] == "missing":
+        return None
+    value = item.get("input")
     if isinstance(value, dict | list | tuple) or hasattr(value, "shape"):
-        return f"<{type(value).__name__} of {len(value)}>"
+        return shown(value)
     return value
 
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.inputs.rules import Findings, ignition_type, series_column
+from app.inputs.rules import Findings, ignition_type
 from app.inputs.schema import CaseInput, WltpTest
 from simcore.engine import full_load_curve
 
@@ -101,8 +101,8 @@ class _Bound:
         index = int(offending[0])
         self.findings.error(
             f"{self.key}.series.{name}", value, rule,
-            f"{self.cycle}: {series_column(self.cycle, name)} = {value:g} {unit} at {self.times_s[index]:g} s is "
-            f"{why} ({offending.size} such sample{'s' if offending.size > 1 else ''}).",
+            f"{value:g} {unit} at {self.times_s[index]:g} s is {why} ({offending.size} such "
+            f"sample{'s' if offending.size > 1 else ''}).",
             index,
         )  # fmt: skip
 

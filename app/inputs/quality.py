@@ -127,14 +127,13 @@ def engine_speed_shift_s(velocity_kmh: np.ndarray, engine_speed_rpm: np.ndarray,
 def _report_shift(findings: Findings, path: str, cycle: str, what: str, shift: int) -> None:
     if abs(shift) < SHIFT_WARNING_S:
         return
-    message = (f"{cycle}: {what} is shifted by {shift:+d} s against the dyno velocity "
-               f"({'lags' if shift > 0 else 'leads'}); synchronise the signals (e.g. with the CO2MPAS "
-               "datasync tool).")
+    lag = f"{shift:+d} s against the dyno velocity ({'lags' if shift > 0 else 'leads'})"
+    synchronise = "synchronise the signals (e.g. with the CO2MPAS datasync tool)"
     if abs(shift) >= SHIFT_ERROR_S:
-        findings.error(path, shift, "time_shift", message + f" A shift of {SHIFT_ERROR_S} s or more makes the "
-                       "calibration untrustworthy.")
+        findings.error(path, shift, "time_shift", f"a shift of {lag} makes the calibration untrustworthy (the limit "
+                       f"is {SHIFT_ERROR_S - 1} s); {synchronise}.")
     else:
-        findings.warn(path, "time_shift", message, float(shift))
+        findings.warn(path, "time_shift", f"{cycle}: {what} is shifted by {lag}; {synchronise}.", float(shift))
 
 
 def _check_time_shift(cycle: str, key: str, test: WltpTest, gearbox_type: str, findings: Findings) -> None:
@@ -158,30 +157,28 @@ def _check_units(cycle: str, key: str, test: WltpTest, wltc: cycles.Cycle, theor
     coolant = series.coolant_temperature_c
     median = float(np.median(coolant))
     if median > KELVIN_MEDIAN_C:
-        findings.error(f"{key}.series.coolant_temperature_c", median, "unit_kelvin",
-                       f"{cycle}: the coolant temperature has a median of {median:.1f}: it looks like kelvin; "
-                       "give °C (subtract 273.15).")
+        findings.error(f"{key}.series.coolant_temperature_c", round(median, 1), "unit_kelvin",
+                       f"a median of {median:.1f} looks like kelvin; give °C (subtract 273.15).")
     for name in ("velocity_kmh", "obd_velocity_kmh"):
         velocity = getattr(series, name)
         if velocity is None:
             continue
         ratio = np.trapezoid(velocity, series.times_s) / 3600.0 / theoretical_km
         path = f"{key}.series.{name}"
+        distance = f"{ratio:.1%} of the {wltc.name} distance"
         if abs(ratio * MPS_TO_KMH - 1) < 0.1:
-            findings.error(path, round(ratio, 3), "unit_mps",
-                           f"{cycle}: {name} covers {ratio:.0%} of the {wltc.name} distance: it looks like m/s; "
-                           "give km/h (multiply by 3.6).")
+            findings.error(path, round(ratio * 100, 1), "unit_mps",
+                           f"{distance} looks like m/s; give km/h (multiply by 3.6).")
         elif abs(ratio * MPH_TO_KMH - 1) < 0.05:
-            findings.error(path, round(ratio, 3), "unit_mph",
-                           f"{cycle}: {name} covers {ratio:.0%} of the {wltc.name} distance: it looks like mph; "
-                           "give km/h (multiply by 1.609).")
+            findings.error(path, round(ratio * 100, 1), "unit_mph",
+                           f"{distance} looks like mph; give km/h (multiply by 1.609).")
         elif abs(ratio - 1) > DISTANCE_WARNING:
             findings.warn(path, "distance", f"{cycle}: {name} gives a distance {ratio - 1:+.1%} off the "
                           f"{wltc.name} distance of {theoretical_km:.2f} km.", round((ratio - 1) * 100, 2))
     speed = series.engine_speed_rpm
     if speed.max() < 200:
         findings.error(f"{key}.series.engine_speed_rpm", float(speed.max()), "unit_rpm",
-                       f"{cycle}: the engine speed never exceeds {speed.max():g}: it is not in rpm.")
+                       f"a highest value of {speed.max():g} is no engine speed in rpm.")
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -198,7 +195,7 @@ def _check_flat(cycle: str, key: str, test: WltpTest, findings: Findings) -> Non
         values = getattr(series, name)
         if values is not None and np.ptp(values) < minimum_range:
             findings.error(f"{key}.series.{name}", float(np.ptp(values)), "flat_signal",
-                           f"{cycle}: {name} is flat (range {np.ptp(values):g}); the signal is missing or stuck.")
+                           f"a range of {np.ptp(values):g} is flat: the signal is missing or stuck.")
     coolant_rise = float(np.ptp(series.coolant_temperature_c))
     if limits["coolant_temperature_c"] <= coolant_rise < 10.0:
         findings.warn(f"{key}.series.coolant_temperature_c", "flat_signal",
@@ -244,9 +241,9 @@ def _check_currents(cycle: str, key: str, test: WltpTest, findings: Findings) ->
         mean = _robust_mean(alternator)
         if mean > ALTERNATOR_MAX_MEAN_A:
             alternator_sign = -1.0
-            findings.error(f"{key}.series.alternator_current_a", round(mean, 2), "current_sign",
-                           f"{cycle}: the alternator current has a mean of {mean:+.1f} A: it probably has the wrong "
-                           "sign (negative = alternator delivering).")
+            findings.error(f"{key}.series.alternator_current_a", round(mean, 1), "current_sign",
+                           f"a mean of {mean:+.1f} A probably has the wrong sign (negative = alternator "
+                           "delivering).")
         if np.ptp(alternator) == 0:
             findings.warn(f"{key}.series.alternator_current_a", "flat_signal",
                           f"{cycle}: the alternator current is constant ({alternator[0]:g} A) throughout.")
@@ -254,8 +251,8 @@ def _check_currents(cycle: str, key: str, test: WltpTest, findings: Findings) ->
         correlation = _correlation(alternator_sign * alternator, battery)
         if correlation > CURRENT_CORRELATION_LIMIT:
             findings.error(f"{key}.series.battery_current_a", round(correlation, 2), "current_sign",
-                           f"{cycle}: the battery current rises with the alternator current magnitude falling "
-                           f"(correlation {correlation:+.2f}): it probably has the wrong sign (positive = charging).")
+                           f"a correlation of {round(correlation, 2):+g} with the alternator current's magnitude "
+                           "means it rises as that falls: it probably has the wrong sign (positive = charging).")
 
 
 def combined_bag_co2_g_km(case: CaseInput, test: WltpTest) -> float | None:
@@ -325,7 +322,9 @@ def _check_bag_consistency(case: CaseInput, cycle: str, key: str, test: WltpTest
                    f"{fuel.density_g_l:g} g/l) implies {co2_from_fuel:.1f} g CO2/km, {deviation:+.1%} off the bag "
                    f"values ({combined:.1f} g/km).")
         if abs(deviation) > FUEL_ERROR:
-            findings.error(f"{key}.{path}", round(deviation * 100, 2), "bag_co2_fuel",
-                           message + " The bag values or the fuel data are wrong.")
+            findings.error(f"{key}.{path}", round(deviation * 100, 1), "bag_co2_fuel",
+                           f"{litres_100km:.3f} l/100 km of {fuel.fuel_type} at {fuel.density_g_l:g} g/l implies "
+                           f"{co2_from_fuel:.1f} g CO2/km, {deviation:+.1%} off the bag values ({combined:.1f} g/km): "
+                           "the bag values or the fuel data are wrong.")
         elif abs(deviation) > FUEL_WARNING:
             findings.warn(f"{key}.{path}", "bag_co2_fuel", message, round(deviation * 100, 2))

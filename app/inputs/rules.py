@@ -31,9 +31,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from app.inputs.errors import InputError, InputWarning
-from app.inputs.excel import CYCLE_KEYS, WLTP_SERIES_COLUMNS
-from app.inputs.schema import FAMILY_ID_FORMAT, CaseInput, ExtraCycle, NedcTest, WltpTest
+from app.inputs.errors import InputError, InputWarning, shown
+from app.inputs.excel import CYCLE_KEYS
+from app.inputs.schema import FAMILY_ID_FORMAT, CaseInput, EngineeringInputs, ExtraCycle, NedcTest, WltpTest
 from simcore import cycles
 from simcore.engine import full_load_extended_to_idle
 
@@ -43,13 +43,27 @@ UNBOUNDED_VELOCITY_KMH = 200.0  # stands for ">150" or not given: above every cl
 NEDC_TRACE_TOLERANCE_KMH = 2.0
 NEDC_SAMPLES = int(cycles.NEDC_PHASE_BOUNDS_S[-1]) + 1
 
+MAX_SHARE_BELOW_FULL_LOAD_MAP = 0.25
+"""The largest share of a WLTP test's running seconds (engine speed above 0) that may lie below the T1
+map's first speed, where the model extends the curve at the torque of that first point.
+
+Below the first speed the curve is a guess, harmless where the engine idles (no load, the curve unused)
+and a guess at the vehicle's behaviour where it drives. An engine without start-stop idles for 13 % of
+the WLTC (its standstills) and more while the car coasts declutched: in the demo, the 24 dev cases and
+the JRC demos, the seconds within 10 % of the idle speed are at most 19.9 % of the running seconds
+(jrc-demo-5; dev case 023: 19.8 %; with start-stop 3-12 %). The official demo-5, whose map starts at
+900 rpm for an 800 rpm idle, the gap the official tool reads too, leaves 20.0 % below it (361 of
+1801 s), nearly all idling. 25 % is that idle share and 5 % more, a minute and a half of a 30-minute
+test driven on an extrapolated curve; a map from 1500 rpm leaves 66 % of demo-5's seconds below it,
+from 1300 rpm 41 %, from 1200 rpm 29 %."""
+
 
 # Series of the v3 TA mandatory list that the official demo carries: required in TA mode. The OBD
 # engine load is on that list too but missing from the demo's WLTP-H, so it stays a warning.
 TA_SERIES = {
-    "obd_velocity_kmh": "OBD velocity (obd_velocities)",
-    "alternator_current_a": "alternator current (alternator_currents)",
-    "battery_current_a": "service battery current (service_battery_currents)",
+    "obd_velocity_kmh": ("OBD velocity", "obd_velocities"),
+    "alternator_current_a": ("alternator current", "alternator_currents"),
+    "battery_current_a": ("service battery current", "service_battery_currents"),
 }
 
 
@@ -76,10 +90,10 @@ def apply_mode(case: CaseInput, mode: str, findings: Findings) -> CaseInput:
         return case.model_copy(update={"engineering": None}) if extra is not None else case
     if mode == "ta":
         for name in names:
-            path = f"engineering.{_engineering_path(name)}"
-            findings.error(path, name, "ta_whitelist",
-                           f"{name} is not an input the regulation allows in type-approval mode "
-                           "(remove it, or use declaration/engineering mode).")
+            value = _engineering_value(extra, name)
+            findings.error(f"engineering.{_engineering_path(name)}", value, "ta_whitelist",
+                           f"{shown(value)} is given for an input the regulation does not allow in type-approval "
+                           "mode; remove it, or use declaration or engineering mode.")
         return case
     if mode == "declaration":
         findings.warn("engineering", "dropped_input",
@@ -90,6 +104,16 @@ def apply_mode(case: CaseInput, mode: str, findings: Findings) -> CaseInput:
         findings.warn("engineering.other_inputs", "unused_input",
                       f"Engineering inputs this model does not use: {', '.join(unused)}.")
     return case
+
+
+def _engineering_value(extra: EngineeringInputs, name: str) -> object:
+    """What the input gave for one of ``extra.names()``: a number, text, or a structure by its size."""
+    if name == "fuel_density_g_l":
+        return extra.fuel_density_g_l
+    if name.startswith("extra_cycles["):
+        return name.removeprefix("extra_cycles[").removesuffix("]")
+    value = extra.other_inputs[name]
+    return shown(value) if isinstance(value, dict | list) else value
 
 
 def _engineering_path(name: str) -> str:
@@ -104,30 +128,25 @@ VEHICLE_SECTIONS = ("wltp_h", "nedc_h", "wltp_l", "nedc_l")
 """The sections of the two vehicles of a family: a vehicle is its WLTP test and its NEDC."""
 
 
-def series_column(cycle: str, name: str) -> str:
-    """The template's column of a WLTP series, as a person finds it: ``WLTP-H!engine_speeds_out``."""
-    return f"{cycle}!{WLTP_SERIES_COLUMNS[name]}"
-
-
 def check_vehicles(present: dict[str, bool], findings: Findings) -> None:
     """A family is vehicle H, vehicle L or both (the regulation allows an interpolation family of one
     vehicle), each with its WLTP test (to calibrate on) and its NEDC (to predict); ``present`` tells
     for each of ``VEHICLE_SECTIONS`` whether the input gives it."""
     if not present["wltp_h"] and not present["wltp_l"]:
         findings.error("wltp_h", None, "vehicle_required",
-                       "A family needs the WLTP test and the NEDC of vehicle H, of vehicle L, or of both (a "
-                       "one-vehicle family); the input gives no WLTP-H or WLTP-L test.")
+                       "no WLTP test is given: a family needs the WLTP test and the NEDC of vehicle H, of vehicle "
+                       "L, or of both (a one-vehicle family).")
         return
     for vehicle in ("H", "L"):
         wltp, nedc = f"wltp_{vehicle.lower()}", f"nedc_{vehicle.lower()}"
         if present[wltp] and not present[nedc]:
             findings.error(nedc, None, "vehicle_pair",
-                           f"WLTP-{vehicle} is given but not NEDC-{vehicle} (its inertia class and road load): "
-                           f"vehicle {vehicle} needs both to be correlated.")
+                           f"missing, while the WLTP test of vehicle {vehicle} is given: the vehicle needs its NEDC "
+                           "(inertia class and road load) as well to be correlated.")
         elif present[nedc] and not present[wltp]:
             findings.error(wltp, None, "vehicle_pair",
-                           f"NEDC-{vehicle} is given but no WLTP-{vehicle} test to calibrate its model on: "
-                           f"vehicle {vehicle} needs both to be correlated.")
+                           f"missing, while the NEDC of vehicle {vehicle} is given: the vehicle needs its WLTP test "
+                           "as well, to calibrate its model on.")
 
 
 def check_mandatory(case: CaseInput, mode: str, findings: Findings) -> None:
@@ -135,21 +154,18 @@ def check_mandatory(case: CaseInput, mode: str, findings: Findings) -> None:
     ta = mode == "ta"
     if ta and case.vehicle_family_id is None:
         findings.error("vehicle_family_id", None, "ta_required",
-                       f"The vehicle family id (flag.vehicle_family_id) is required in type-approval mode; "
-                       f"format {FAMILY_ID_FORMAT}.")
+                       f"a vehicle family id is required in type-approval mode (format {FAMILY_ID_FORMAT}).")
     declared_required = "NEDC-H" if case.nedc_h is not None else "NEDC-L"
     required_test = case.nedc_tests().get(declared_required)
     if ta and required_test is not None and required_test.declared_co2_g_km is None:
-        family = "" if declared_required == "NEDC-H" else " of this one-vehicle family (vehicle L only)"
+        family = "" if declared_required == "NEDC-H" else ", of this family of vehicle L alone,"
         findings.error(f"{CYCLE_KEYS[declared_required]}.declared_co2_g_km", None, "ta_required",
-                       f"The declared {declared_required} CO2 value{family} (target declared_co2_emission_value, "
-                       f"{declared_required}) is required in type-approval mode.")
+                       f"the declared NEDC CO2 value{family} is required in type-approval mode.")
     technologies = case.technologies
     if technologies.has_periodically_regenerating_systems and (
         technologies.ki_multiplicative is None and technologies.ki_additive_g_km is None
     ):
-        message = ("A periodically regenerating system is declared but no Ki factor "
-                   "(ki_multiplicative or ki_additive) is given")
+        message = "A periodically regenerating system is declared but no Ki factor (multiplicative or additive)"
         if ta:
             findings.error("technologies.ki_multiplicative", None, "ta_required", message + ".")
         else:
@@ -162,18 +178,18 @@ def check_mandatory(case: CaseInput, mode: str, findings: Findings) -> None:
                        "are not given")
             if ta and cycle == calibrating_cycle:
                 findings.error(f"{key}.series.gears", None, "ta_required",
-                               message + "; they are mandatory in type-approval mode.")
+                               "the theoretical WLTP gears of a manual gearbox are required in type-approval mode.")
             else:
                 findings.warn(f"{key}.series.gears", "identified", message + "; gears are identified from the "
                               "engine speed to velocity ratio.")
-        for name, label in TA_SERIES.items():
+        for name, (words, template_id) in TA_SERIES.items():
             if getattr(test.series, name) is None:
-                message = f"{cycle}: no {label} series"
                 if ta:
                     findings.error(f"{key}.series.{name}", None, "ta_required",
-                                   message + "; it is mandatory in type-approval mode (v3 TA list).")
+                                   f"the {words} series is required in type-approval mode (v3 TA list).")
                 else:
-                    findings.warn(f"{key}.series.{name}", "missing_series", message + "; the model does without it.")
+                    findings.warn(f"{key}.series.{name}", "missing_series",
+                                  f"{cycle}: no {words} ({template_id}) series; the model does without it.")
         if test.series.engine_load_pct is None:
             findings.warn(f"{key}.series.engine_load_pct", "missing_series",
                           f"{cycle}: no OBD calculated engine load (co2_normalization_references); the fuel "
@@ -250,7 +266,8 @@ def _check_extra_cycle(base: str, extra: ExtraCycle, findings: Findings) -> None
     """An engineering cycle: any length, otherwise the same series rules; phases inside the trace."""
     times = extra.times_s
     if times.size < 2:
-        findings.error(f"{base}.times_s", times.size, "cycle_length", f"{extra.name}: at least 2 samples are needed.")
+        findings.error(f"{base}.times_s", times.size, "cycle_length",
+                       f"{times.size} sample(s) are too few: a cycle needs at least 2.")
         return
     _check_times(f"{base}.times_s", times, times.size, extra.name, findings)
     for name in ("velocity_kmh", "gears"):
@@ -258,19 +275,18 @@ def _check_extra_cycle(base: str, extra: ExtraCycle, findings: Findings) -> None
         if values is None:
             continue
         if values.size != times.size:
-            findings.error(f"{base}.{name}", values.size, "same_length",
-                           f"{extra.name}: {name} has {values.size} samples but times has {times.size}.")
-        elif _finite(f"{base}.{name}", values, findings) and (values < 0).any():
-            index = int(np.flatnonzero(values < 0)[0])
-            findings.error(f"{base}.{name}", values[index].item(), "non_negative",
-                           f"{extra.name}: {name} must be ≥ 0.", index)
+            _unequal_length(f"{base}.{name}", values, times, findings)
+        elif _finite(f"{base}.{name}", values, findings):
+            _at_least(f"{base}.{name}", values, 0.0, times, findings)
     bounds = extra.phase_bounds_s
     if len(bounds) != len(extra.phase_names) + 1:
         findings.error(f"{base}.phase_bounds_s", len(bounds), "phase_bounds",
-                       f"{extra.name}: {len(extra.phase_names)} phases need {len(extra.phase_names) + 1} bounds.")
+                       f"{len(bounds)} bounds for {len(extra.phase_names)} phases: they need "
+                       f"{len(extra.phase_names) + 1}.")
     elif np.any(np.diff(bounds) <= 0) or bounds[0] < times[0] or bounds[-1] > times[-1]:
         findings.error(f"{base}.phase_bounds_s", bounds, "phase_bounds",
-                       f"{extra.name}: phase bounds must ascend within the trace ({times[0]:g}-{times[-1]:g} s).")
+                       f"{bounds} do not ascend within the trace ({times[0]:g}-{times[-1]:g} s), as phase bounds "
+                       "must.")
 
 
 def _check_times(path: str, times: np.ndarray, expected_samples: int | None, cycle_name: str,
@@ -280,7 +296,7 @@ def _check_times(path: str, times: np.ndarray, expected_samples: int | None, cyc
     sound = True
     bad = np.flatnonzero(~np.isfinite(times))
     if bad.size:
-        findings.error(path, times[bad[0]].item(), "finite", f"Time is not a number at sample {bad[0]}.", bad[0])
+        findings.error(path, times[bad[0]].item(), "finite", f"{times[bad[0]]:g} is not a time in seconds.", bad[0])
         return False
     if times.size and abs(times[0]) > 1e-6:
         findings.error(path, times[0].item(), "starts_at_zero", f"Times must start at 0 s, not {times[0]:g} s.", 0)
@@ -290,21 +306,21 @@ def _check_times(path: str, times: np.ndarray, expected_samples: int | None, cyc
     if backwards.size:
         index = int(backwards[0]) + 1
         findings.error(path, times[index].item(), "ascending",
-                       f"Times are not ascending: {times[index]:g} s follows {times[index - 1]:g} s "
-                       f"at sample {index} ({backwards.size} such places).", index)
+                       f"{times[index]:g} s follows {times[index - 1]:g} s: times must ascend "
+                       f"({backwards.size} such place{'s' if backwards.size > 1 else ''}).", index)
         return False
     off_grid = np.flatnonzero(np.abs(steps - 1.0) > 1e-6)
     if off_grid.size:
         index = int(off_grid[0]) + 1
         findings.error(path, times[index].item(), "sampling_1hz",
-                       f"Series must be sampled at 1 Hz without gaps: {times[index - 1]:g} s is followed by "
-                       f"{times[index]:g} s ({off_grid.size} irregular steps).", index)
+                       f"{times[index]:g} s follows {times[index - 1]:g} s: series must be sampled at 1 Hz without "
+                       f"gaps ({off_grid.size} irregular step{'s' if off_grid.size > 1 else ''}).", index)
         sound = False
     if expected_samples is not None and times.size != expected_samples:
         span = f" ({times[0]:g}-{times[-1]:g} s)" if times.size else ""
         findings.error(path, times.size, "cycle_length",
-                       f"The series has {times.size} samples{span} but the {cycle_name} "
-                       f"needs {expected_samples} (0-{expected_samples - 1} s at 1 Hz).")
+                       f"{times.size} samples{span}, but the {cycle_name} needs {expected_samples} "
+                       f"(0-{expected_samples - 1} s at 1 Hz).")
         sound = False
     return sound
 
@@ -316,7 +332,7 @@ def _check_wltp_series(cycle: str, key: str, test: WltpTest, expected_samples: i
     _check_times(f"{base}.times_s", series.times_s, expected_samples, cycle_name, findings)
     if series.velocity_kmh is None and series.obd_velocity_kmh is None:
         findings.error(f"{base}.velocity_kmh", None, "required",
-                       f"{cycle}: a velocity series is required (dyno velocities or OBD velocities).")
+                       "a velocity series is required (the dyno velocities or the OBD velocities).")
     lower_bounds = {"velocity_kmh": 0.0, "obd_velocity_kmh": -1.0, "engine_speed_rpm": 0.0, "gears": 0.0,
                     "engine_load_pct": 0.0}
     for name in type(series).model_fields:
@@ -325,19 +341,13 @@ def _check_wltp_series(cycle: str, key: str, test: WltpTest, expected_samples: i
             continue
         path = f"{base}.{name}"
         if values.size != series.times_s.size:
-            findings.error(path, values.size, "same_length",
-                           f"{cycle}: {name} has {values.size} samples but times has {series.times_s.size}.")
+            _unequal_length(path, values, series.times_s, findings)
             continue
         if not _finite(path, values, findings):
             continue
         floor = lower_bounds.get(name)
         if floor is not None:
-            below = np.flatnonzero(values < floor)
-            if below.size:
-                findings.error(path, values[below[0]].item(), "non_negative",
-                               f"{cycle}: {series_column(cycle, name)} must be ≥ {floor:g}; {values[below[0]]:g} at "
-                               f"{series.times_s[below[0]]:g} s, sample {below[0]} ({below.size} samples below).",
-                               int(below[0]))
+            _at_least(path, values, floor, series.times_s, findings)
     if series.gears is not None and np.isfinite(series.gears).all():
         _check_integers(f"{base}.gears", series.gears, findings)
     if series.bag_phases is not None and np.isfinite(series.bag_phases).all():
@@ -354,11 +364,9 @@ def _check_nedc_trace(case: CaseInput, cycle: str, key: str, test: NedcTest, fin
             continue
         path = f"{base}.{name}"
         if values.size != trace.times_s.size:
-            findings.error(path, values.size, "same_length",
-                           f"{cycle}: {name} has {values.size} samples but times has {trace.times_s.size}.")
-        elif _finite(path, values, findings) and (values < 0).any():
-            index = int(np.flatnonzero(values < 0)[0])
-            findings.error(path, values[index].item(), "non_negative", f"{cycle}: {name} must be ≥ 0.", index)
+            _unequal_length(path, values, trace.times_s, findings)
+        elif _finite(path, values, findings):
+            _at_least(path, values, 0.0, trace.times_s, findings)
     if trace.times_s.size == NEDC_SAMPLES and trace.velocity_kmh.size == NEDC_SAMPLES:
         deviation = min(
             float(np.abs(trace.velocity_kmh - cycles.nedc(kind).velocity_kmh).max()) for kind in ("manual", "automatic")
@@ -369,25 +377,40 @@ def _check_nedc_trace(case: CaseInput, cycle: str, key: str, test: NedcTest, fin
                           "the prediction runs on the theoretical NEDC.", round(deviation, 2))
     if trace.gears is not None and case.drivetrain.gearbox_type != "manual":
         findings.error(f"{base}.gears", case.drivetrain.gearbox_type, "nedc_gears_manual_only",
-                       f"{cycle}: NEDC gears may only be given for a manual gearbox, not for "
+                       f"NEDC gears may only be given for a manual gearbox, and this one is "
                        f"{case.drivetrain.gearbox_type}.")
 
 
 def _finite(path: str, values: np.ndarray, findings: Findings) -> bool:
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
-        findings.error(path, str(values[bad[0]]), "finite",
-                       f"Missing or non-finite value (NaN/inf) at sample {bad[0]} ({bad.size} samples).", int(bad[0]))
+        findings.error(path, values[bad[0]].item(), "finite",
+                       f"{values[bad[0]]:g} is no measured value: every second needs a finite number ({bad.size} "
+                       f"such sample{'s' if bad.size > 1 else ''}).", int(bad[0]))
         return False
     return True
+
+
+def _unequal_length(path: str, values: np.ndarray, times: np.ndarray, findings: Findings) -> None:
+    findings.error(path, values.size, "same_length",
+                   f"{values.size} samples, but the times have {times.size}: a series needs one value per second.")
+
+
+def _at_least(path: str, values: np.ndarray, floor: float, times: np.ndarray, findings: Findings) -> None:
+    """The first sample below ``floor``, with its time, and how many are."""
+    below = np.flatnonzero(values < floor)
+    if below.size:
+        first = int(below[0])
+        findings.error(path, values[first].item(), "non_negative",
+                       f"{values[first]:g} at {times[first]:g} s is below {floor:g}, the lowest value allowed "
+                       f"({below.size} such sample{'s' if below.size > 1 else ''}).", first)
 
 
 def _check_integers(path: str, values: np.ndarray, findings: Findings) -> None:
     fractional = np.flatnonzero(values != np.round(values))
     if fractional.size:
         findings.error(path, values[fractional[0]].item(), "integer",
-                       f"Gears must be whole numbers; {values[fractional[0]]:g} at sample {fractional[0]}.",
-                       int(fractional[0]))
+                       f"{values[fractional[0]]:g} is not a whole number, as gears are.", int(fractional[0]))
 
 
 def _check_phases_contiguous(path: str, phases: np.ndarray, findings: Findings) -> None:
@@ -400,8 +423,8 @@ def _check_phases_contiguous(path: str, phases: np.ndarray, findings: Findings) 
     for start, label in zip(starts, labels, strict=True):
         if label in seen:
             findings.error(path, label.item(), "bag_phases_contiguous",
-                           f"Bag phase {label:g} appears again at sample {start}: each phase must be one "
-                           "contiguous block.", int(start))
+                           f"bag phase {label:g} starts again here: each phase must be one contiguous block.",
+                           int(start))
             return
         seen.add(label)
 
@@ -431,36 +454,39 @@ def check_hard_rules(case: CaseInput, findings: Findings) -> None:
     fuel_ignition = "compression" if case.fuel.fuel_type in COMPRESSION_FUELS else "positive"
     if engine.ignition_type is not None and engine.ignition_type != fuel_ignition:
         findings.error("engine.ignition_type", engine.ignition_type, "ignition_matches_fuel",
-                       f"Ignition type {engine.ignition_type} does not fit the fuel {case.fuel.fuel_type} "
-                       f"({fuel_ignition} ignition).")
+                       f"{engine.ignition_type} ignition does not fit the fuel, {case.fuel.fuel_type}, which burns "
+                       f"with {fuel_ignition} ignition.")
     ratios = technologies.active_cylinder_ratios
     if technologies.has_cylinder_deactivation and len(ratios) < 2:
         findings.error("technologies.active_cylinder_ratios", ratios, "cylinder_deactivation_ratios",
-                       "Cylinder deactivation is declared, so at least 2 active-cylinder ratios are needed "
-                       f"(got {len(ratios)}).")
+                       f"{ratios} are too few: cylinder deactivation is declared, which needs at least 2 "
+                       "active-cylinder ratios.")
     if not technologies.has_cylinder_deactivation and len(ratios) >= 2:
         findings.error("technologies.has_cylinder_deactivation", False, "cylinder_deactivation_ratios",
-                       f"{len(ratios)} active-cylinder ratios are given but cylinder deactivation is not declared.")
+                       f"false, but {len(ratios)} active-cylinder ratios are given: declare cylinder deactivation, "
+                       "or give no ratios.")
     ki_multiplicative = technologies.ki_multiplicative
     if ki_multiplicative is not None and ki_multiplicative > 1 and not technologies.has_periodically_regenerating_systems:
         findings.error("technologies.ki_multiplicative", ki_multiplicative, "ki_needs_regeneration",
-                       f"Ki = {ki_multiplicative:g} > 1 requires a periodically regenerating system "
-                       "(has_periodically_regenerating_systems).")
+                       f"{ki_multiplicative:g} is above 1, which needs a periodically regenerating system, and none "
+                       "is declared.")
     if technologies.ki_additive_g_km and not technologies.has_periodically_regenerating_systems:
         findings.error("technologies.ki_additive_g_km", technologies.ki_additive_g_km, "ki_needs_regeneration",
-                       "An additive Ki requires a periodically regenerating system.")
+                       f"{technologies.ki_additive_g_km:g} g/km needs a periodically regenerating system, and none "
+                       "is declared.")
     if (ki_multiplicative or 1.0) > 1 and (technologies.ki_additive_g_km or 0.0) > 0:
         findings.error("technologies.ki_additive_g_km", technologies.ki_additive_g_km, "ki_exclusive",
-                       "Give either a multiplicative Ki (> 1) or an additive Ki (> 0), not both.")
+                       f"{technologies.ki_additive_g_km:g} g/km is given beside a multiplicative Ki of "
+                       f"{ki_multiplicative:g}: give one of them, not both.")
     rules = [
         (technologies.has_lean_burn and ignition != "positive", "technologies.has_lean_burn", "lean_burn_positive_only",
-         "Lean burn is only possible with positive ignition."),
+         f"true, but lean burn is only possible with positive ignition, and this engine has {ignition} ignition."),
         (technologies.has_selective_catalytic_reduction and ignition == "positive",
          "technologies.has_selective_catalytic_reduction", "scr_not_positive",
-         "Selective catalytic reduction (SCR) is not allowed with positive ignition."),
+         "true, but selective catalytic reduction (SCR) is not allowed with positive ignition."),
         (drivetrain.gearbox_type == "manual" and drivetrain.has_torque_converter,
          "drivetrain.has_torque_converter", "no_torque_converter_manual",
-         "A manual gearbox cannot have a torque converter."),
+         "true, but a manual gearbox cannot have a torque converter."),
     ]
     for broken, path, rule, message in rules:
         if broken:
@@ -477,17 +503,20 @@ def _check_full_load_and_ratios(case: CaseInput, findings: Findings) -> None:
     speeds, powers = engine.full_load_speeds_rpm, engine.full_load_powers_kw
     if len(speeds) != len(powers):
         findings.error("engine.full_load_powers_kw", len(powers), "same_length",
-                       f"The T1 map has {len(speeds)} speeds but {len(powers)} powers.")
+                       f"{len(powers)} powers for {len(speeds)} speeds: the T1 map needs one power per speed.")
     elif speeds:
         if len(speeds) < 3:
             findings.error("engine.full_load_speeds_rpm", len(speeds), "full_load_points",
-                           "A full-load curve needs at least 3 points.")
+                           f"{len(speeds)} point{'s are' if len(speeds) > 1 else ' is'} too few: a full-load curve "
+                           "needs at least 3.")
         steps = np.diff(speeds)
         if (steps <= 0).any():
             index = int(np.flatnonzero(steps <= 0)[0]) + 1
             findings.error("engine.full_load_speeds_rpm", speeds[index], "ascending",
-                           f"Full-load speeds must be ascending; {speeds[index]:g} rpm follows {speeds[index - 1]:g}.")
-        if engine.idle_speed_rpm is not None and engine.idle_speed_rpm < speeds[0] and len(powers) == len(speeds):
+                           f"{speeds[index]:g} rpm follows {speeds[index - 1]:g} rpm: full-load speeds must ascend.")
+        if not _check_full_load_covers_the_tests(case, findings) and engine.idle_speed_rpm is not None and (
+            engine.idle_speed_rpm < speeds[0] and len(powers) == len(speeds)
+        ):
             idle_power_kw = full_load_extended_to_idle(speeds, powers, engine.idle_speed_rpm)[1][0]
             findings.warn("engine.full_load_speeds_rpm", "extrapolated",
                           f"The idle speed {engine.idle_speed_rpm:g} rpm lies below the T1 map's first speed "
@@ -495,30 +524,58 @@ def _check_full_load_and_ratios(case: CaseInput, findings: Findings) -> None:
                           f"first point ({idle_power_kw:.2f} kW at idle).", round(idle_power_kw, 3))
     if engine.idle_speed_rpm is not None and engine.idle_speed_rpm >= engine.speed_at_max_power_rpm:
         findings.error("engine.idle_speed_rpm", engine.idle_speed_rpm, "idle_below_rated_speed",
-                       "The idle speed must be below the speed at rated power.")
+                       f"{engine.idle_speed_rpm:g} rpm is not below the speed at rated power, "
+                       f"{engine.speed_at_max_power_rpm:g} rpm, as an idle speed must be.")
     final_single, final_per_gear = drivetrain.final_drive_ratio, drivetrain.final_drive_ratios
     if final_single is None and not final_per_gear:
         findings.error("drivetrain.final_drive_ratio", None, "required",
-                       "A final drive ratio is required (final_drive_ratio, or final_drive_ratios per gear).")
+                       "a final drive ratio is required (or final_drive_ratios, one per gear).")
     elif final_single is not None and final_per_gear:
         findings.error("drivetrain.final_drive_ratios", final_per_gear, "final_drive_exclusive",
-                       "Give final_drive_ratio or final_drive_ratios, not both.")
+                       f"{final_per_gear} are given beside a single final drive ratio of {final_single:g}: give one "
+                       "of them, not both.")
     elif final_per_gear and len(set(final_per_gear)) > 1:
         findings.error("drivetrain.final_drive_ratios", final_per_gear, "unsupported",
-                       "Different final drive ratios per gear are not supported by this model.")
+                       f"{final_per_gear} differ from gear to gear, which this model does not support.")
     if final_per_gear and drivetrain.gear_ratios and len(final_per_gear) != len(drivetrain.gear_ratios):
         findings.error("drivetrain.final_drive_ratios", len(final_per_gear), "same_length",
-                       f"{len(final_per_gear)} final drive ratios for {len(drivetrain.gear_ratios)} gears.")
+                       f"{len(final_per_gear)} final drive ratios for {len(drivetrain.gear_ratios)} gears: one per "
+                       "gear is needed.")
     if drivetrain.gearbox_type == "cvt" and drivetrain.gear_ratios:
         findings.error("drivetrain.gear_ratios", drivetrain.gear_ratios, "cvt_no_gears",
-                       "A CVT has no fixed gear ratios.")
+                       f"{drivetrain.gear_ratios} are given, but a CVT has no fixed gear ratios.")
     for cycle, test in case.wltp_tests().items():
         road_load = test.road_load
         if road_load.mass_running_order_kg is not None and road_load.test_mass_kg < road_load.mass_running_order_kg:
             findings.error(f"{cycle.lower().replace('-', '_')}.road_load.test_mass_kg", road_load.test_mass_kg,
                            "test_mass_at_least_running_order",
-                           f"{cycle}: the test mass {road_load.test_mass_kg:g} kg is below the mass in running "
-                           f"order {road_load.mass_running_order_kg:g} kg.")
+                           f"{road_load.test_mass_kg:g} kg is below the mass in running order, "
+                           f"{road_load.mass_running_order_kg:g} kg, which a test mass must reach.")
+
+
+def _check_full_load_covers_the_tests(case: CaseInput, findings: Findings) -> bool:
+    """An error for each WLTP test that runs more than ``MAX_SHARE_BELOW_FULL_LOAD_MAP`` of its seconds
+    below the T1 map's first speed; whether there was one. A test whose engine speeds the series rules
+    refuse is left to them."""
+    first_speed_rpm = case.engine.full_load_speeds_rpm[0]
+    uncovered = False
+    for cycle, test in case.wltp_tests().items():
+        speeds = test.series.engine_speed_rpm
+        if speeds.size != test.series.times_s.size or not np.isfinite(speeds).all():
+            continue
+        running = speeds[speeds > 0]
+        below = running[running < first_speed_rpm]
+        if running.size and below.size > MAX_SHARE_BELOW_FULL_LOAD_MAP * running.size:
+            uncovered = True
+            findings.error(
+                "engine.full_load_speeds_rpm", first_speed_rpm, "full_load_covers_test",
+                f"{first_speed_rpm:g} rpm, the T1 map's first speed, leaves {below.size / running.size:.0%} of the "
+                f"{cycle} test's running seconds ({below.size} of {running.size} s, at {below.min():g} to "
+                f"{first_speed_rpm:g} rpm) below the curve, more than the "
+                f"{MAX_SHARE_BELOW_FULL_LOAD_MAP:.0%} that idling explains; give the full-load curve down to the idle "
+                "speed.",
+            )  # fmt: skip
+    return uncovered
 
 
 def ignition_type(case: CaseInput) -> str:

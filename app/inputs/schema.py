@@ -27,6 +27,7 @@ from pydantic import (
 )
 from pydantic_core import core_schema
 
+from app.inputs.errors import shown
 from simcore.fuels import canonical_fuel_type
 from simcore.wheels import TyreCodeError, parse_tyre_code
 
@@ -58,9 +59,9 @@ def _as_float_array(value: Any) -> np.ndarray:
     """
     if isinstance(value, np.ndarray):
         if value.ndim != 1:
-            raise ValueError(f"must be a 1-D series, got an array of shape {value.shape}")
+            raise ValueError(f"an array of shape {value.shape} is not a 1-D series")
         if value.dtype.kind not in "iuf":
-            raise ValueError(f"must hold numbers, got an array of {value.dtype}")
+            raise ValueError(f"an array of {value.dtype} is not a series of numbers")
         return _within_length(value.astype(float, copy=False))
     if isinstance(value, list | tuple):
         # checking the set of element types is >10 times faster than isinstance on each element (a case
@@ -68,12 +69,12 @@ def _as_float_array(value: Any) -> np.ndarray:
         if not set(map(type, value)) <= _PLAIN_NUMBER_TYPES:
             for index, item in enumerate(value):
                 if isinstance(item, bool) or not isinstance(item, numbers.Real):
-                    raise ValueError(f"element [{index}] = {item!r} is not a number")
+                    raise ValueError(f"{shown(item)} at [{index}] is not a number")
         array = np.asarray(value, dtype=float)
         if array.ndim != 1:
-            raise ValueError("must be a flat list of numbers")
+            raise ValueError("a nested list is not a flat list of numbers")
         return _within_length(array)
-    raise ValueError(f"must be a list of numbers, got {type(value).__name__}")
+    raise ValueError(f"{shown(value)} is not a list of numbers")
 
 
 def _json_numbers_as_array(values: list[float]) -> np.ndarray:
@@ -82,7 +83,7 @@ def _json_numbers_as_array(values: list[float]) -> np.ndarray:
 
 def _within_length(array: np.ndarray) -> np.ndarray:
     if array.size > MAX_SERIES_LENGTH:
-        raise ValueError(f"has {array.size} samples, more than the limit of {MAX_SERIES_LENGTH}")
+        raise ValueError(f"{array.size} samples are more than the limit of {MAX_SERIES_LENGTH}")
     return array
 
 
@@ -142,8 +143,11 @@ class FuelInput(_Model):
     @classmethod
     def _known_fuel(cls, value: Any) -> str:
         if not isinstance(value, str):
-            raise ValueError(f"must be a fuel name, got {value!r}")
-        return canonical_fuel_type(_FUEL_ALIASES.get(value.strip().lower(), value))
+            raise ValueError(f"{shown(value)} is not a fuel name")
+        try:
+            return canonical_fuel_type(_FUEL_ALIASES.get(value.strip().lower(), value))
+        except ValueError as error:  # simcore names the field, which the error's place names already
+            raise ValueError(str(error).removeprefix("fuel_type ")) from None
 
 
 class EngineInput(_Model):
@@ -191,7 +195,7 @@ class DrivetrainInput(_Model):
         try:
             parse_tyre_code(value)
         except TyreCodeError as error:
-            raise ValueError(str(error)) from None
+            raise ValueError(str(error).removeprefix("tyre_code ")) from None  # as for the fuel type
         return value.strip()
 
 
@@ -304,13 +308,13 @@ class WltpTest(_Model):
     @classmethod
     def _velocity_range(cls, value: Any) -> Any:
         if isinstance(value, bool):
-            raise ValueError("must be an integer velocity up to 150 or '>150'")
+            raise ValueError(f"{shown(value)} is not an integer velocity up to 150 km/h or '>150'")
         if isinstance(value, int | float) and float(value).is_integer():
             value = str(int(value))
         if isinstance(value, str):
             value = value.strip()
             if value != ">150" and not (value.isdigit() and 0 < int(value) <= 150):
-                raise ValueError(f"{value!r} must be an integer velocity up to 150 km/h or '>150'")
+                raise ValueError(f"{value!r} is not an integer velocity up to 150 km/h or '>150'")
         return value
 
 
@@ -390,7 +394,7 @@ class CaseInput(_Model):
         if value is None:
             return None
         if not isinstance(value, str):
-            raise ValueError(f"must be text in the format {FAMILY_ID_FORMAT}")
+            raise ValueError(f"{shown(value)} is not text in the format {FAMILY_ID_FORMAT}")
         value = value.strip()
         if not any(pattern.match(value) for pattern in FAMILY_ID_PATTERNS):
             raise ValueError(f"{value!r} is not an official vehicle family id ({FAMILY_ID_FORMAT})")

@@ -8,6 +8,7 @@ from pathlib import Path
 import httpx
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.inputs.errors import refusal_line
 from app.media import XLSX_MEDIA_TYPE
 from app.security import Principal
 from app.services.results import job_view
@@ -71,10 +72,7 @@ def _refusal(response: httpx.Response) -> str:
     except ValueError:
         return f"HTTP {response.status_code}: {response.text[:500]}"
     lines = [f"HTTP {response.status_code}: {body.get('detail')}"]
-    lines += [
-        f"  {error['loc']}: {error['message']} (rule {error['rule']}, value {error['value']!r})"
-        for error in body.get("errors", [])
-    ]
+    lines += [f"  {refusal_line(error)}" for error in body.get("errors", [])]
     return "\n".join(lines)
 
 
