@@ -92,7 +92,7 @@ async def create_submission(
                         "loc": "file",
                         "value": None,
                         "rule": "required",
-                        "message": "a multipart upload needs a file field",
+                        "message": "a multipart upload needs a file field.",
                     }
                 ]
             )
@@ -106,7 +106,7 @@ async def create_submission(
                             "loc": "mode",
                             "value": str(form["mode"])[:200],
                             "rule": "one_of",
-                            "message": f"mode must be one of {', '.join(MODES)}",
+                            "message": f"{str(form['mode'])[:200]!r} is not one of {', '.join(MODES)}.",
                         }
                     ]
                 )

@@ -307,7 +307,8 @@ class _Reader:
             previous = self.cells.get(path)
             self.error(cell.at(), value, "conflicting_values",
                        f"{_display(value)!r} here, but {_display(target[leaf])!r} at "
-                       f"{previous.at() if previous else 'another cell'}: a value must be the same "
+                       f"{f'{previous.sheet}!{previous.column}{previous.row}' if previous else 'another cell'}: "
+                       "a value must be the same "
                        "for every cycle it applies to.")
             return
         target[leaf] = value
@@ -344,7 +345,7 @@ class _Reader:
         sheet = match["sheet"].strip("'")
         if sheet not in self.workbook.sheetnames:
             self.error(cell.at(), reference, "missing_sheet",
-                       f"{reference!r} refers to the sheet {sheet!r}, which the workbook does not have.")
+                       f"{reference!r} refers to a sheet the workbook does not have.")
             return None
         column = column_number(match["column"])
         first_row = int(match["row"])
@@ -580,7 +581,7 @@ def _read(workbook: Workbook) -> WorkbookCase:
                 reader.document.setdefault(CYCLE_KEYS[cycle], {})["trace"] = trace
             elif "gears" in trace:
                 reader.error(reader.cells[CYCLE_KEYS[cycle] + ".trace.gears"].at(), None, "nedc_trace",
-                             "gears are given without velocities.")
+                             "no velocities are given beside these.")
     if "prediction.WLTP" in workbook.sheetnames:
         rows = workbook.rows("prediction.WLTP", min_row=3, max_row=3, max_col=6)
         if rows and any(value is not None for value in rows[0]):

@@ -21,8 +21,13 @@
   regenerating system; multiplicative and additive Ki are exclusive; NEDC gears only for manual;
   lean burn only and SCR never with positive ignition (VVA with compression ignition: a warning, as in
   v4); no torque converter with a manual gearbox. An idle speed below the T1 map's first speed, an
-  error in v4, is a warning here: the model extends the curve down to idle. The current sign rule
-  and the physical bounds of each sample are data-quality checks (``quality.py``, ``plausibility.py``).
+  error in v4, is a warning here: the model extends the curve down to idle. A map below whose first
+  speed a WLTP test runs more than ``MAX_SHARE_BELOW_FULL_LOAD_MAP`` of its seconds is an error: the
+  extension would stand in for the curve where the vehicle drives. The current sign rule and the
+  physical bounds of each sample are data-quality checks (``quality.py``, ``plausibility.py``).
+
+Each error's message says what is wrong with the value found and never names its place, which the
+locator gives (``errors.py``).
 """
 
 from __future__ import annotations

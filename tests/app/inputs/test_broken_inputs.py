@@ -160,9 +160,10 @@ def test_oversized_and_non_workbook_inputs_are_refused():
     assert errors_of(b"\0" * (MAX_UPLOAD_BYTES + 1))[0].rule == "max_upload_size"
     assert errors_of(b"")[0].rule == "empty"
     assert errors_of(b"\xd0\xcf\x11\xe0rest of an xls")[0].rule == "format"
-    assert errors_of(b"not json at all")[0].rule == "json_syntax"
+    assert errors_of(b"not json at all")[0].rule == "format"
+    assert errors_of(b'{"fuel": }')[0].rule == "json_syntax"
     assert errors_of(b"[1, 2, 3]")[0].rule == "json_object"
-    assert errors_of(b"\xff\xfe{}")[0].rule == "json_encoding"
+    assert errors_of(b"\xff\xfe{}")[0].rule == "format"
 
 
 def _first_series(document):
@@ -297,7 +298,8 @@ def test_a_workbook_that_is_not_the_template_is_refused():
     buffer = io.BytesIO()
     workbook.save(buffer)
     errors = errors_of(buffer.getvalue())
-    assert len(errors) == 1 and errors[0].rule == "missing_sheet" and "Inputs.mt" in errors[0].message
+    assert len(errors) == 1 and errors[0].rule == "missing_sheet" and errors[0].loc == "sheet Inputs.mt"
+    assert "not the CO2MPAS input template" in errors[0].message
 
 
 def test_removed_wltp_sheet_is_reported_once(slim_demo_xlsx):

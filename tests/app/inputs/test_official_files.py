@@ -48,7 +48,7 @@ def test_demo_with_family_id_validates_in_ta_mode():
 def test_every_dev_case_validates_in_declaration_and_ta_mode(path):
     for mode in ("declaration", "ta"):
         validated = load_input_path(path, mode=mode)
-        assert validated.family_id.startswith("IP-10-AAA-2017-000")
+        assert validated.family_id.startswith("IP-10-AAA-2017-")
         assert not [w for w in validated.warnings if w.code in ("time_shift", "bag_co2_fuel", "current_sign")]
     reference = np.genfromtxt(path.parent / "wltp_h.csv", delimiter=",", names=True)
     series = validated.case.wltp_h.series

@@ -152,8 +152,9 @@ def test_the_ta_rules_judge_a_version_2_file_as_they_judge_a_4x_one():
     changed = mutated_xlsx(demo_2, with_inputs_outside_the_whitelist)
     with pytest.raises(InputErrors) as raised:
         load_input(changed, mode="ta")
-    assert {(error.rule, error.value) for error in raised.value.errors} == {
-        ("ta_whitelist", "initial_temperature NEDC-L"), ("ta_whitelist", "initial_state_of_charge WLTP-L"),
+    assert {(error.rule, error.loc.split(" (")[-1], error.value) for error in raised.value.errors} == {
+        ("ta_whitelist", "engineering.other_inputs.initial_temperature NEDC-L)", 25),
+        ("ta_whitelist", "engineering.other_inputs.initial_state_of_charge WLTP-L)", 80),
     }
     dropped = [w for w in load_input(changed, mode="declaration").warnings if w.code == "dropped_input"]
     assert len(dropped) == 1 and "initial_state_of_charge WLTP-L" in dropped[0].message

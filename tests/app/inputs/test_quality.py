@@ -68,7 +68,7 @@ def test_velocity_in_metres_per_second_is_an_error(dev_case_json):
         for name in ("velocity_kmh", "obd_velocity_kmh"):
             series_update(name, lambda v: v / 3.6)(document)
     errors, _ = outcome(dev_case_json, to_mps)
-    assert found(errors, "wltp_h.series.velocity_kmh", "unit_mps").value == pytest.approx(1 / 3.6, abs=0.02)
+    assert found(errors, "wltp_h.series.velocity_kmh", "unit_mps").value == pytest.approx(100 / 3.6, abs=2)
     found(errors, "wltp_h.series.obd_velocity_kmh", "unit_mps")
 
 

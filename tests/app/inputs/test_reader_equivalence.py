@@ -145,7 +145,8 @@ def numbers_with_styles_of_dates(workbook):
 
 def _workbooks() -> dict[str, Callable[[], bytes]]:
     demo, dev, physics = demo_path(), DEV_CASES[1], PHYSICS_CASES[0]
-    files = [demo, demo_path(ta=True), *sorted(DEMO_DIR.glob("*.xlsx")), *DEV_CASES, *PHYSICS_CASES]
+    # the dev cases the old reader read (case-009 to case-024 came after it)
+    files = [demo, demo_path(ta=True), *sorted(DEMO_DIR.glob("*.xlsx")), *DEV_CASES[:8], *PHYSICS_CASES]
     workbooks: dict[str, Callable[[], bytes]] = {
         f"{path.parent.name}/{path.name}": path.read_bytes for path in files
     }

@@ -64,8 +64,8 @@ def _the_error(errors: list[dict], kind: str) -> dict:
     matching = [error for error in errors if error["rule"] == rule]
     assert len(matching) == 1, errors
     error = matching[0]
-    assert error["loc"].startswith(f"{cycle}!")
-    assert f"{cycle}: {cycle}!{column} " in error["message"] and f" at {time_s} s" in error["message"], error
+    assert error["loc"].startswith(f"{cycle}!") and f" {column} (" in error["loc"], error
+    assert f" at {time_s} s" in error["message"] and cycle not in error["message"], error
     assert shown in error["message"], error
     return error
 
