@@ -7,8 +7,9 @@ Nested values use ``__`` (e.g. ``CO2TA_VERDICT_POLICY__TOLERANCE_PCT=4``). Compo
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
-from pydantic import BaseModel, Field, SecretStr, ValidationError
+from pydantic import BaseModel, Field, SecretStr, ValidationError, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from app.process.cores import usable_cores
@@ -20,6 +21,28 @@ class VerdictPolicy(BaseModel):
     version: str = "2026.2"  # 2026.2: each cycle's verdict with the prediction's interval
     tolerance_pct: float = Field(4.0, gt=0, description="largest deviation (%) that still confirms")
     sampling_rate_pct: int = Field(10, ge=0, le=100, description="share (%) of families drawn for a test")
+
+
+class LifeCyclePolicy(BaseModel):
+    """The versioned rules after the verdict (``app.ta.policy``, ``app.ta.lifecycle``); recorded in every
+    life-cycle record."""
+
+    version: str = "2026.1"
+    sampled_vehicle_ranges: dict[Literal["H", "L"], tuple[int, int]] = Field(
+        default_factory=lambda: {"H": (90, 94), "L": (95, 99)},
+        description="which vehicle a sampled family tests, by the draw's range (inclusive); the ranges "
+        "must cover the sampled draws exactly (the DICE scenarios: 90-94 vehicle H, 95-99 vehicle L)",
+    )
+    one_vehicle_family: Literal["its_vehicle"] = Field(
+        "its_vehicle", description="a sampled one-vehicle family tests its one vehicle, whichever range"
+    )
+    far_from_prediction_pct: float = Field(
+        15.0, gt=0, description="a measured NEDC further than this from the prediction needs a confirmation and a reason"
+    )
+    verification_tolerance_pct: float = Field(
+        4.0, gt=0, description="a randomly tested vehicle measuring more than this above its declared value has verification factor 1"
+    )
+    deviation_decimals: int = Field(4, ge=0, le=10, description="De is rounded to this many decimals")
 
 
 class Settings(BaseSettings):
@@ -71,6 +94,7 @@ class Settings(BaseSettings):
     log_level: str = Field("INFO", description="level of the service's and workers' logs")
 
     verdict_policy: VerdictPolicy = VerdictPolicy()
+    life_cycle_policy: LifeCyclePolicy = LifeCyclePolicy()
     authority: str = Field("co2ta type-approval service", description="named as authority in EC records")
 
     notify_url: str | None = Field(None, description="EC notification receiver; no delivery when unset")
@@ -100,6 +124,19 @@ class Settings(BaseSettings):
         120.0, gt=0, description="submissions per API key and minute (a token bucket per key, in the database)"
     )
     submission_burst: int = Field(30, ge=1, description="submissions one key may make at once")
+
+    @model_validator(mode="after")
+    def _sampled_draws_name_one_vehicle_each(self) -> Settings:
+        """Every sampled draw (``100 - sampling_rate_pct`` … 99) falls in exactly one vehicle's range."""
+        sampled = range(100 - self.verdict_policy.sampling_rate_pct, 100)
+        ranges = self.life_cycle_policy.sampled_vehicle_ranges
+        covered = sorted(draw for low, high in ranges.values() for draw in range(low, high + 1))
+        if covered != list(sampled):
+            raise ValueError(
+                f"life_cycle_policy.sampled_vehicle_ranges {ranges} must cover the sampled draws "
+                f"{sampled.start}-99 (sampling rate {self.verdict_policy.sampling_rate_pct} %) once each"
+            )
+        return self
 
     @property
     def resolved_database_url(self) -> str:

@@ -8,7 +8,7 @@ from functools import partial
 from anyio import CapacityLimiter, to_thread
 from fastapi import Depends, FastAPI
 
-from app.api import admin, audit, health, jobs, keys, notifications, results, submissions
+from app.api import admin, audit, cases, health, jobs, keys, notifications, results, submissions
 from app.api.auth import authenticated, install_access_control
 from app.api.dependencies import ServiceContext
 from app.api.errors import install_error_handlers
@@ -78,7 +78,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_error_handlers(app)
     install_access_control(app)
     app.add_middleware(BodySizeLimit, max_body_bytes=settings.max_body_bytes)
-    for module in (submissions, jobs, results, notifications, audit, admin):  # every route needs a key
+    for module in (submissions, jobs, results, notifications, cases, audit, admin):  # every route needs a key
         app.include_router(module.router, dependencies=[Depends(authenticated)])
     for module in (keys, health):  # public: the service's public key, health and readiness
         app.include_router(module.router)

@@ -19,6 +19,8 @@ from starlette.exceptions import HTTPException
 
 from app.db.session import DatabaseNotMigrated
 from app.inputs.errors import InputErrors
+from app.ta.lifecycle import WrongRole
+from app.services.cases import Conflict
 from app.services.lookup import NotFound
 from app.services.submission_pool import SubmissionUnavailable
 
@@ -55,6 +57,14 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(NotFound)
     async def _not_found(_request: Request, error: NotFound) -> JSONResponse:
         return JSONResponse({"detail": str(error)}, status_code=404)
+
+    @app.exception_handler(Conflict)
+    async def _conflict(_request: Request, error: Conflict) -> JSONResponse:
+        return JSONResponse({"detail": str(error)}, status_code=409)
+
+    @app.exception_handler(WrongRole)
+    async def _wrong_role(_request: Request, error: WrongRole) -> JSONResponse:
+        return JSONResponse({"detail": str(error)}, status_code=403)
 
     @app.exception_handler(HTTPException)
     async def _http(_request: Request, error: HTTPException) -> JSONResponse:

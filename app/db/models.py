@@ -301,3 +301,55 @@ class AuditFact(Base):
     nedc_l_declared_g_km: Mapped[float | None] = mapped_column(Float)
     nedc_l_predicted_g_km: Mapped[float | None] = mapped_column(Float)
     nedc_l_deviation_pct: Mapped[float | None] = mapped_column(Float)
+
+
+class CaseRecord(Base):
+    """A signed record of one life-cycle step of a family case (``app.ta.lifecycle``), after its EC
+    record: chained to the family's previous record (``previous_sha256``, unique: the chain never forks)
+    and pointing to its first EC record, which never changes."""
+
+    __tablename__ = "case_records"
+    __table_args__ = (Index("ux_case_records_family_sequence", "family_id", "sequence", unique=True),)
+
+    id: Mapped[str] = mapped_column(String(36), primary_key=True, default=new_id)
+    family_id: Mapped[str] = mapped_column(String(200))
+    sequence: Mapped[int] = mapped_column(Integer)  # in the family's time line, its EC records included
+    step: Mapped[str] = mapped_column(String(32))
+    state: Mapped[str] = mapped_column(String(32))
+    result_id: Mapped[str] = mapped_column(ForeignKey("results.id"), index=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utc_now)
+    actor_org_id: Mapped[str] = mapped_column(String(36))
+    actor_key_id: Mapped[str] = mapped_column(String(32))
+    record: Mapped[dict] = mapped_column(JSON)
+    record_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    previous_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+
+
+class PhysicalTest(Base):
+    """A physical NEDC test of one vehicle (H or L) of a family, with its test report file. A vehicle has
+    one test; a correction is a new revision naming the test it corrects and why."""
+
+    __tablename__ = "physical_tests"
+    __table_args__ = (Index("ux_physical_tests_vehicle_revision", "family_id", "vehicle", "revision", unique=True),)
+
+    id: Mapped[str] = mapped_column(String(36), primary_key=True, default=new_id)
+    family_id: Mapped[str] = mapped_column(String(200))
+    vehicle: Mapped[str] = mapped_column(String(1))
+    revision: Mapped[int] = mapped_column(Integer)
+    corrects_test_id: Mapped[str | None] = mapped_column(String(36))
+    reason: Mapped[str | None] = mapped_column(Text)
+    result_id: Mapped[str] = mapped_column(ForeignKey("results.id"), index=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utc_now)
+    co2_g_km: Mapped[float] = mapped_column(Float)
+    udc_g_km: Mapped[float] = mapped_column(Float)
+    eudc_g_km: Mapped[float] = mapped_column(Float)
+    laboratory: Mapped[str] = mapped_column(String(200))
+    test_reference: Mapped[str] = mapped_column(String(200))
+    test_date: Mapped[str] = mapped_column(String(10))  # ISO 8601 date
+    far_from_prediction_confirmed: Mapped[bool] = mapped_column(Boolean)
+    recorded_by_org_id: Mapped[str] = mapped_column(String(36))
+    recorded_by_key_id: Mapped[str] = mapped_column(String(32))
+    report_filename: Mapped[str] = mapped_column(String(255))
+    report_media_type: Mapped[str] = mapped_column(String(100))
+    report_sha256: Mapped[str] = mapped_column(String(64))
+    report: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)

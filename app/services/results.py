@@ -78,7 +78,7 @@ def record_result(
         ledgered: list[tuple[str, object]] = [("result", result)]
         draw = record = None
         if submission.mode == "ta" and submission.family_id:
-            _lock_ledger(session)
+            lock_record_chain(session)
             draw, reused = _family_draw(session, key, settings, submission, result)
             result.draw_id, result.draw_reused = draw.id, reused
             if not reused:
@@ -110,7 +110,9 @@ SUBMISSION_FACTS = (
 _SUBMISSION = select(*SUBMISSION_FACTS).where(Submission.id == bindparam("submission_id"))
 
 
-def _lock_ledger(session: Session) -> None:
+def lock_record_chain(session: Session) -> None:
+    """Serialises draws and the EC records' chains (the workers' and the life-cycle steps') until the
+    transaction ends (SQLite: its write transaction holds the database)."""
     if session.bind.dialect.name == "postgresql":
         session.execute(text("SELECT pg_advisory_xact_lock(:lock_id)"), {"lock_id": _LEDGER_LOCK_ID})
 

@@ -9,7 +9,8 @@ reported too. A correction never updates an entry: it is a new entry for the sam
 corrected content's hash, the entry it corrects and a reason; the object must then match the newest
 entry that names it.
 
-Entry fields signed (canonical JSON): ``sequence`` (1, 2, …), ``kind`` (result | draw | record),
+Entry fields signed (canonical JSON): ``sequence`` (1, 2, …), ``kind`` (result | draw | record |
+case_record | physical_test: a family case's life-cycle records and its physical tests),
 ``object_id``, ``content_sha256``, ``corrects_entry_id``, ``reason``, ``previous_entry_sha256``
 (``null`` for the first), ``created_at`` (ISO 8601 UTC), ``key_id`` and, from form 2 on,
 ``content_form``; ``entry_sha256`` is the SHA-256 of the canonical JSON of those fields plus
@@ -29,7 +30,17 @@ from sqlalchemy import Row, select, text
 from sqlalchemy.orm import Session
 
 from app.canonical import canonical_json, large_canonical_json
-from app.db.models import AuditFact, FamilyDraw, LedgerEntry, NotificationRecord, Result, new_id, utc_now
+from app.db.models import (
+    AuditFact,
+    CaseRecord,
+    FamilyDraw,
+    LedgerEntry,
+    NotificationRecord,
+    PhysicalTest,
+    Result,
+    new_id,
+    utc_now,
+)
 from app.db.session import insert_row
 from app.ta.signing import ServiceKey, sha256_hex, verify_signature
 
@@ -90,10 +101,37 @@ def _record_content(_session: Session, record: NotificationRecord) -> dict:
     }
 
 
+def _case_record_content(_session: Session, record: CaseRecord) -> dict:
+    return {
+        "id": record.id,
+        "family_id": record.family_id,
+        "sequence": record.sequence,
+        "step": record.step,
+        "state": record.state,
+        "result_id": record.result_id,
+        "created_at": _iso(record.created_at),
+        "actor_org_id": record.actor_org_id,
+        "actor_key_id": record.actor_key_id,
+        "record": record.record,
+        "record_sha256": record.record_sha256,
+        "previous_sha256": record.previous_sha256,
+    }
+
+
+def _physical_test_content(_session: Session, test: PhysicalTest) -> dict:
+    """Every column, the report file by the SHA-256 of its stored bytes (a changed file no longer matches)."""
+    content = {
+        column.name: getattr(test, column.name) for column in PhysicalTest.__table__.columns if column.name != "report"
+    }
+    return content | {"created_at": _iso(test.created_at), "report_sha256": sha256_hex(test.report)}
+
+
 CONTENT: dict[str, tuple[type, Callable[[Session, object], dict]]] = {
     "result": (Result, _result_content),
     "draw": (FamilyDraw, _draw_content),
     "record": (NotificationRecord, _record_content),
+    "case_record": (CaseRecord, _case_record_content),
+    "physical_test": (PhysicalTest, _physical_test_content),
 }
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 
-from app.config import VerdictPolicy
+from app.config import LifeCyclePolicy, VerdictPolicy
 
 NEDC_CYCLES = ("nedc_h", "nedc_l")
 CONFIRMED = "confirmed"
@@ -114,3 +114,87 @@ def decide(document: dict, policy: VerdictPolicy) -> dict:
         "failures": failures,
         "policy": policy.model_dump(),
     }
+
+
+# After the verdict: which vehicle a sampled family tests, the official NEDC value, De and the verification
+# factor (policy ``LifeCyclePolicy``, versioned; the states and who takes each step: ``app.ta.lifecycle``).
+#
+# The regulation: Regulation (EU) 1014/2010 Art. 5(b), as replaced by Art. 8 of Implementing Regulation
+# (EU) 2017/1153, has Member States report "for each vehicle, the deviation factor (De) and the
+# verification factor determined in accordance with point 3.2.8 of Annex I to Implementing Regulation (EU)
+# 2017/1153" (2017/1152 for vans); Annex I point 3.2.6 of 2017/1152 selects a vehicle for one physical
+# NEDC measurement (Annex XII to Regulation (EC) No 692/2008) when the random number is 90 to 99. The text
+# of point 3.2.8 itself could not be read here, so ``DEVIATION_RULE`` is the issue's provisional rule,
+# marked provisional in every record that carries a De or a verification factor:
+#   De = (NEDC measured − NEDC declared) / NEDC declared, rounded to ``deviation_decimals`` (4);
+#   verification factor 1 where a randomly selected vehicle's measured value exceeds its declared value
+#   by more than ``verification_tolerance_pct`` (4 %), else 0.
+DEVIATION_RULE = {
+    "point": "Implementing Regulation (EU) 2017/1153, Annex I, point 3.2.8",
+    "formula": "De = (NEDC measured - NEDC declared) / NEDC declared; verification factor 1 where a randomly "
+    "selected vehicle's measured value exceeds its declared value by more than the tolerance, else 0",
+    "provisional": True,
+    "why_provisional": "the text of point 3.2.8 could not be read; the rule of issue #38 is applied",
+}
+VEHICLES = ("H", "L")
+OFFICIAL_SOURCES = ("declared", "correlation", "measured")
+
+
+def vehicle_cycle(vehicle: str) -> str:
+    return f"nedc_{vehicle.lower()}"
+
+
+def tested_vehicle(draw: int, vehicles: list[str], policy: LifeCyclePolicy) -> str:
+    """The vehicle a sampled family tests: the one whose range holds the draw; a one-vehicle family
+    tests its vehicle (``one_vehicle_family``)."""
+    if len(vehicles) == 1:
+        return vehicles[0]
+    for vehicle, (low, high) in policy.sampled_vehicle_ranges.items():
+        if low <= draw <= high:
+            return vehicle
+    raise ValueError(f"draw {draw} is in no range of {policy.sampled_vehicle_ranges}: it was not sampled")
+
+
+def deviation_factor(measured_g_km: float, declared_g_km: float, policy: LifeCyclePolicy) -> float:
+    return round((measured_g_km - declared_g_km) / declared_g_km, policy.deviation_decimals)
+
+
+def verification_factor(measured_g_km: float, declared_g_km: float, policy: LifeCyclePolicy) -> int:
+    return int(measured_g_km > declared_g_km * (1.0 + policy.verification_tolerance_pct / 100.0))
+
+
+def far_from_prediction(measured_g_km: float, predicted_g_km: float, policy: LifeCyclePolicy) -> bool:
+    return abs(deviation_pct(measured_g_km, predicted_g_km)) > policy.far_from_prediction_pct
+
+
+def confirmed_vehicles(verdict: dict) -> list[str]:
+    """The vehicles whose declared value the correlation confirmed (none when the model failed its
+    quality limits: then no declared value is confirmed)."""
+    if verdict["overall"] == MODEL_QUALITY_FAILED:
+        return []
+    return [
+        vehicle for vehicle in VEHICLES
+        if (verdict["cycles"].get(vehicle_cycle(vehicle)) or {}).get("outcome") == CONFIRMED
+    ]  # fmt: skip
+
+
+def official_value(
+    cycle: dict, *, confirmed: bool, measured_g_km: float | None, correlation_accepted: bool
+) -> tuple[float | None, str | None]:
+    """The official NEDC CO2 of one vehicle (what enters the certificate of conformity and the monitoring
+    data) and where it comes from (``OFFICIAL_SOURCES``), or ``(None, None)`` while not yet known:
+
+    - its declared value when the correlation confirmed it (a random test then gives De and the
+      verification factor, which correct the fleet, not the vehicle);
+    - otherwise the measured value once a physical test of it is recorded (the test the manufacturer
+      requested, or the random one);
+    - otherwise the correlation value when the manufacturer accepted it, or when its family was sampled
+      and the random test is of the other vehicle (``correlation_accepted``).
+    """
+    if confirmed:
+        return cycle["declared_g_km"], "declared"
+    if measured_g_km is not None:
+        return measured_g_km, "measured"
+    if correlation_accepted:
+        return cycle["predicted_g_km"], "correlation"
+    return None, None

@@ -87,13 +87,65 @@ def record_sha256(record: dict) -> str:
 
 def verify_record(record: dict, public_key: Ed25519PublicKey) -> list[str]:
     """The problems found with a record (empty when its signature and its draw both verify)."""
-    unsigned = {name: value for name, value in record.items() if name != "signature"}
-    if "signature" not in record or not verify_signature(
-        public_key, canonical_json(unsigned), record["signature"]
-    ):
-        return ["the record's signature does not verify with this public key"]
+    if problems := _signature_problems(record, public_key):
+        return problems
     draw = record["draw"]
     problems = verify_draw(public_key, draw["record"], draw["signature"], draw["draw"], draw["sampled"])
     if draw["record"]["family_id"] != record["family_id"]:
         problems.append("the draw belongs to another family")
+    return problems
+
+
+# A life-cycle step's record (``app.ta.lifecycle``), after a family's first EC record. Fields (schema
+# ``co2ta.ec-case-step/1``): ``record_id``, ``family_id``, ``sequence`` (its place in the family's time
+# line, the EC records included: 2, 3, …), ``step``, ``state`` (the case's state after it),
+# ``first_record_id`` and ``first_record_sha256`` (the family's first EC record, never changed),
+# ``previous_record_sha256`` (the family's previous record, signature included), ``result_id`` (the
+# correlation the step follows), ``manufacturer``, ``actor`` (organisation, role, key id), ``vehicles``
+# (per H / L: declared, predicted, official value and its source once known, the physical test and the
+# deviation and verification factors once recorded), ``deviation_rule`` (``app.ta.policy.DEVIATION_RULE``,
+# with ``provisional``) where a vehicle carries a De, ``reason``, ``policy`` (the life-cycle policy),
+# ``issued_at``, ``key_id``, ``signature`` (Ed25519 over the canonical JSON of every other field).
+STEP_RECORD_SCHEMA = "co2ta.ec-case-step/1"
+
+
+def build_step_record(*, key: ServiceKey, **fields) -> dict:
+    unsigned = {"schema": STEP_RECORD_SCHEMA, **fields, "key_id": key.key_id}
+    return {**unsigned, "signature": key.sign(canonical_json(unsigned))}
+
+
+def _signature_problems(record: dict, public_key: Ed25519PublicKey) -> list[str]:
+    unsigned = {name: value for name, value in record.items() if name != "signature"}
+    if "signature" not in record or not verify_signature(public_key, canonical_json(unsigned), record["signature"]):
+        return ["the record's signature does not verify with this public key"]
+    return []
+
+
+def verify_chain(records: list[dict], public_key: Ed25519PublicKey) -> list[str]:
+    """The problems found with a family's time line of records, in order (empty when every record's
+    signature verifies, the first is the family's EC record, and each step record points to it and to
+    the record before it)."""
+    if not records:
+        return ["the chain holds no record"]
+    first = records[0]
+    if first.get("schema") != RECORD_SCHEMA:
+        return [f"the first record is a {first.get('schema')!r}, not an EC record ({RECORD_SCHEMA})"]
+    problems = []
+    for position, record in enumerate(records, start=1):
+        where = f"record {position} ({record.get('record_id')})"
+        if record.get("schema") == RECORD_SCHEMA:
+            found = verify_record(record, public_key)
+        elif record.get("schema") == STEP_RECORD_SCHEMA:
+            found = _signature_problems(record, public_key)
+            if record.get("first_record_sha256") != record_sha256(first):
+                found.append("does not point to the family's first EC record")
+            if record.get("previous_record_sha256") != record_sha256(records[position - 2]):
+                found.append("does not link to the record before it")
+            if record.get("sequence") != position:
+                found.append(f"has sequence {record.get('sequence')} at place {position}")
+        else:
+            found = [f"unknown schema {record.get('schema')!r}"]
+        if record.get("family_id") != first["family_id"]:
+            found.append("belongs to another family")
+        problems.extend(f"{where}: {problem}" for problem in found)
     return problems
