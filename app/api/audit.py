@@ -27,7 +27,10 @@ from app.services.audit import (
     log_access,
     results_page,
     statistics_view,
+    xlsx_bytes,
+    csv_bytes,
 )
+from app.services.cases import DEVIATION_COLUMNS, deviation_factor_rows, deviation_factors
 
 router = APIRouter(prefix="/api/v1/audit", tags=["audit"])
 
@@ -65,6 +68,7 @@ def audit_filters(
 
 
 Filters = Annotated[AuditFilters, Depends(audit_filters)]
+Manufacturer = Annotated[str | None, Query(max_length=200, description="organisation name")]
 
 
 def _utc(moment: datetime | None) -> datetime | None:
@@ -145,3 +149,31 @@ def get_access_log(
     page = access_log_page(context.session_factory, limit, offset)
     log_access(context.session_factory, principal, "read", "access_log", None, {"offset": offset})
     return page
+
+
+@router.get("/deviation-factors")
+def get_deviation_factors(context: Context, principal: Auditor, manufacturer: Manufacturer = None) -> dict:
+    """Per manufacturer: its sampled families, their De, the count of verification factor 1 and the fleet
+    correction it implies."""
+    view = deviation_factors(context.session_factory, context.settings, principal, manufacturer)
+    log_access(context.session_factory, principal, "read", "deviation_factors", None, {"manufacturer": manufacturer})
+    return view
+
+
+@router.get("/deviation-factors.{extension}", response_class=Response,
+            responses={200: {"content": {"text/csv": {}, XLSX_MEDIA_TYPE: {}}}})  # fmt: skip
+def export_deviation_factors(
+    extension: Literal["csv", "xlsx"], context: Context, principal: Auditor, manufacturer: Manufacturer = None
+) -> Response:
+    rows = deviation_factor_rows(deviation_factors(context.session_factory, context.settings, principal, manufacturer))
+    log_access(context.session_factory, principal, "export", f"deviation_factors_{extension}", None,
+               {"manufacturer": manufacturer, "rows": len(rows)})  # fmt: skip
+    if extension == "csv":
+        data, media_type = csv_bytes(DEVIATION_COLUMNS, rows), "text/csv; charset=utf-8"
+    else:
+        data, media_type = xlsx_bytes(DEVIATION_COLUMNS, rows, "deviation factors"), XLSX_MEDIA_TYPE
+    return Response(
+        data,
+        media_type=media_type,
+        headers={"Content-Disposition": f'attachment; filename="co2ta-deviation-factors.{extension}"'},
+    )

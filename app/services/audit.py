@@ -262,31 +262,39 @@ def _export_rows(session_factory, principal, filters) -> list[list]:
     return rows
 
 
+def csv_bytes(columns: tuple[str, ...], rows: list[list]) -> bytes:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(columns)
+    writer.writerows(rows)
+    return buffer.getvalue().encode("utf-8")
+
+
+def xlsx_bytes(columns: tuple[str, ...], rows: list[list], sheet_name: str) -> bytes:
+    from openpyxl import Workbook
+
+    workbook = Workbook(write_only=True)
+    sheet = workbook.create_sheet(sheet_name)
+    sheet.append(list(columns))
+    for row in rows:
+        sheet.append(row)
+    buffer = io.BytesIO()
+    workbook.save(buffer)
+    return buffer.getvalue()
+
+
 def export_csv(
     session_factory: sessionmaker[Session], principal: Principal, filters: AuditFilters
 ) -> tuple[bytes, int]:
     rows = _export_rows(session_factory, principal, filters)
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(EXPORT_COLUMNS)
-    writer.writerows(rows)
-    return buffer.getvalue().encode("utf-8"), len(rows)
+    return csv_bytes(EXPORT_COLUMNS, rows), len(rows)
 
 
 def export_xlsx(
     session_factory: sessionmaker[Session], principal: Principal, filters: AuditFilters
 ) -> tuple[bytes, int]:
-    from openpyxl import Workbook
-
     rows = _export_rows(session_factory, principal, filters)
-    workbook = Workbook(write_only=True)
-    sheet = workbook.create_sheet("results")
-    sheet.append(list(EXPORT_COLUMNS))
-    for row in rows:
-        sheet.append(row)
-    buffer = io.BytesIO()
-    workbook.save(buffer)
-    return buffer.getvalue(), len(rows)
+    return xlsx_bytes(EXPORT_COLUMNS, rows, "results"), len(rows)
 
 
 def log_access(

@@ -430,3 +430,64 @@ def test_report(session_factory: sessionmaker[Session], family_id: str, test_id:
             raise NotFound("physical test", test_id[:100])
         test.report  # noqa: B018 - loaded (deferred) before the session closes
         return test
+
+
+DEVIATION_COLUMNS = (
+    "manufacturer", "family_id", "draw", "tested_vehicle", "state", "declared_g_km", "measured_g_km",
+    "deviation_factor", "verification_factor", "official_g_km", "official_source", "test_id", "test_date",
+    "rule_provisional",
+)  # fmt: skip
+
+
+def deviation_factors(
+    session_factory: sessionmaker[Session], settings: Settings, principal: Principal, manufacturer: str | None = None
+) -> dict:
+    """Per manufacturer (organisation name, or all): its sampled families, each with the randomly tested
+    vehicle's De and verification factor once its test is recorded, the count of verification factor 1
+    and the fleet correction it implies: the manufacturer's average NEDC CO2 multiplied by
+    1 + the mean De of its randomly tested vehicles, when any has verification factor 1 (provisional,
+    as ``policy.DEVIATION_RULE``)."""
+    life_cycle_policy = settings.life_cycle_policy
+    with session_factory() as session:
+        query = (
+            select(FamilyDraw.family_id, Organisation.name)
+            .join(Submission, Submission.family_id == FamilyDraw.family_id)
+            .outerjoin(Organisation, Organisation.id == Submission.manufacturer_org_id)
+            .where(FamilyDraw.sampled, scope(principal))
+            .distinct()
+            .order_by(Organisation.name, FamilyDraw.family_id)
+        )
+        if manufacturer is not None:
+            query = query.where(Organisation.name == manufacturer)
+        families = session.execute(query).all()
+        rows = []
+        for family_id, name in families:
+            case = load_case(session, family_id, principal)
+            vehicle = case.tested_vehicle(life_cycle_policy)
+            values = case.vehicle_values(life_cycle_policy)[vehicle]
+            test = values["physical_test"]
+            rows.append({
+                "manufacturer": name, "family_id": family_id, "draw": case.draw.draw, "tested_vehicle": vehicle,
+                "state": case.state, "declared_g_km": values["declared_g_km"],
+                "measured_g_km": test["co2_g_km"] if test else None, "deviation_factor": values["deviation_factor"],
+                "verification_factor": values["verification_factor"], "official_g_km": values["official_g_km"],
+                "official_source": values["official_source"], "test_id": test["test_id"] if test else None,
+                "test_date": test["test_date"] if test else None, "rule_provisional": policy.DEVIATION_RULE["provisional"],
+            })  # fmt: skip
+    summaries = []
+    for name in dict.fromkeys(row["manufacturer"] for row in rows):
+        own = [row for row in rows if row["manufacturer"] == name]
+        factors = [row["deviation_factor"] for row in own if row["deviation_factor"] is not None]
+        flagged = sum(row["verification_factor"] == 1 for row in own)
+        mean = sum(factors) / len(factors) if factors else None
+        summaries.append({
+            "manufacturer": name, "sampled_families": len(own), "tested": len(factors),
+            "mean_deviation_factor": None if mean is None else round(mean, life_cycle_policy.deviation_decimals),
+            "verification_factor_1": flagged,
+            "fleet_correction_factor": round(1 + mean, life_cycle_policy.deviation_decimals) if flagged else 1.0,
+        })  # fmt: skip
+    return {"deviation_rule": policy.DEVIATION_RULE, "manufacturers": summaries, "families": rows}
+
+
+def deviation_factor_rows(view: dict) -> list[list]:
+    return [[row[column] for column in DEVIATION_COLUMNS] for row in view["families"]]

@@ -197,7 +197,7 @@ def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_cha
     assert exported.status_code == 200
     rows = list(csv.DictReader(io.StringIO(exported.text)))
     row = next(row for row in rows if row["family_id"] == family)
-    assert row["vehicle"] == vehicle and float(row["deviation_factor"]) == taken.json()["vehicles"][vehicle]["deviation_factor"]
+    assert row["tested_vehicle"] == vehicle and float(row["deviation_factor"]) == taken.json()["vehicles"][vehicle]["deviation_factor"]
     summary = client.get("/api/v1/audit/deviation-factors", headers=bearer(keys["auditor"])).json()
     assert summary["manufacturers"][0]["manufacturer"] == "Manufacturer A"
     assert summary["manufacturers"][0]["verification_factor_1"] == 1
