@@ -100,4 +100,5 @@ def world_of(settings, session_factory, tenants: tuple[str, ...] = ("A", "B")):
             result = client.get(f"/api/v1/results/{objects['job']}", headers=bearer(owners[tenant])).json()
             objects["result"] = result["result_id"]
             objects["notification"] = result["notification_id"]
+            objects["family"] = result["family_id"]
         yield world

@@ -53,9 +53,19 @@ MATRIX = [
             "/api/v1/results/{result_id}",
             "/api/v1/results/{result_id}/report.xlsx",
             "/api/v1/notifications/{notification_id}",
+            "/api/v1/cases/{family_id}",
         )
         for tenant in ("own", "other")
     ),
+    # an unknown test of a family: 404 for whoever may read the family, and for whoever may not
+    *(("GET", "/api/v1/cases/{family_id}/tests/{unknown_id}/report", tenant, expect(404, 404, 404, 403))
+      for tenant in ("own", "other")),
+    # closing a just-correlated case: the authority's step, which does not follow from its state (409)
+    ("POST", "/api/v1/cases/{family_id}/steps", "own", expect(manufacturer=403, authority=409, auditor=403, admin=403)),
+    ("POST", "/api/v1/cases/{family_id}/steps", "other", expect(manufacturer=404, authority=404, auditor=403, admin=403)),
+    # a test recorded with an empty form: only an authority gets as far as the form's errors
+    *(("POST", "/api/v1/cases/{family_id}/tests", tenant, expect(manufacturer=403, authority=422, auditor=403, admin=403))
+      for tenant in ("own", "other")),
     *(
         ("GET", route, None, AUDIT)
         for route in (
@@ -64,6 +74,8 @@ MATRIX = [
             "/api/v1/audit/results.csv",
             "/api/v1/audit/results.xlsx",
             "/api/v1/audit/access-log",
+            "/api/v1/audit/deviation-factors",
+            "/api/v1/audit/deviation-factors.{extension}",
         )
     ),
     ("GET", "/api/v1/admin/organisations", None, ADMIN_READ),
@@ -85,6 +97,9 @@ def request_for(world, method: str, route: str, tenant: str | None, serial: iter
         job_id=objects["job"],
         result_id=objects["result"],
         notification_id=objects["notification"],
+        family_id=objects["family"],
+        unknown_id="00000000-0000-4000-8000-000000000000",
+        extension="csv",
         key_id=create_key(world.session_factory, "Manufacturer A", "manufacturer").key_id
         if "{key_id}" in route
         else "",
@@ -102,6 +117,8 @@ def request_for(world, method: str, route: str, tenant: str | None, serial: iter
             "url": path,
             "json": {"organisation": "Manufacturer A", "role": "manufacturer"},
         }
+    if route == "/api/v1/cases/{family_id}/steps":
+        return {"method": method, "url": path, "json": {"step": "close"}}
     return {"method": method, "url": path}
 
 
