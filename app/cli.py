@@ -149,16 +149,18 @@ def submit(file: Path, url: str, mode: str, timeout: float, as_json: bool, api_k
 @click.option("--url", help="fetch the public key from this service's /api/v1/keys")
 @click.option("--public-key", type=click.Path(exists=True, dir_okay=False, path_type=Path), help="PEM or base64")
 def verify(record: Path, url: str | None, public_key: Path | None) -> None:
-    """Check an EC record's signature and recompute its draw (key: --url, --public-key or the local key)."""
+    """Check an EC record's signature and recompute its draw, or check a family's chain of records (a
+    JSON list of them, or the /api/v1/cases/FAMILY answer) (key: --url, --public-key or the local key)."""
     import json
 
     from app.config import settings_from_environment
-    from app.services.verification import published_key, verify_document
+    from app.services.verification import chain_of, published_key, verify_document
     from app.ta.signing import load_or_create_key, load_public_key
 
     document = json.loads(record.read_text(encoding="utf-8"))
     if url:
-        key = published_key(url, (document.get("record") or document).get("key_id"))
+        first = (chain_of(document) or [document])[0] if document else {}
+        key = published_key(url, (first.get("record") or first).get("key_id"))
     elif public_key:
         key = load_public_key(public_key.read_text(encoding="ascii"))
     else:
@@ -166,7 +168,7 @@ def verify(record: Path, url: str | None, public_key: Path | None) -> None:
     problems, checked = verify_document(document, key)
     if problems:
         raise click.ClickException(f"{checked}: " + "; ".join(problems))
-    click.echo(f"valid: {checked}; signature verified and draw recomputed")
+    click.echo(f"valid: {checked}; signatures verified and draws recomputed")
 
 
 @main.command()

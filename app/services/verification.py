@@ -5,7 +5,7 @@ from __future__ import annotations
 import httpx
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
-from app.ta.records import verify_record
+from app.ta.records import STEP_RECORD_SCHEMA, signature_problems, verify_chain, verify_record
 from app.ta.sampling import verify_draw
 from app.ta.signing import load_public_key
 
@@ -21,10 +21,24 @@ def published_key(base_url: str, key_id: str | None) -> Ed25519PublicKey:
 def verify_document(document: dict, public_key: Ed25519PublicKey) -> tuple[list[str], str]:
     """Problems found (empty when valid) and a one-line description of what was checked.
 
-    Accepts an EC record, the ``/notifications/{id}`` answer that wraps one, or a ``/results/{id}``
-    answer (whose ``sampling`` holds the draw record)."""
+    Accepts an EC record, the ``/notifications/{id}`` answer that wraps one, a ``/results/{id}``
+    answer (whose ``sampling`` holds the draw record), a life-cycle step's record, or a family's chain of
+    records: a list of them, or the ``/cases/{family}`` answer."""
+    records = chain_of(document)
+    if records is not None:
+        steps = [record.get("step", "correlated") for record in records]
+        family = records[0].get("family_id") if records else None
+        return verify_chain(records, public_key), (
+            f"chain of {len(records)} records of family {family} ({', '.join(steps)}), each linked to the one "
+            "before it and to the first EC record"
+        )
     if "record" in document and "record_sha256" in document:
         document = document["record"]
+    if document.get("schema") == STEP_RECORD_SCHEMA:
+        return signature_problems(document, public_key), (
+            f"life-cycle record {document['record_id']} (family {document['family_id']}, step {document['step']}); "
+            "its links are checked with the family's chain"
+        )
     if "schema" in document and "draw" in document:
         draw = document["draw"]
         return verify_record(document, public_key), (
@@ -41,3 +55,12 @@ def verify_document(document: dict, public_key: Ed25519PublicKey) -> tuple[list[
         problems,
         f"draw of family {sampling['record']['family_id']}: {sampling['draw']}, sampled {sampling['sampled']}",
     )
+
+
+def chain_of(document) -> list[dict] | None:
+    """The records of a family's chain given as a list or as a ``/cases/{family}`` answer, else None."""
+    if isinstance(document, list):
+        return [item.get("record", item) if "record_sha256" in item else item for item in document]
+    if isinstance(document.get("records"), list) and "family_id" in document:
+        return [item["record"] for item in document["records"]]
+    return None

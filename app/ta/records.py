@@ -87,7 +87,7 @@ def record_sha256(record: dict) -> str:
 
 def verify_record(record: dict, public_key: Ed25519PublicKey) -> list[str]:
     """The problems found with a record (empty when its signature and its draw both verify)."""
-    if problems := _signature_problems(record, public_key):
+    if problems := signature_problems(record, public_key):
         return problems
     draw = record["draw"]
     problems = verify_draw(public_key, draw["record"], draw["signature"], draw["draw"], draw["sampled"])
@@ -114,7 +114,7 @@ def build_step_record(*, key: ServiceKey, **fields) -> dict:
     return {**unsigned, "signature": key.sign(canonical_json(unsigned))}
 
 
-def _signature_problems(record: dict, public_key: Ed25519PublicKey) -> list[str]:
+def signature_problems(record: dict, public_key: Ed25519PublicKey) -> list[str]:
     unsigned = {name: value for name, value in record.items() if name != "signature"}
     if "signature" not in record or not verify_signature(public_key, canonical_json(unsigned), record["signature"]):
         return ["the record's signature does not verify with this public key"]
@@ -136,7 +136,7 @@ def verify_chain(records: list[dict], public_key: Ed25519PublicKey) -> list[str]
         if record.get("schema") == RECORD_SCHEMA:
             found = verify_record(record, public_key)
         elif record.get("schema") == STEP_RECORD_SCHEMA:
-            found = _signature_problems(record, public_key)
+            found = signature_problems(record, public_key)
             if record.get("first_record_sha256") != record_sha256(first):
                 found.append("does not point to the family's first EC record")
             if record.get("previous_record_sha256") != record_sha256(records[position - 2]):

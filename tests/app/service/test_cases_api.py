@@ -8,13 +8,16 @@ from __future__ import annotations
 import copy
 import csv
 import io
+import json
 import threading
 
 import openpyxl
 import pytest
 from access_helpers import bearer
 from access_world import case_for, demo_case, world_of
+from click.testing import CliRunner
 
+from app.cli import main
 from app.config import LifeCyclePolicy, VerdictPolicy
 from app.ta.ledger import verify as verify_ledger
 from app.ta.records import verify_chain
@@ -128,7 +131,7 @@ def test_a_not_confirmed_case_where_the_manufacturer_requests_a_test_takes_the_m
     assert closed.json()["chain"] == {"verified": True, "problems": [], "key_id": records[0]["record"]["key_id"]}
 
 
-def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_chained_record(sampling_world):
+def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_chained_record(sampling_world, tmp_path):
     world = sampling_world
     keys, client = world.keys, world.client
     case = submit_until(world, keys["manufacturer"], lambda serial: case_for("AAA", serial=serial),
@@ -165,6 +168,15 @@ def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_cha
     assert step["first_record_id"] == first_record["record_id"]
     tampered = [first_record, {**step, "vehicles": {**step["vehicles"], vehicle: {**values, "verification_factor": 0}}}]
     assert verify_chain(tampered, key) == ["record 2 (%s): the record's signature does not verify with this public key" % step["record_id"]]
+    # co2ta verify checks the chain as the time line gives it, with the published key
+    public_pem = tmp_path / "public.pem"
+    public_pem.write_text(client.get("/api/v1/keys").json()["keys"][0]["public_key_pem"])
+    (tmp_path / "case.json").write_text(json.dumps(view))
+    (tmp_path / "tampered.json").write_text(json.dumps(tampered))
+    verified = CliRunner().invoke(main, ["verify", str(tmp_path / "case.json"), "--public-key", str(public_pem)])
+    assert verified.exit_code == 0 and "chain of 2 records" in verified.output, verified.output
+    refused = CliRunner().invoke(main, ["verify", str(tmp_path / "tampered.json"), "--public-key", str(public_pem)])
+    assert refused.exit_code == 1 and "record 2" in refused.output
 
     # a second test of the vehicle is a correction with a reason, or nothing
     second = client.post(f"/api/v1/cases/{family}/tests", **measurement(vehicle, declared), headers=bearer(keys["authority"]))
