@@ -86,7 +86,7 @@ def get_result(result_id: str, context: Context, principal: DataReader) -> dict:
     responses={200: {"content": {XLSX_MEDIA_TYPE: {}}}},
 )
 def get_report(result_id: str, context: Context, principal: DataReader) -> Response:
-    report = report_xlsx(context.session_factory, result_id, principal)
+    report = report_xlsx(context.session_factory, context.settings, context.key, result_id, principal)
     log_access(context.session_factory, principal, "export", "report", result_id)
     return Response(
         report,

@@ -416,8 +416,10 @@ def _json_bytes(value: dict) -> bytes:
     return json.dumps(value, indent=2, ensure_ascii=False).encode("utf-8")
 
 
-def _report(result_id: str, session_factory: sessionmaker[Session], principal: Principal) -> Download:
-    content = report_xlsx(session_factory, result_id, principal)
+def _report(
+    context: ServiceContext, result_id: str, session_factory: sessionmaker[Session], principal: Principal
+) -> Download:
+    content = report_xlsx(session_factory, context.settings, context.key, result_id, principal)
     return Download(content, XLSX_MEDIA_TYPE, f"co2ta-report-{result_id}.xlsx", "report", result_id)
 
 
@@ -437,7 +439,7 @@ def _ec_record(result_id: str, session_factory: sessionmaker[Session], principal
 
 @router.get("/results/{result_id}/report.xlsx")
 async def report_download(request: Request, context: Context, result_id: str) -> Response:
-    return await _download(request, context, partial(_report, result_id))
+    return await _download(request, context, partial(_report, context, result_id))
 
 
 @router.get("/results/{result_id}/result.json")

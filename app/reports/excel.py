@@ -167,13 +167,44 @@ def _series_sheet(workbook: Workbook, title: str, series: dict, charts) -> None:
         anchor_row += 17
 
 
-def write_report(document: dict) -> bytes:
-    """The xlsx report of a result document (as produced by ``result_document``)."""
+LIFE_CYCLE_COLUMNS = (
+    ("declared_g_km", "Declared [g/km]"), ("predicted_g_km", "Correlation [g/km]"),
+    ("official_g_km", "Official NEDC [g/km]"), ("official_source", "Official from"),
+    ("measured_g_km", "Measured [g/km]"), ("deviation_factor", "De"), ("verification_factor", "Verification factor"),
+)  # fmt: skip
+
+
+def _life_cycle(workbook: Workbook, life_cycle: dict) -> None:
+    """The family case after the verdict (``app.services.cases``): its state and, per vehicle, the official
+    value, the measured value, De and the verification factor once known."""
+    sheet = workbook.create_sheet("Life cycle")
+    sheet.column_dimensions["A"].width = 22
+    sheet.append([_bold(sheet, "State"), _text(life_cycle["state"])])
+    sheet.append([_bold(sheet, "Records"), len(life_cycle["records"])])
+    sheet.append([])
+    sheet.append([_bold(sheet, "Vehicle")] + [_bold(sheet, title) for _name, title in LIFE_CYCLE_COLUMNS])
+    for vehicle, values in life_cycle["vehicles"].items():
+        if values:
+            test = values["physical_test"]
+            row = {**values, "measured_g_km": test["co2_g_km"] if test else None}
+            sheet.append([vehicle] + [_text(row[name]) for name, _title in LIFE_CYCLE_COLUMNS])
+    rule = life_cycle["deviation_rule"]
+    sheet.append([])
+    sheet.append([_bold(sheet, "De and verification factor"), f"{rule['formula']} ({rule['point']})"])
+    if rule["provisional"]:
+        sheet.append([_bold(sheet, "Provisional"), rule["why_provisional"]])
+
+
+def write_report(document: dict, life_cycle: dict | None = None) -> bytes:
+    """The xlsx report of a result document (as produced by ``result_document``), with its family case's
+    life cycle (``app.services.cases.case_view``) when the case follows this result."""
     # Write-only: rows stream to the file as they are appended instead of being kept as cell objects of
     # the whole workbook (the series sheets hold some 50 000 values); what time is left is openpyxl
     # serialising each cell, which lxml (when installed) cuts by about a quarter.
     workbook = Workbook(write_only=True)
     _summary(workbook, document)
+    if life_cycle is not None:
+        _life_cycle(workbook, life_cycle)
     _calibration(workbook, document)
     series = plot_series(document)
     for name in ("wltp_h", "wltp_l", "wltp_m"):

@@ -205,8 +205,11 @@ def load_case(session: Session, family_id: str, principal: Principal) -> CaseSta
 
 def case_view(session_factory: sessionmaker[Session], settings: Settings, key: ServiceKey, family_id: str, principal: Principal) -> dict:
     with session_factory() as session:
-        case = load_case(session, family_id, principal)
-        return _view(case, settings, key)
+        return case_view_in(session, settings, key, family_id, principal)
+
+
+def case_view_in(session: Session, settings: Settings, key: ServiceKey, family_id: str, principal: Principal) -> dict:
+    return _view(load_case(session, family_id, principal), settings, key)
 
 
 def _view(case: CaseState, settings: Settings, key: ServiceKey) -> dict:
@@ -304,8 +307,7 @@ def _in_step(session_factory, settings, key, family_id, principal, step, test, r
             insert_row(session, record)
             written.append(("case_record", record))
             append_entries(session, key, written)
-            case = load_case(session, family_id, principal)
-            return _view(case, settings, key)
+            return case_view_in(session, settings, key, family_id, principal)
     except IntegrityError:  # another step of this case committed first
         raise Conflict(f"the case of family {family_id} changed while this step was taken; nothing was written") from None
 

@@ -259,12 +259,20 @@ def _sampling_view(mode: str, draw: FamilyDraw | None, reused: bool | None) -> d
     }
 
 
-def report_xlsx(session_factory: sessionmaker[Session], result_id: str, principal: Principal) -> bytes:
-    with session_factory() as session:
-        document = get_or_raise(session, Result, result_id, "result", principal).document
+def report_xlsx(
+    session_factory: sessionmaker[Session], settings: Settings, key: ServiceKey, result_id: str, principal: Principal
+) -> bytes:
+    """The result's report; a TA result's carries its family case (official values, De, verification
+    factor) while the case follows it."""
     from app.reports.excel import write_report
+    from app.services.cases import case_view_in
 
-    return write_report(document)
+    with session_factory() as session:
+        result = get_or_raise(session, Result, result_id, "result", principal)
+        life_cycle = case_view_in(session, settings, key, result.family_id, principal) if result.draw_id else None
+    if life_cycle is not None and life_cycle["result_id"] != result_id:
+        life_cycle = None
+    return write_report(result.document, life_cycle)
 
 
 def job_view(session_factory: sessionmaker[Session], job_id: str, principal: Principal) -> dict:

@@ -123,6 +123,13 @@ def test_a_not_confirmed_case_where_the_manufacturer_requests_a_test_takes_the_m
     report = client.get(f"/api/v1/cases/{family}/tests/{test['test_id']}/report", headers=bearer(keys["manufacturer"]))
     assert report.content == test_report_xlsx() and report.headers["x-content-sha256"] == test["report_sha256"]
 
+    # the correlation report carries the official value once known
+    report = client.get(f"/api/v1/results/{view['result_id']}/report.xlsx", headers=bearer(keys["manufacturer"]))
+    sheet = openpyxl.load_workbook(io.BytesIO(report.content))["Life cycle"]
+    rows = {row[0]: row for row in sheet.iter_rows(values_only=True) if row and row[0]}
+    assert rows["State"][1] == "physical_test_recorded"
+    assert rows["H"][3] == 158.4 and rows["H"][4] == "measured" and rows["L"][4] == "declared"
+
     closed = client.post(f"/api/v1/cases/{family}/steps", json={"step": "close"}, headers=bearer(keys["authority"]))
     assert closed.status_code == 200 and closed.json()["state"] == "closed"
     records = closed.json()["records"]
