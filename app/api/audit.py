@@ -21,6 +21,7 @@ from app.media import XLSX_MEDIA_TYPE
 from app.services.audit import (
     AuditFilters,
     access_log_page,
+    csv_bytes,
     export_csv,
     export_xlsx,
     filters_detail,
@@ -28,7 +29,6 @@ from app.services.audit import (
     results_page,
     statistics_view,
     xlsx_bytes,
-    csv_bytes,
 )
 from app.services.cases import DEVIATION_COLUMNS, deviation_factor_rows, deviation_factors
 

@@ -19,10 +19,10 @@ from starlette.exceptions import HTTPException
 
 from app.db.session import DatabaseNotMigrated
 from app.inputs.errors import InputErrors
-from app.ta.lifecycle import WrongRole
 from app.services.cases import Conflict
 from app.services.lookup import NotFound
 from app.services.submission_pool import SubmissionUnavailable
+from app.ta.lifecycle import WrongRole
 
 log = logging.getLogger("co2ta.api")
 DATABASE_RETRY_AFTER_SECONDS = 5

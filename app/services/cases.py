@@ -40,7 +40,7 @@ from app.services.lookup import NotFound
 from app.services.results import lock_record_chain
 from app.ta import lifecycle, policy
 from app.ta.ledger import append_entries
-from app.ta.records import RECORD_SCHEMA, build_step_record, record_sha256, verify_chain
+from app.ta.records import RECORD_SCHEMA, build_step_record, chain_problems, record_sha256
 from app.ta.signing import ServiceKey
 
 REPORT_MEDIA_TYPES = {
@@ -214,7 +214,7 @@ def case_view_in(session: Session, settings: Settings, key: ServiceKey, family_i
 
 def _view(case: CaseState, settings: Settings, key: ServiceKey) -> dict:
     life_cycle_policy = settings.life_cycle_policy
-    problems = verify_chain(case.records, key.public_key)
+    problems = chain_problems(case.records, key.public_key)
     return {
         "family_id": case.family_id,
         "state": case.state,
@@ -237,11 +237,16 @@ def _view(case: CaseState, settings: Settings, key: ServiceKey) -> dict:
                 or lifecycle.state_after_correlation(record["verdict"]["overall"], record["draw"]["sampled"]),
                 "issued_at": record["issued_at"],
                 "record_sha256": record_sha256(record),
+                "verified": not found,
                 "record": record,
             }
-            for position, record in enumerate(case.records, start=1)
+            for position, (record, found) in enumerate(zip(case.records, problems), start=1)
         ],
-        "chain": {"verified": not problems, "problems": problems, "key_id": key.key_id},
+        "chain": {
+            "verified": not any(problems),
+            "problems": [f"record {position}: {problem}" for position, found in enumerate(problems, start=1) for problem in found],
+            "key_id": key.key_id,
+        },
         "tests": [test_summary(test) for test in sorted(case.tests, key=lambda test: (test.vehicle, test.revision))],
         "policy": life_cycle_policy.model_dump(),
     }

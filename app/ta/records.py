@@ -127,12 +127,20 @@ def verify_chain(records: list[dict], public_key: Ed25519PublicKey) -> list[str]
     the record before it)."""
     if not records:
         return ["the chain holds no record"]
-    first = records[0]
+    return [
+        f"record {position} ({record.get('record_id')}): {problem}"
+        for position, (record, found) in enumerate(zip(records, chain_problems(records, public_key)), start=1)
+        for problem in found
+    ]
+
+
+def chain_problems(records: list[dict], public_key: Ed25519PublicKey) -> list[list[str]]:
+    """Per record of a family's time line (oldest first), the problems found with it."""
+    first = records[0] if records else {}
     if first.get("schema") != RECORD_SCHEMA:
-        return [f"the first record is a {first.get('schema')!r}, not an EC record ({RECORD_SCHEMA})"]
+        return [[f"the first record is a {first.get('schema')!r}, not an EC record ({RECORD_SCHEMA})"]] * len(records)
     problems = []
     for position, record in enumerate(records, start=1):
-        where = f"record {position} ({record.get('record_id')})"
         if record.get("schema") == RECORD_SCHEMA:
             found = verify_record(record, public_key)
         elif record.get("schema") == STEP_RECORD_SCHEMA:
@@ -147,5 +155,5 @@ def verify_chain(records: list[dict], public_key: Ed25519PublicKey) -> list[str]
             found = [f"unknown schema {record.get('schema')!r}"]
         if record.get("family_id") != first["family_id"]:
             found.append("belongs to another family")
-        problems.extend(f"{where}: {problem}" for problem in found)
+        problems.append(found)
     return problems

@@ -10,6 +10,7 @@ import csv
 import io
 import json
 import threading
+from functools import cache
 
 import openpyxl
 import pytest
@@ -26,7 +27,9 @@ from app.ta.signing import load_public_key
 FAMILY_SERIALS = range(1, 60)
 
 
+@cache
 def test_report_xlsx(title: str = "NEDC test report") -> bytes:
+    """A real workbook, made once (openpyxl writes the time into it)."""
     workbook = openpyxl.Workbook()
     workbook.active.append([title, "CO2 [g/km]"])
     buffer = io.BytesIO()
@@ -174,7 +177,9 @@ def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_cha
     assert client.get(f"/api/v1/notifications/{first_record['record_id']}", headers=bearer(keys["auditor"])).json()["record"] == first_record
     assert step["first_record_id"] == first_record["record_id"]
     tampered = [first_record, {**step, "vehicles": {**step["vehicles"], vehicle: {**values, "verification_factor": 0}}}]
-    assert verify_chain(tampered, key) == ["record 2 (%s): the record's signature does not verify with this public key" % step["record_id"]]
+    assert verify_chain(tampered, key) == [
+        f"record 2 ({step['record_id']}): the record's signature does not verify with this public key"
+    ]
     # co2ta verify checks the chain as the time line gives it, with the published key
     public_pem = tmp_path / "public.pem"
     public_pem.write_text(client.get("/api/v1/keys").json()["keys"][0]["public_key_pem"])
@@ -240,8 +245,9 @@ def test_two_authorities_recording_the_same_vehicle_at_once_one_wins_the_other_g
     from access_helpers import organisation_key
 
     second_authority = organisation_key(session_factory, "Authority A2", "authority", "authority")
-    from app.db.models import Oversight, Organisation
     from sqlalchemy import select
+
+    from app.db.models import Organisation, Oversight
 
     with session_factory.begin() as session:
         ids = dict(session.execute(select(Organisation.name, Organisation.id)).all())
