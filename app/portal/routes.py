@@ -15,7 +15,7 @@ import json
 import secrets
 from collections.abc import Callable
 from dataclasses import dataclass, fields
-from datetime import UTC, datetime
+from datetime import UTC, date, datetime
 from functools import partial
 from pathlib import Path
 from urllib.parse import quote
@@ -33,7 +33,7 @@ from starlette.middleware.sessions import SessionMiddleware
 
 from app.api.dependencies import Context, ServiceContext, submit_input
 from app.config import Settings
-from app.inputs.errors import InputErrors
+from app.inputs.errors import InputError, InputErrors
 from app.media import XLSX_MEDIA_TYPE
 from app.portal.plots import TEST_NAMES, histogram, result_figures
 from app.portal.queries import recent_jobs
@@ -49,9 +49,12 @@ from app.security import (
     authenticate,
 )
 from app.services import audit
+from app.services.cases import Conflict, MeasuredTest, case_view, record_test, take_step, test_report
 from app.services.lookup import NotFound
 from app.services.results import job_view, notification_view, report_xlsx, result_view
 from app.services.submissions import MODES
+from app.ta.lifecycle import WrongRole
+from app.ta.policy import VEHICLES
 from app.ta.signing import ServiceKey
 
 PACKAGE_DIR = Path(__file__).parent
@@ -594,3 +597,142 @@ async def audit_statistics_page(request: Request, context: Context) -> HTMLRespo
     query = {name: value for name, value in values.items() if value}
     return render(request, "audit_statistics.html", principal, statistics=statistics, histograms=histograms, bin_pct=DEVIATION_BIN_PCT,
                   values=values, errors=errors, query=query)  # fmt: skip
+
+
+STEP_LABELS = {
+    "accept_declared": "Accept the confirmed declared values",
+    "accept_correlation": "Take the correlation values as official",
+    "request_test": "Ask for a physical NEDC test",
+    "close": "Close the case with its official values",
+}
+TEST_FORM_FIELDS = ("vehicle", "co2_g_km", "udc_g_km", "eudc_g_km", "laboratory", "test_reference", "test_date")
+
+
+async def _case_page(
+    request: Request, context: ServiceContext, principal: Principal, family_id: str, status_code: int = 200,
+    **shown,
+) -> HTMLResponse:
+    """The family's time line, values and the forms of the steps the signed-in role may take now."""
+    try:
+        case = await to_thread.run_sync(case_view, context.session_factory, context.settings, context.key,
+                                        family_id, principal)  # fmt: skip
+    except NotFound as error:
+        return _not_found(request, principal, error)
+    mine = [step["step"] for step in case["next_steps"] if step["role"] == principal.role]
+    return render(request, "case.html", principal, status_code, case=case, steps=mine, step_labels=STEP_LABELS,
+                  test_fields=TEST_FORM_FIELDS, **shown)  # fmt: skip
+
+
+@router.get("/cases/{family_id}")
+async def case_page(request: Request, context: Context, family_id: str) -> HTMLResponse:
+    principal = await require_principal(request, context)
+    page = await _case_page(request, context, principal, family_id)
+    if page.status_code == 200:
+        await to_thread.run_sync(audit.log_access, context.session_factory, principal, "read", "case", None,
+                                 {"family_id": family_id, "page": "portal"})  # fmt: skip
+    return page
+
+
+def _chain(family_id: str, context: ServiceContext, session_factory, principal: Principal) -> Download:
+    view = case_view(session_factory, context.settings, context.key, family_id, principal)
+    records = [item["record"] for item in view["records"]]
+    return Download(_json_bytes(records), "application/json", f"co2ta-chain-{family_id}.json", "case_chain",
+                    detail={"family_id": family_id})  # fmt: skip
+
+
+def _case_record(family_id: str, sequence: int, context: ServiceContext, session_factory, principal) -> Download:
+    records = case_view(session_factory, context.settings, context.key, family_id, principal)["records"]
+    if not 1 <= sequence <= len(records):
+        raise NotFound(f"record of case {family_id} with sequence", str(sequence))
+    record = records[sequence - 1]["record"]
+    return Download(_json_bytes(record), "application/json", f"co2ta-record-{family_id}-{sequence}.json",
+                    "case_record", record["record_id"], {"family_id": family_id})  # fmt: skip
+
+
+def _test_report_file(family_id: str, test_id: str, session_factory, principal) -> Download:
+    test = test_report(session_factory, family_id, test_id, principal)
+    return Download(test.report, test.report_media_type, test.report_filename, "test_report", test.id,
+                    {"family_id": family_id})  # fmt: skip
+
+
+@router.get("/cases/{family_id}/chain.json")
+async def case_chain_download(request: Request, context: Context, family_id: str) -> Response:
+    return await _download(request, context, partial(_chain, family_id, context))
+
+
+@router.get("/cases/{family_id}/records/{sequence}.json")
+async def case_record_download(request: Request, context: Context, family_id: str, sequence: int) -> Response:
+    return await _download(request, context, partial(_case_record, family_id, sequence, context))
+
+
+@router.get("/cases/{family_id}/tests/{test_id}/report")
+async def case_test_report_download(request: Request, context: Context, family_id: str, test_id: str) -> Response:
+    return await _download(request, context, partial(_test_report_file, family_id, test_id))
+
+
+async def _case_action(request, context, principal, family_id: str, act: Callable[[], dict], values: dict) -> Response:
+    """Runs a step for the portal: back to the case page on success, or the page with what went wrong."""
+    try:
+        await to_thread.run_sync(act)
+    except InputErrors as invalid:
+        return await _case_page(request, context, principal, family_id, 422, errors=invalid.as_list(), values=values)
+    except (Conflict, WrongRole) as refused:
+        status = 409 if isinstance(refused, Conflict) else 403
+        return await _case_page(request, context, principal, family_id, status, refusal=str(refused), values=values)
+    except NotFound as error:
+        return _not_found(request, principal, error)
+    return RedirectResponse(f"{PREFIX}/cases/{quote(family_id)}", status_code=303)
+
+
+FORM_EXPIRED = InputError("form", None, "csrf", "the form had expired; reload the page and send it again")
+
+
+@router.post("/cases/{family_id}/steps")
+async def case_step(request: Request, context: Context, family_id: str) -> Response:
+    principal = await require_principal(request, context, SUBMITTING_ROLES)
+    form = await request.form(max_files=0, max_fields=4)
+    step, reason = str(form.get("step") or ""), str(form.get("reason") or "")[:2000] or None
+
+    def act() -> dict:
+        if not _csrf_valid(request, form.get("csrf_token")):
+            raise InputErrors([FORM_EXPIRED])
+        return take_step(context.session_factory, context.settings, context.key, family_id, step, principal, reason)
+
+    return await _case_action(request, context, principal, family_id, act, {"reason": reason or ""})
+
+
+@router.post("/cases/{family_id}/tests")
+async def case_test(request: Request, context: Context, family_id: str) -> Response:
+    principal = await require_principal(request, context, (AUTHORITY,))
+    form = await request.form(max_files=1, max_fields=14, max_part_size=context.settings.max_upload_bytes)
+    values = {name: str(form.get(name) or "").strip() for name in (*TEST_FORM_FIELDS, "reason")}
+    upload_file = form.get("report")
+    report = await upload_file.read() if isinstance(upload_file, UploadFile) and upload_file.filename else b""
+
+    def act() -> dict:
+        errors = [] if _csrf_valid(request, form.get("csrf_token")) else [FORM_EXPIRED]
+        numbers = {}
+        for name in ("co2_g_km", "udc_g_km", "eudc_g_km"):
+            try:
+                numbers[name] = float(values[name])
+            except ValueError:
+                errors.append(InputError(name, values[name], "number", f"{name} must be a number of g/km, e.g. 158.4"))
+        try:
+            test_date = date.fromisoformat(values["test_date"])
+        except ValueError:
+            errors.append(InputError("test_date", values["test_date"], "date", "the test date must be YYYY-MM-DD"))
+        if values["vehicle"] not in VEHICLES:
+            errors.append(InputError("vehicle", values["vehicle"], "one_of", "the vehicle must be H or L"))
+        if not report:
+            errors.append(InputError("report", None, "required", "choose the test report (PDF or xlsx)"))
+        if errors:
+            raise InputErrors(errors)
+        measured = MeasuredTest(
+            vehicle=values["vehicle"], laboratory=values["laboratory"], test_reference=values["test_reference"],
+            test_date=test_date, report=report, report_filename=upload_file.filename,
+            far_from_prediction_confirmed=form.get("confirm_far_from_prediction") == "yes",
+            correction=form.get("correction") == "yes", reason=values["reason"] or None, **numbers,
+        )  # fmt: skip
+        return record_test(context.session_factory, context.settings, context.key, family_id, measured, principal)
+
+    return await _case_action(request, context, principal, family_id, act, values)

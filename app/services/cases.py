@@ -240,7 +240,7 @@ def _view(case: CaseState, settings: Settings, key: ServiceKey) -> dict:
                 "verified": not found,
                 "record": record,
             }
-            for position, (record, found) in enumerate(zip(case.records, problems), start=1)
+            for position, (record, found) in enumerate(zip(case.records, problems, strict=True), start=1)
         ],
         "chain": {
             "verified": not any(problems),

@@ -129,7 +129,7 @@ def verify_chain(records: list[dict], public_key: Ed25519PublicKey) -> list[str]
         return ["the chain holds no record"]
     return [
         f"record {position} ({record.get('record_id')}): {problem}"
-        for position, (record, found) in enumerate(zip(records, chain_problems(records, public_key)), start=1)
+        for position, (record, found) in enumerate(zip(records, chain_problems(records, public_key), strict=True), start=1)
         for problem in found
     ]
 
