@@ -25,7 +25,9 @@ TestRecorder = Annotated[Principal, allow(AUTHORITY, action="record a physical N
 
 
 class StepRequest(BaseModel):
-    step: Literal[DECISIONS] = Field(description="accept_declared, close (authority); accept_correlation, request_test (manufacturer)")
+    step: Literal[DECISIONS] = Field(
+        description="accept_declared, close (authority); accept_correlation, request_test (manufacturer)"
+    )
     reason: str | None = Field(None, max_length=2000)
 
 
@@ -38,7 +40,9 @@ def get_case(family_id: str, context: Context, principal: DataReader) -> dict:
 
 @router.post("/cases/{family_id}/steps")
 def post_step(family_id: str, body: StepRequest, context: Context, principal: CaseActor) -> dict:
-    return take_step(context.session_factory, context.settings, context.key, family_id, body.step, principal, body.reason)
+    return take_step(
+        context.session_factory, context.settings, context.key, family_id, body.step, principal, body.reason
+    )
 
 
 @router.post("/cases/{family_id}/tests", status_code=201)
@@ -55,7 +59,9 @@ def post_test(
     test_date: Annotated[date, Form(description="ISO 8601 date of the test")],
     report: Annotated[UploadFile, File(description="the test report, PDF or xlsx")],
     confirm_far_from_prediction: Annotated[bool, Form()] = False,
-    correction: Annotated[bool, Form(description="corrects the vehicle's recorded test (needs a reason)")] = False,
+    correction: Annotated[
+        bool, Form(description="corrects the vehicle's recorded test (needs a reason)")
+    ] = False,
     reason: Annotated[str | None, Form(max_length=2000)] = None,
 ) -> dict:
     content = report.file.read(context.settings.max_upload_bytes + 1)
@@ -78,5 +84,8 @@ def get_test_report(family_id: str, test_id: str, context: Context, principal: D
     return Response(
         test.report,
         media_type=test.report_media_type,
-        headers={"Content-Disposition": f'attachment; filename="{test.report_filename}"', "X-Content-SHA256": test.report_sha256},
+        headers={
+            "Content-Disposition": f'attachment; filename="{test.report_filename}"',
+            "X-Content-SHA256": test.report_sha256,
+        },
     )

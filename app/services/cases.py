@@ -86,7 +86,11 @@ class CaseState:
 
     @property
     def vehicles(self) -> list[str]:
-        return [vehicle for vehicle in policy.VEHICLES if self.result.verdict["cycles"].get(policy.vehicle_cycle(vehicle))]
+        return [
+            vehicle
+            for vehicle in policy.VEHICLES
+            if self.result.verdict["cycles"].get(policy.vehicle_cycle(vehicle))
+        ]
 
     @property
     def confirmed(self) -> list[str]:
@@ -127,18 +131,19 @@ class CaseState:
                 correlation_accepted=self.correlation_accepted or (tested is not None and vehicle != tested),
             )
             random_test = test is not None and vehicle == tested
+            declared = cycle["declared_g_km"]
             values[vehicle] = {
-                "declared_g_km": cycle["declared_g_km"],
+                "declared_g_km": declared,
                 "predicted_g_km": cycle["predicted_g_km"],
                 "confirmed": confirmed,
                 "official_g_km": official,
                 "official_source": source,
                 "randomly_selected": vehicle == tested,
                 "physical_test": None if test is None else test_summary(test),
-                "deviation_factor": policy.deviation_factor(measured, cycle["declared_g_km"], life_cycle_policy)
+                "deviation_factor": policy.deviation_factor(measured, declared, life_cycle_policy)
                 if random_test
                 else None,
-                "verification_factor": policy.verification_factor(measured, cycle["declared_g_km"], life_cycle_policy)
+                "verification_factor": policy.verification_factor(measured, declared, life_cycle_policy)
                 if random_test
                 else None,
             }
@@ -170,7 +175,9 @@ def load_case(session: Session, family_id: str, principal: Principal) -> CaseSta
     """The case of ``family_id`` as ``principal`` may see it (``NotFound`` otherwise, also for a family
     without an EC record)."""
     visible = session.execute(
-        select(Submission.id).where(Submission.family_id == family_id, Submission.mode == "ta", scope(principal)).limit(1)
+        select(Submission.id)
+        .where(Submission.family_id == family_id, Submission.mode == "ta", scope(principal))
+        .limit(1)
     ).first()
     draw = session.scalars(select(FamilyDraw).where(FamilyDraw.family_id == family_id)).first()
     if visible is None or draw is None:
@@ -190,25 +197,44 @@ def load_case(session: Session, family_id: str, principal: Principal) -> CaseSta
     for row in time_line:
         if row.record["schema"] == RECORD_SCHEMA:
             followed = row.result_id
-            state = lifecycle.state_after_correlation(row.record["verdict"]["overall"], row.record["draw"]["sampled"])
+            state = lifecycle.state_after_correlation(
+                row.record["verdict"]["overall"], row.record["draw"]["sampled"]
+            )
             correlation_accepted = False
         else:
             state = row.record["state"]
             correlation_accepted = correlation_accepted or row.record["step"] == "accept_correlation"
     result = session.get(Result, followed)
-    manufacturer = session.scalar(select(Submission.manufacturer_org_id).where(Submission.id == result.submission_id))
+    manufacturer = session.scalar(
+        select(Submission.manufacturer_org_id).where(Submission.id == result.submission_id)
+    )
     tests = session.scalars(select(PhysicalTest).where(PhysicalTest.result_id == followed)).all()
     return CaseState(
-        family_id, manufacturer, result, draw, state, correlation_accepted, [row.record for row in time_line], list(tests)
+        family_id,
+        manufacturer,
+        result,
+        draw,
+        state,
+        correlation_accepted,
+        [row.record for row in time_line],
+        list(tests),
     )
 
 
-def case_view(session_factory: sessionmaker[Session], settings: Settings, key: ServiceKey, family_id: str, principal: Principal) -> dict:
+def case_view(
+    session_factory: sessionmaker[Session],
+    settings: Settings,
+    key: ServiceKey,
+    family_id: str,
+    principal: Principal,
+) -> dict:
     with session_factory() as session:
         return case_view_in(session, settings, key, family_id, principal)
 
 
-def case_view_in(session: Session, settings: Settings, key: ServiceKey, family_id: str, principal: Principal) -> dict:
+def case_view_in(
+    session: Session, settings: Settings, key: ServiceKey, family_id: str, principal: Principal
+) -> dict:
     return _view(load_case(session, family_id, principal), settings, key)
 
 
@@ -244,46 +270,82 @@ def _view(case: CaseState, settings: Settings, key: ServiceKey) -> dict:
         ],
         "chain": {
             "verified": not any(problems),
-            "problems": [f"record {position}: {problem}" for position, found in enumerate(problems, start=1) for problem in found],
+            "problems": [
+                f"record {position}: {problem}"
+                for position, found in enumerate(problems, start=1)
+                for problem in found
+            ],
             "key_id": key.key_id,
         },
-        "tests": [test_summary(test) for test in sorted(case.tests, key=lambda test: (test.vehicle, test.revision))],
+        "tests": [
+            test_summary(test) for test in sorted(case.tests, key=lambda test: (test.vehicle, test.revision))
+        ],
         "policy": life_cycle_policy.model_dump(),
     }
 
 
 def take_step(
-    session_factory: sessionmaker[Session], settings: Settings, key: ServiceKey, family_id: str, step: str,
-    principal: Principal, reason: str | None = None,
+    session_factory: sessionmaker[Session],
+    settings: Settings,
+    key: ServiceKey,
+    family_id: str,
+    step: str,
+    principal: Principal,
+    reason: str | None = None,
 ) -> dict:
     """One decision of the life cycle (``lifecycle.DECISIONS``) by ``principal``; the case's new view."""
     if step not in lifecycle.DECISIONS:
-        raise InputErrors([InputError("step", step[:100], "one_of", f"step must be one of {', '.join(lifecycle.DECISIONS)}")])
+        raise InputErrors(
+            [
+                InputError(
+                    "step", step[:100], "one_of", f"step must be one of {', '.join(lifecycle.DECISIONS)}"
+                )
+            ]
+        )
     return _in_step(session_factory, settings, key, family_id, principal, step, None, reason)
 
 
 def record_test(
-    session_factory: sessionmaker[Session], settings: Settings, key: ServiceKey, family_id: str,
-    measured: MeasuredTest, principal: Principal,
+    session_factory: sessionmaker[Session],
+    settings: Settings,
+    key: ServiceKey,
+    family_id: str,
+    measured: MeasuredTest,
+    principal: Principal,
 ) -> dict:
     """Records a physical NEDC test (or, with ``measured.correction``, corrects one) for ``principal``,
     an authority overseeing the family's manufacturer; the case's new view."""
     media_type = _report_media_type(measured)
     step = "correct_test" if measured.correction else "record_test"
-    return _in_step(session_factory, settings, key, family_id, principal, step, (measured, media_type), measured.reason)
+    return _in_step(
+        session_factory, settings, key, family_id, principal, step, (measured, media_type), measured.reason
+    )
 
 
 def _report_media_type(measured: MeasuredTest) -> str:
     errors = []
-    media_type = next((kind for magic, kind in REPORT_MEDIA_TYPES.items() if measured.report.startswith(magic)), None)
+    media_type = next(
+        (kind for magic, kind in REPORT_MEDIA_TYPES.items() if measured.report.startswith(magic)), None
+    )
     if media_type is None:
-        errors.append(InputError("report", measured.report_filename, "report_format", "the test report must be a PDF or an xlsx file"))
+        errors.append(
+            InputError(
+                "report",
+                measured.report_filename,
+                "report_format",
+                "the test report must be a PDF or an xlsx file",
+            )
+        )
     for name in ("co2_g_km", "udc_g_km", "eudc_g_km"):
         value = getattr(measured, name)
         if not math.isfinite(value) or value <= 0:
             errors.append(InputError(name, value, "positive", f"{name} must be a positive number of g/km"))
     if measured.test_date > date.today():
-        errors.append(InputError("test_date", measured.test_date.isoformat(), "not_in_future", "the test date is in the future"))
+        errors.append(
+            InputError(
+                "test_date", measured.test_date.isoformat(), "not_in_future", "the test date is in the future"
+            )
+        )
     for name in ("laboratory", "test_reference"):
         if not getattr(measured, name).strip():
             errors.append(InputError(name, getattr(measured, name), "required", f"{name} must not be empty"))
@@ -306,7 +368,9 @@ def _in_step(session_factory, settings, key, family_id, principal, step, test, r
                 raise Conflict(str(refused)) from None
             written: list[tuple[str, object]] = []
             if test is not None:
-                written.append(("physical_test", _new_test(session, case, step, *test, principal, life_cycle_policy)))
+                written.append(
+                    ("physical_test", _new_test(session, case, step, *test, principal, life_cycle_policy))
+                )
             to_state = _state_after(case, step, life_cycle_policy)
             record = _step_record(session, key, settings, case, step, to_state, principal, reason)
             insert_row(session, record)
@@ -314,13 +378,19 @@ def _in_step(session_factory, settings, key, family_id, principal, step, test, r
             append_entries(session, key, written)
             return case_view_in(session, settings, key, family_id, principal)
     except IntegrityError:  # another step of this case committed first
-        raise Conflict(f"the case of family {family_id} changed while this step was taken; nothing was written") from None
+        raise Conflict(
+            f"the case of family {family_id} changed while this step was taken; nothing was written"
+        ) from None
 
 
-def _new_test(session, case: CaseState, step, measured: MeasuredTest, media_type, principal, life_cycle_policy) -> PhysicalTest:
+def _new_test(
+    session, case: CaseState, step, measured: MeasuredTest, media_type, principal, life_cycle_policy
+) -> PhysicalTest:
     vehicle = measured.vehicle
     if vehicle not in case.vehicles:
-        raise InputErrors([InputError("vehicle", vehicle, "in_family", f"family {case.family_id} has no vehicle {vehicle}")])
+        raise InputErrors(
+            [InputError("vehicle", vehicle, "in_family", f"family {case.family_id} has no vehicle {vehicle}")]
+        )
     required = case.required_tests(life_cycle_policy)
     if vehicle not in required:
         why = (
@@ -328,7 +398,9 @@ def _new_test(session, case: CaseState, step, measured: MeasuredTest, media_type
             if case.draw.sampled
             else f"the declared value of vehicle {vehicle} was confirmed"
         )
-        raise InputErrors([InputError("vehicle", vehicle, "test_required", f"no test of vehicle {vehicle} is due: {why}")])
+        raise InputErrors(
+            [InputError("vehicle", vehicle, "test_required", f"no test of vehicle {vehicle} is due: {why}")]
+        )
     previous = case.latest_test(vehicle)
     if step == "record_test" and previous is not None:
         raise Conflict(
@@ -346,7 +418,9 @@ def _new_test(session, case: CaseState, step, measured: MeasuredTest, media_type
                 "the value and give a reason",
             )])  # fmt: skip
     revisions = session.scalars(
-        select(PhysicalTest.revision).where(PhysicalTest.family_id == case.family_id, PhysicalTest.vehicle == vehicle)
+        select(PhysicalTest.revision).where(
+            PhysicalTest.family_id == case.family_id, PhysicalTest.vehicle == vehicle
+        )
     ).all()
     test = PhysicalTest(
         id=new_id(),
@@ -386,7 +460,10 @@ def _state_after(case: CaseState, step: str, life_cycle_policy) -> str:
 
 
 def _step_record(session, key, settings, case: CaseState, step, to_state, principal, reason) -> CaseRecord:
-    case.state, case.correlation_accepted = to_state, case.correlation_accepted or step == "accept_correlation"
+    case.state, case.correlation_accepted = (
+        to_state,
+        case.correlation_accepted or step == "accept_correlation",
+    )
     vehicles = case.vehicle_values(settings.life_cycle_policy)
     carries_de = any(values and values["deviation_factor"] is not None for values in vehicles.values())
     organisation = session.get(Organisation, principal.organisation_id)
@@ -405,7 +482,11 @@ def _step_record(session, key, settings, case: CaseState, step, to_state, princi
         previous_record_sha256=record_sha256(case.records[-1]),
         result_id=case.result.id,
         manufacturer=manufacturer.name if manufacturer else None,
-        actor={"organisation": organisation.name if organisation else None, "role": principal.role, "key_id": principal.key_id},
+        actor={
+            "organisation": organisation.name if organisation else None,
+            "role": principal.role,
+            "key_id": principal.key_id,
+        },
         vehicles=vehicles,
         deviation_rule=policy.DEVIATION_RULE if carries_de else None,
         reason=(reason or "").strip() or None,
@@ -428,7 +509,9 @@ def _step_record(session, key, settings, case: CaseState, step, to_state, princi
     )
 
 
-def test_report(session_factory: sessionmaker[Session], family_id: str, test_id: str, principal: Principal) -> PhysicalTest:
+def test_report(
+    session_factory: sessionmaker[Session], family_id: str, test_id: str, principal: Principal
+) -> PhysicalTest:
     """A recorded test with its report file, for a caller who may see the family."""
     with session_factory() as session:
         load_case(session, family_id, principal)
@@ -447,7 +530,10 @@ DEVIATION_COLUMNS = (
 
 
 def deviation_factors(
-    session_factory: sessionmaker[Session], settings: Settings, principal: Principal, manufacturer: str | None = None
+    session_factory: sessionmaker[Session],
+    settings: Settings,
+    principal: Principal,
+    manufacturer: str | None = None,
 ) -> dict:
     """Per manufacturer (organisation name, or all): its sampled families, each with the randomly tested
     vehicle's De and verification factor once its test is recorded, the count of verification factor 1

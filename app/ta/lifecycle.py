@@ -1,13 +1,18 @@
 """The life cycle of a family case after its correlation: every state, every step and who takes it.
 
-                              ┌─ confirmed ──accept_declared (authority)──▶ declared_value_accepted ──┐
-correlated (EC record 1) ─────┼─ not_confirmed ─┬─accept_correlation (manufacturer)─▶ correlation_value_accepted ─┤
-  (the verdict and the draw)  │                 └─request_test (manufacturer)──▶ physical_test_requested       │
-                              └─ sampled (draw in the policy's range) ─────┐          │ record_test (authority)│
-                                                                           ▼          ▼                        │
-                                           record_test (authority) ──▶ physical_test_recorded ◀─correct_test   │
-                                                                           │         (authority, with a reason)│
-                                                                           └──close (authority)──▶ closed ◀────┘
+  correlated: the worker's EC record (the verdict and the family's signed draw)
+      │
+      ├──▶ confirmed ──accept_declared (authority)──▶ declared_value_accepted ────────────────┐
+      │                                                                                       │
+      ├──▶ not_confirmed ──accept_correlation (manufacturer)──▶ correlation_value_accepted ───┤
+      │          │                                                                            │
+      │          └──request_test (manufacturer)──▶ physical_test_requested                    │
+      │                                                 │ record_test (authority)             │
+      │                                                 ▼                                     │
+      └──▶ sampled ──record_test (authority)──▶ physical_test_recorded ◀─┐                    │
+                                                 │            │          │ correct_test       │
+                                                 │            └──────────┘ (authority, reason)│
+                                                 └──close (authority)──▶ closed ◀─────────────┘
 
 A correlation record puts the case in ``confirmed``, ``not_confirmed`` (also when the model failed its
 quality limits) or ``sampled`` (the family's draw fell in the sampled range: it is tested whatever the
@@ -47,7 +52,9 @@ class Step:
 
 
 STEPS: dict[str, Step] = {
-    "accept_declared": Step(AUTHORITY, (CONFIRMED,), DECLARED_VALUE_ACCEPTED, "accept the confirmed declared values"),
+    "accept_declared": Step(
+        AUTHORITY, (CONFIRMED,), DECLARED_VALUE_ACCEPTED, "accept the confirmed declared values"
+    ),
     "accept_correlation": Step(
         MANUFACTURER, (NOT_CONFIRMED,), CORRELATION_VALUE_ACCEPTED, "take the correlation values as official"
     ),
@@ -91,7 +98,9 @@ def check_step(state: str, step: str, role: str) -> Step:
     if rule is None:
         raise StepRefused(f"step {step!r} is not one of {', '.join(STEPS)}")
     if role != rule.role:
-        raise WrongRole(f"step {step!r} ({rule.description}) is taken by the {rule.role}, not by a key with role {role!r}")
+        raise WrongRole(
+            f"step {step!r} ({rule.description}) is taken by the {rule.role}, not by a key with role {role!r}"
+        )
     if state not in rule.from_states:
         raise StepRefused(
             f"step {step!r} does not follow from state {state!r}; it follows from {', '.join(rule.from_states)}"

@@ -68,7 +68,10 @@ def upgrade() -> None:
         sa.PrimaryKeyConstraint("id"),
     )
     op.create_index(
-        "ux_physical_tests_vehicle_revision", "physical_tests", ["family_id", "vehicle", "revision"], unique=True
+        "ux_physical_tests_vehicle_revision",
+        "physical_tests",
+        ["family_id", "vehicle", "revision"],
+        unique=True,
     )
     op.create_index("ix_physical_tests_result_id", "physical_tests", ["result_id"])
 

@@ -35,7 +35,9 @@ def service(tmp_path_factory):
     engine = make_engine(f"sqlite:///{data_dir / 'co2ta.sqlite3'}")
     session_factory = make_session_factory(engine)
     create_organisation(session_factory, "Type-Approval Authority", "authority")
-    create_organisation(session_factory, "Demo Motors", "manufacturer", ("AAA",), ("Type-Approval Authority",))
+    create_organisation(
+        session_factory, "Demo Motors", "manufacturer", ("AAA",), ("Type-Approval Authority",)
+    )
     keys = {
         "authority": create_key(session_factory, "Type-Approval Authority", "authority").key,
         "manufacturer": create_key(session_factory, "Demo Motors", "manufacturer").key,
@@ -56,9 +58,16 @@ def not_confirmed_family(base_url: str, key: str) -> str:
         case = example_case()
         case["vehicle_family_id"] = family = f"IP-10-AAA-2017-{serial:04d}"
         case["nedc_h"]["declared_co2_g_km"] = 150.0
-        job = httpx.post(f"{base_url}/api/v1/submissions?mode=ta", json=case, headers=headers).raise_for_status().json()
+        job = (
+            httpx.post(f"{base_url}/api/v1/submissions?mode=ta", json=case, headers=headers)
+            .raise_for_status()
+            .json()
+        )
         deadline = time.monotonic() + RESULT_TIMEOUT_S
-        while httpx.get(f"{base_url}/api/v1/jobs/{job['job_id']}", headers=headers).json()["status"] != "succeeded":
+        while (
+            httpx.get(f"{base_url}/api/v1/jobs/{job['job_id']}", headers=headers).json()["status"]
+            != "succeeded"
+        ):
             assert time.monotonic() < deadline, "the job did not succeed in time"
             time.sleep(0.2)
         if httpx.get(f"{base_url}/api/v1/cases/{family}", headers=headers).json()["state"] == "not_confirmed":
@@ -79,15 +88,21 @@ def browser():
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
-        chromium = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
+        chromium = playwright.chromium.launch(
+            executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
+        )
         yield chromium
         chromium.close()
 
 
-def test_the_manufacturer_asks_for_a_test_the_authority_records_it_and_the_chain_verifies(browser, service, tmp_path):
+def test_the_manufacturer_asks_for_a_test_the_authority_records_it_and_the_chain_verifies(
+    browser, service, tmp_path
+):
     base_url, keys, environment = service
     family = not_confirmed_family(base_url, keys["manufacturer"])
-    context = browser.new_context(base_url=base_url, accept_downloads=True, viewport={"width": 1100, "height": 900})
+    context = browser.new_context(
+        base_url=base_url, accept_downloads=True, viewport={"width": 1100, "height": 900}
+    )
     page = context.new_page()
     page.set_default_timeout(15_000)
 
@@ -119,7 +134,9 @@ def test_the_manufacturer_asks_for_a_test_the_authority_records_it_and_the_chain
     assert "co2_g_km" in errors and "far_from_prediction" in errors and "confirm" in errors
     screenshot(page, "12-case-test-far-from-prediction")
     form = page.locator("#test-form")
-    assert form.get_by_label("Laboratory", exact=True).input_value() == "TAA test hall 2"  # the form kept its values
+    assert (
+        form.get_by_label("Laboratory", exact=True).input_value() == "TAA test hall 2"
+    )  # the form kept its values
     form.get_by_label("Measured NEDC CO2, combined [g/km]", exact=True).fill("158.4")
     form.get_by_label("Test report (PDF or xlsx)").set_input_files(
         {"name": "nedc-test.xlsx", "mimeType": "application/octet-stream", "buffer": report_workbook()}

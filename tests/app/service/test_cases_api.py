@@ -92,30 +92,51 @@ def sampling_world(settings, session_factory):
 
 def test_a_not_confirmed_case_where_the_manufacturer_requests_a_test_takes_the_measured_value(world):
     keys, client = world.keys, world.client
-    case = submit_until(world, keys["manufacturer"], not_confirmed_h, lambda case: case["state"] == "not_confirmed")
+    case = submit_until(
+        world, keys["manufacturer"], not_confirmed_h, lambda case: case["state"] == "not_confirmed"
+    )
     family = case["family_id"]
     assert [step["step"] for step in case["next_steps"]] == ["accept_correlation", "request_test"]
     assert case["vehicles"]["H"]["official_g_km"] is None
     assert case["vehicles"]["L"]["official_source"] == "declared"  # L's declared value was confirmed
 
     # the authority may not choose for the manufacturer, nor test before the manufacturer asked
-    refused = client.post(f"/api/v1/cases/{family}/steps", json={"step": "request_test"}, headers=bearer(keys["authority"]))
+    refused = client.post(
+        f"/api/v1/cases/{family}/steps", json={"step": "request_test"}, headers=bearer(keys["authority"])
+    )
     assert refused.status_code == 403 and "manufacturer" in refused.json()["detail"]
-    early = client.post(f"/api/v1/cases/{family}/tests", **measurement("H", 160.0), headers=bearer(keys["authority"]))
+    early = client.post(
+        f"/api/v1/cases/{family}/tests", **measurement("H", 160.0), headers=bearer(keys["authority"])
+    )
     assert early.status_code == 409, early.text
 
-    requested = client.post(f"/api/v1/cases/{family}/steps", json={"step": "request_test"}, headers=bearer(keys["manufacturer"]))
+    requested = client.post(
+        f"/api/v1/cases/{family}/steps", json={"step": "request_test"}, headers=bearer(keys["manufacturer"])
+    )
     assert requested.status_code == 200, requested.text
     assert requested.json()["state"] == "physical_test_requested"
-    again = client.post(f"/api/v1/cases/{family}/steps", json={"step": "accept_correlation"}, headers=bearer(keys["manufacturer"]))
+    again = client.post(
+        f"/api/v1/cases/{family}/steps",
+        json={"step": "accept_correlation"},
+        headers=bearer(keys["manufacturer"]),
+    )
     assert again.status_code == 409  # the choice is made
 
     # a manufacturer never records a test; a test of the confirmed vehicle is not due
-    assert client.post(f"/api/v1/cases/{family}/tests", **measurement("H", 160.0), headers=bearer(keys["manufacturer"])).status_code == 403
-    not_due = client.post(f"/api/v1/cases/{family}/tests", **measurement("L", 146.0), headers=bearer(keys["authority"]))
+    assert (
+        client.post(
+            f"/api/v1/cases/{family}/tests", **measurement("H", 160.0), headers=bearer(keys["manufacturer"])
+        ).status_code
+        == 403
+    )
+    not_due = client.post(
+        f"/api/v1/cases/{family}/tests", **measurement("L", 146.0), headers=bearer(keys["authority"])
+    )
     assert not_due.status_code == 422 and not_due.json()["errors"][0]["loc"] == "vehicle"
 
-    recorded = client.post(f"/api/v1/cases/{family}/tests", **measurement("H", 158.4), headers=bearer(keys["authority"]))
+    recorded = client.post(
+        f"/api/v1/cases/{family}/tests", **measurement("H", 158.4), headers=bearer(keys["authority"])
+    )
     assert recorded.status_code == 201, recorded.text
     view = recorded.json()
     assert view["state"] == "physical_test_recorded"
@@ -123,25 +144,39 @@ def test_a_not_confirmed_case_where_the_manufacturer_requests_a_test_takes_the_m
     assert view["vehicles"]["H"]["official_source"] == "measured"
     assert view["vehicles"]["H"]["deviation_factor"] is None  # not a random test
     test = view["tests"][0]
-    report = client.get(f"/api/v1/cases/{family}/tests/{test['test_id']}/report", headers=bearer(keys["manufacturer"]))
-    assert report.content == test_report_xlsx() and report.headers["x-content-sha256"] == test["report_sha256"]
+    report = client.get(
+        f"/api/v1/cases/{family}/tests/{test['test_id']}/report", headers=bearer(keys["manufacturer"])
+    )
+    assert (
+        report.content == test_report_xlsx() and report.headers["x-content-sha256"] == test["report_sha256"]
+    )
 
     # the correlation report carries the official value once known
-    report = client.get(f"/api/v1/results/{view['result_id']}/report.xlsx", headers=bearer(keys["manufacturer"]))
+    report = client.get(
+        f"/api/v1/results/{view['result_id']}/report.xlsx", headers=bearer(keys["manufacturer"])
+    )
     sheet = openpyxl.load_workbook(io.BytesIO(report.content))["Life cycle"]
     rows = {row[0]: row for row in sheet.iter_rows(values_only=True) if row and row[0]}
     assert rows["State"][1] == "physical_test_recorded"
     assert rows["H"][3] == 158.4 and rows["H"][4] == "measured" and rows["L"][4] == "declared"
 
-    closed = client.post(f"/api/v1/cases/{family}/steps", json={"step": "close"}, headers=bearer(keys["authority"]))
+    closed = client.post(
+        f"/api/v1/cases/{family}/steps", json={"step": "close"}, headers=bearer(keys["authority"])
+    )
     assert closed.status_code == 200 and closed.json()["state"] == "closed"
     records = closed.json()["records"]
     assert [record["step"] for record in records] == ["correlated", "request_test", "record_test", "close"]
     assert records[-1]["record"]["vehicles"]["H"]["official_g_km"] == 158.4
-    assert closed.json()["chain"] == {"verified": True, "problems": [], "key_id": records[0]["record"]["key_id"]}
+    assert closed.json()["chain"] == {
+        "verified": True,
+        "problems": [],
+        "key_id": records[0]["record"]["key_id"],
+    }
 
 
-def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_chained_record(sampling_world, tmp_path):
+def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_chained_record(
+    sampling_world, tmp_path
+):
     world = sampling_world
     keys, client = world.keys, world.client
     case = submit_until(world, keys["manufacturer"], lambda serial: case_for("AAA", serial=serial),
@@ -150,7 +185,9 @@ def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_cha
     vehicle = "H" if draw["draw"] <= 74 else "L"
     assert draw["tested_vehicle"] == vehicle
     other = "L" if vehicle == "H" else "H"
-    wrong = client.post(f"/api/v1/cases/{family}/tests", **measurement(other, 150.0), headers=bearer(keys["authority"]))
+    wrong = client.post(
+        f"/api/v1/cases/{family}/tests", **measurement(other, 150.0), headers=bearer(keys["authority"])
+    )
     assert wrong.status_code == 422 and f"names vehicle {vehicle}" in wrong.json()["errors"][0]["message"]
 
     declared = case["vehicles"][vehicle]["declared_g_km"]
@@ -158,13 +195,17 @@ def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_cha
     measured = round(declared * 1.05, 2)  # 5 % above the declared value: verification factor 1
     first_record = client.get(f"/api/v1/notifications/{case['records'][0]['record']['record_id']}",
                               headers=bearer(keys["auditor"])).json()["record"]  # fmt: skip
-    recorded = client.post(f"/api/v1/cases/{family}/tests", **measurement(vehicle, measured), headers=bearer(keys["authority"]))
+    recorded = client.post(
+        f"/api/v1/cases/{family}/tests", **measurement(vehicle, measured), headers=bearer(keys["authority"])
+    )
     assert recorded.status_code == 201, recorded.text
     view = recorded.json()
     values = view["vehicles"][vehicle]
     assert values["deviation_factor"] == round((measured - declared) / declared, 4)
     assert values["verification_factor"] == 1
-    assert values["official_source"] == "declared"  # confirmed: the random test corrects the fleet, not the vehicle
+    assert (
+        values["official_source"] == "declared"
+    )  # confirmed: the random test corrects the fleet, not the vehicle
     assert abs(measured / predicted - 1) < 0.15
 
     step = view["records"][-1]["record"]
@@ -174,9 +215,17 @@ def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_cha
     key = published_key(world)
     assert verify_chain([record["record"] for record in view["records"]], key) == []
     # the first EC record is as it was, and the step points to it
-    assert client.get(f"/api/v1/notifications/{first_record['record_id']}", headers=bearer(keys["auditor"])).json()["record"] == first_record
+    assert (
+        client.get(
+            f"/api/v1/notifications/{first_record['record_id']}", headers=bearer(keys["auditor"])
+        ).json()["record"]
+        == first_record
+    )
     assert step["first_record_id"] == first_record["record_id"]
-    tampered = [first_record, {**step, "vehicles": {**step["vehicles"], vehicle: {**values, "verification_factor": 0}}}]
+    tampered = [
+        first_record,
+        {**step, "vehicles": {**step["vehicles"], vehicle: {**values, "verification_factor": 0}}},
+    ]
     assert verify_chain(tampered, key) == [
         f"record 2 ({step['record_id']}): the record's signature does not verify with this public key"
     ]
@@ -185,13 +234,19 @@ def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_cha
     public_pem.write_text(client.get("/api/v1/keys").json()["keys"][0]["public_key_pem"])
     (tmp_path / "case.json").write_text(json.dumps(view))
     (tmp_path / "tampered.json").write_text(json.dumps(tampered))
-    verified = CliRunner().invoke(main, ["verify", str(tmp_path / "case.json"), "--public-key", str(public_pem)])
+    verified = CliRunner().invoke(
+        main, ["verify", str(tmp_path / "case.json"), "--public-key", str(public_pem)]
+    )
     assert verified.exit_code == 0 and "chain of 2 records" in verified.output, verified.output
-    refused = CliRunner().invoke(main, ["verify", str(tmp_path / "tampered.json"), "--public-key", str(public_pem)])
+    refused = CliRunner().invoke(
+        main, ["verify", str(tmp_path / "tampered.json"), "--public-key", str(public_pem)]
+    )
     assert refused.exit_code == 1 and "record 2" in refused.output
 
     # a second test of the vehicle is a correction with a reason, or nothing
-    second = client.post(f"/api/v1/cases/{family}/tests", **measurement(vehicle, declared), headers=bearer(keys["authority"]))
+    second = client.post(
+        f"/api/v1/cases/{family}/tests", **measurement(vehicle, declared), headers=bearer(keys["authority"])
+    )
     assert second.status_code == 409
     no_reason = client.post(f"/api/v1/cases/{family}/tests", **measurement(vehicle, declared, correction="true"),
                             headers=bearer(keys["authority"]))  # fmt: skip
@@ -221,7 +276,10 @@ def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_cha
     assert exported.status_code == 200
     rows = list(csv.DictReader(io.StringIO(exported.text)))
     row = next(row for row in rows if row["family_id"] == family)
-    assert row["tested_vehicle"] == vehicle and float(row["deviation_factor"]) == taken.json()["vehicles"][vehicle]["deviation_factor"]
+    assert (
+        row["tested_vehicle"] == vehicle
+        and float(row["deviation_factor"]) == taken.json()["vehicles"][vehicle]["deviation_factor"]
+    )
     summary = client.get("/api/v1/audit/deviation-factors", headers=bearer(keys["auditor"])).json()
     assert summary["manufacturers"][0]["manufacturer"] == "Manufacturer A"
     assert summary["manufacturers"][0]["verification_factor_1"] == 1
@@ -231,17 +289,31 @@ def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_cha
 
 
 def test_another_manufacturer_reading_the_time_line_gets_404(world):
-    case = submit_until(world, world.keys["manufacturer"], lambda serial: case_for("AAA", serial=serial), lambda case: True)
+    case = submit_until(
+        world, world.keys["manufacturer"], lambda serial: case_for("AAA", serial=serial), lambda case: True
+    )
     family = case["family_id"]
-    assert world.client.get(f"/api/v1/cases/{family}", headers=bearer(world.keys["manufacturer_b"])).status_code == 404
+    assert (
+        world.client.get(f"/api/v1/cases/{family}", headers=bearer(world.keys["manufacturer_b"])).status_code
+        == 404
+    )
     step = world.client.post(f"/api/v1/cases/{family}/steps", json={"step": "accept_correlation"},
                              headers=bearer(world.keys["manufacturer_b"]))  # fmt: skip
     assert step.status_code == 404
-    assert world.client.get(f"/api/v1/cases/{family}", headers=bearer(world.keys["auditor"])).status_code == 200
-    assert world.client.get("/api/v1/cases/IP-10-AAA-2017-none", headers=bearer(world.keys["manufacturer"])).status_code == 404
+    assert (
+        world.client.get(f"/api/v1/cases/{family}", headers=bearer(world.keys["auditor"])).status_code == 200
+    )
+    assert (
+        world.client.get(
+            "/api/v1/cases/IP-10-AAA-2017-none", headers=bearer(world.keys["manufacturer"])
+        ).status_code
+        == 404
+    )
 
 
-def test_two_authorities_recording_the_same_vehicle_at_once_one_wins_the_other_gets_409(world, session_factory):
+def test_two_authorities_recording_the_same_vehicle_at_once_one_wins_the_other_gets_409(
+    world, session_factory
+):
     from access_helpers import organisation_key
 
     second_authority = organisation_key(session_factory, "Authority A2", "authority", "authority")
@@ -253,16 +325,22 @@ def test_two_authorities_recording_the_same_vehicle_at_once_one_wins_the_other_g
         ids = dict(session.execute(select(Organisation.name, Organisation.id)).all())
         session.add(Oversight(authority_id=ids["Authority A2"], manufacturer_id=ids["Manufacturer A"]))
     keys, client = world.keys, world.client
-    case = submit_until(world, keys["manufacturer"], not_confirmed_h, lambda case: case["state"] == "not_confirmed")
+    case = submit_until(
+        world, keys["manufacturer"], not_confirmed_h, lambda case: case["state"] == "not_confirmed"
+    )
     family = case["family_id"]
-    client.post(f"/api/v1/cases/{family}/steps", json={"step": "request_test"}, headers=bearer(keys["manufacturer"]))
+    client.post(
+        f"/api/v1/cases/{family}/steps", json={"step": "request_test"}, headers=bearer(keys["manufacturer"])
+    )
 
     start = threading.Barrier(2)
     answers = {}
 
     def record(name, key, co2):
         start.wait()
-        answers[name] = client.post(f"/api/v1/cases/{family}/tests", **measurement("H", co2), headers=bearer(key))
+        answers[name] = client.post(
+            f"/api/v1/cases/{family}/tests", **measurement("H", co2), headers=bearer(key)
+        )
 
     threads = [threading.Thread(target=record, args=("first", keys["authority"], 158.4)),
                threading.Thread(target=record, args=("second", second_authority, 159.9))]  # fmt: skip

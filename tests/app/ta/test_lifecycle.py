@@ -12,7 +12,10 @@ POLICY = LifeCyclePolicy()
 
 
 def test_each_step_is_taken_by_the_role_the_rule_names_from_the_states_it_follows():
-    assert lifecycle.check_step("not_confirmed", "request_test", "manufacturer").to_state == "physical_test_requested"
+    assert (
+        lifecycle.check_step("not_confirmed", "request_test", "manufacturer").to_state
+        == "physical_test_requested"
+    )
     with pytest.raises(lifecycle.WrongRole, match="taken by the manufacturer"):
         lifecycle.check_step("not_confirmed", "accept_correlation", "authority")
     with pytest.raises(lifecycle.WrongRole, match="taken by the authority"):
@@ -21,7 +24,10 @@ def test_each_step_is_taken_by_the_role_the_rule_names_from_the_states_it_follow
         lifecycle.check_step("confirmed", "request_test", "manufacturer")
     with pytest.raises(lifecycle.StepRefused, match="does not follow from state 'closed'"):
         lifecycle.check_step("closed", "correct_test", "authority")
-    assert [step["step"] for step in lifecycle.next_steps("physical_test_recorded")] == ["correct_test", "close"]
+    assert [step["step"] for step in lifecycle.next_steps("physical_test_recorded")] == [
+        "correct_test",
+        "close",
+    ]
     assert lifecycle.next_steps("closed") == []
 
 
@@ -55,9 +61,24 @@ def test_de_is_rounded_to_four_decimals_and_the_verification_factor_is_one_beyon
 
 def test_the_official_value_is_the_declared_the_measured_or_the_correlation_value():
     cycle = {"declared_g_km": 150.0, "predicted_g_km": 160.0}
-    assert policy.official_value(cycle, confirmed=True, measured_g_km=170.0, correlation_accepted=False) == (150.0, "declared")
-    assert policy.official_value(cycle, confirmed=False, measured_g_km=158.0, correlation_accepted=False) == (158.0, "measured")
-    assert policy.official_value(cycle, confirmed=False, measured_g_km=None, correlation_accepted=True) == (160.0, "correlation")
-    assert policy.official_value(cycle, confirmed=False, measured_g_km=None, correlation_accepted=False) == (None, None)
-    failed = {"overall": "model_quality_failed", "cycles": {"nedc_h": {"outcome": "confirmed"}, "nedc_l": None}}
+    assert policy.official_value(cycle, confirmed=True, measured_g_km=170.0, correlation_accepted=False) == (
+        150.0,
+        "declared",
+    )
+    assert policy.official_value(cycle, confirmed=False, measured_g_km=158.0, correlation_accepted=False) == (
+        158.0,
+        "measured",
+    )
+    assert policy.official_value(cycle, confirmed=False, measured_g_km=None, correlation_accepted=True) == (
+        160.0,
+        "correlation",
+    )
+    assert policy.official_value(cycle, confirmed=False, measured_g_km=None, correlation_accepted=False) == (
+        None,
+        None,
+    )
+    failed = {
+        "overall": "model_quality_failed",
+        "cycles": {"nedc_h": {"outcome": "confirmed"}, "nedc_l": None},
+    }
     assert policy.confirmed_vehicles(failed) == []
