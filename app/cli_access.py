@@ -183,3 +183,33 @@ def correct(kind: str, object_id: str, reason: str) -> None:
     except (NotInLedger, ValueError) as error:
         raise click.ClickException(str(error)) from error
     click.echo(f"correction entry {entry.id} (sequence {entry.sequence}) corrects entry {entry.corrects_entry_id}")
+
+
+@audit.command("deviation-factors")
+@click.option("--manufacturer", help="one manufacturer organisation [all]")
+@click.option("--format", "file_format", type=click.Choice(["csv", "xlsx"]), default="csv", show_default=True)
+@click.option("--output", type=click.Path(dir_okay=False, path_type=Path), help="write here [standard output, csv only]")
+def deviation_factors(manufacturer: str | None, file_format: str, output: Path | None) -> None:
+    """Export the sampled families with their De and verification factor (as GET /api/v1/audit/deviation-factors)."""
+    from app.security import SERVICE
+    from app.services.audit import csv_bytes, xlsx_bytes
+    from app.services.cases import DEVIATION_COLUMNS, deviation_factor_rows
+    from app.services.cases import deviation_factors as sampled_families
+
+    if file_format == "xlsx" and output is None:
+        raise click.UsageError("--format xlsx needs --output FILE")
+    with _database() as (settings, session_factory):
+        view = sampled_families(session_factory, settings, SERVICE, manufacturer)
+    rows = deviation_factor_rows(view)
+    data = csv_bytes(DEVIATION_COLUMNS, rows) if file_format == "csv" else xlsx_bytes(DEVIATION_COLUMNS, rows, "deviation factors")
+    if output is None:
+        click.echo(data.decode("utf-8"), nl=False)
+    else:
+        output.write_bytes(data)
+    for summary in view["manufacturers"]:
+        click.echo(
+            f"{summary['manufacturer']}: {summary['sampled_families']} sampled, {summary['tested']} tested, "
+            f"{summary['verification_factor_1']} with verification factor 1, fleet correction factor "
+            f"{summary['fleet_correction_factor']} (provisional)",
+            err=True,
+        )

@@ -286,6 +286,18 @@ def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_cha
     xlsx = client.get("/api/v1/audit/deviation-factors.xlsx", headers=bearer(keys["auditor"]))
     sheet = openpyxl.load_workbook(io.BytesIO(xlsx.content)).worksheets[0]
     assert family in [cell.value for cell in sheet["B"]]
+    # and co2ta audit deviation-factors exports the same rows
+    environment = {
+        "CO2TA_DATABASE_URL": world.settings.database_url,
+        "CO2TA_DATA_DIR": str(world.settings.data_dir),
+        "CO2TA_VERDICT_POLICY__SAMPLING_RATE_PCT": "50",
+        "CO2TA_LIFE_CYCLE_POLICY__SAMPLED_VEHICLE_RANGES": '{"H": [50, 74], "L": [75, 99]}',
+    }
+    exported_by_cli = CliRunner().invoke(main, ["audit", "deviation-factors"], env=environment, catch_exceptions=False)
+    assert exported_by_cli.exit_code == 0, exported_by_cli.output
+    assert exported_by_cli.stdout == exported.text
+    assert "1 with verification factor 1" in exported_by_cli.stderr
+
 
 
 def test_another_manufacturer_reading_the_time_line_gets_404(world):
