@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, Field, SecretStr, ValidationError, model_validator
+from pydantic import BaseModel, Field, SecretStr, ValidationError
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from app.process.cores import usable_cores
@@ -28,10 +28,10 @@ class LifeCyclePolicy(BaseModel):
     life-cycle record."""
 
     version: str = "2026.1"
-    sampled_vehicle_ranges: dict[Literal["H", "L"], tuple[int, int]] = Field(
-        default_factory=lambda: {"H": (90, 94), "L": (95, 99)},
-        description="which vehicle a sampled family tests, by the draw's range (inclusive); the ranges "
-        "must cover the sampled draws exactly (the DICE scenarios: 90-94 vehicle H, 95-99 vehicle L)",
+    lower_draws_test: Literal["H", "L"] = Field(
+        "H",
+        description="which vehicle a sampled family tests: the lower half of the sampled draws (90-94 at a 10 % "
+        "sampling rate, as the DICE scenarios split them) tests this vehicle, the upper half (95-99) the other",
     )
     one_vehicle_family: Literal["its_vehicle"] = Field(
         "its_vehicle", description="a sampled one-vehicle family tests its one vehicle, whichever range"
@@ -124,19 +124,6 @@ class Settings(BaseSettings):
         120.0, gt=0, description="submissions per API key and minute (a token bucket per key, in the database)"
     )
     submission_burst: int = Field(30, ge=1, description="submissions one key may make at once")
-
-    @model_validator(mode="after")
-    def _sampled_draws_name_one_vehicle_each(self) -> Settings:
-        """Every sampled draw (``100 - sampling_rate_pct`` … 99) falls in exactly one vehicle's range."""
-        sampled = range(100 - self.verdict_policy.sampling_rate_pct, 100)
-        ranges = self.life_cycle_policy.sampled_vehicle_ranges
-        covered = sorted(draw for low, high in ranges.values() for draw in range(low, high + 1))
-        if covered != list(sampled):
-            raise ValueError(
-                f"life_cycle_policy.sampled_vehicle_ranges {ranges} must cover the sampled draws "
-                f"{sampled.start}-99 (sampling rate {self.verdict_policy.sampling_rate_pct} %) once each"
-            )
-        return self
 
     @property
     def resolved_database_url(self) -> str:

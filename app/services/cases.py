@@ -99,7 +99,8 @@ class CaseState:
     def tested_vehicle(self, life_cycle_policy) -> str | None:
         if not self.draw.sampled:
             return None
-        return policy.tested_vehicle(self.draw.draw, self.vehicles, life_cycle_policy)
+        rate = self.draw.record["sampling_rate_pct"]
+        return policy.tested_vehicle(self.draw.draw, rate, self.vehicles, life_cycle_policy)
 
     def required_tests(self, life_cycle_policy) -> list[str]:
         """The vehicles the case tests: the one its draw names when sampled, else those not confirmed."""
@@ -394,7 +395,8 @@ def _new_test(
     required = case.required_tests(life_cycle_policy)
     if vehicle not in required:
         why = (
-            f"the draw {case.draw.draw} names vehicle {required[0]} ({life_cycle_policy.sampled_vehicle_ranges})"
+            f"the draw {case.draw.draw} names vehicle {required[0]} (policy {life_cycle_policy.version}: the lower "
+            f"half of the sampled draws tests vehicle {life_cycle_policy.lower_draws_test})"
             if case.draw.sampled
             else f"the declared value of vehicle {vehicle} was confirmed"
         )

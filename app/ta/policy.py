@@ -144,15 +144,15 @@ def vehicle_cycle(vehicle: str) -> str:
     return f"nedc_{vehicle.lower()}"
 
 
-def tested_vehicle(draw: int, vehicles: list[str], policy: LifeCyclePolicy) -> str:
-    """The vehicle a sampled family tests: the one whose range holds the draw; a one-vehicle family
-    tests its vehicle (``one_vehicle_family``)."""
+def tested_vehicle(draw: int, sampling_rate_pct: int, vehicles: list[str], policy: LifeCyclePolicy) -> str:
+    """The vehicle a sampled family tests: ``policy.lower_draws_test`` for the lower half of the draws its
+    sampling rate samples (90-94 at 10 %), the other vehicle for the upper half (95-99); a one-vehicle
+    family tests its vehicle (``one_vehicle_family``). The rate is the draw's own, so a draw keeps its
+    vehicle when the sampling rate changes later."""
     if len(vehicles) == 1:
         return vehicles[0]
-    for vehicle, (low, high) in policy.sampled_vehicle_ranges.items():
-        if low <= draw <= high:
-            return vehicle
-    raise ValueError(f"draw {draw} is in no range of {policy.sampled_vehicle_ranges}: it was not sampled")
+    lower = policy.lower_draws_test
+    return lower if draw < 100 - sampling_rate_pct / 2 else next(vehicle for vehicle in VEHICLES if vehicle != lower)
 
 
 def deviation_factor(measured_g_km: float, declared_g_km: float, policy: LifeCyclePolicy) -> float:

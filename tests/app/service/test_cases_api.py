@@ -19,7 +19,7 @@ from access_world import case_for, demo_case, world_of
 from click.testing import CliRunner
 
 from app.cli import main
-from app.config import LifeCyclePolicy, VerdictPolicy
+from app.config import VerdictPolicy
 from app.ta.ledger import verify as verify_ledger
 from app.ta.records import verify_chain
 from app.ta.signing import load_public_key
@@ -82,10 +82,7 @@ def world(settings, session_factory):
 @pytest.fixture
 def sampling_world(settings, session_factory):
     """Half the families sampled (draw 50-74: vehicle H, 75-99: vehicle L), so that a sampled one comes soon."""
-    settings = settings.model_copy(update={
-        "verdict_policy": VerdictPolicy(sampling_rate_pct=50),
-        "life_cycle_policy": LifeCyclePolicy(sampled_vehicle_ranges={"H": (50, 74), "L": (75, 99)}),
-    })  # fmt: skip
+    settings = settings.model_copy(update={"verdict_policy": VerdictPolicy(sampling_rate_pct=50)})
     with world_of(settings, session_factory, tenants=()) as world:
         yield world
 
@@ -286,13 +283,9 @@ def test_a_sampled_case_gives_de_and_the_verification_factor_in_a_new_signed_cha
     xlsx = client.get("/api/v1/audit/deviation-factors.xlsx", headers=bearer(keys["auditor"]))
     sheet = openpyxl.load_workbook(io.BytesIO(xlsx.content)).worksheets[0]
     assert family in [cell.value for cell in sheet["B"]]
-    # and co2ta audit deviation-factors exports the same rows
-    environment = {
-        "CO2TA_DATABASE_URL": world.settings.database_url,
-        "CO2TA_DATA_DIR": str(world.settings.data_dir),
-        "CO2TA_VERDICT_POLICY__SAMPLING_RATE_PCT": "50",
-        "CO2TA_LIFE_CYCLE_POLICY__SAMPLED_VEHICLE_RANGES": '{"H": [50, 74], "L": [75, 99]}',
-    }
+    # and co2ta audit deviation-factors exports the same rows, under today's 10 % policy too: a draw keeps
+    # the vehicle its own sampling rate named
+    environment = {"CO2TA_DATABASE_URL": world.settings.database_url, "CO2TA_DATA_DIR": str(world.settings.data_dir)}
     exported_by_cli = CliRunner().invoke(main, ["audit", "deviation-factors"], env=environment, catch_exceptions=False)
     assert exported_by_cli.exit_code == 0, exported_by_cli.output
     assert exported_by_cli.stdout == exported.text

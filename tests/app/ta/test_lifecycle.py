@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from app.config import LifeCyclePolicy, Settings, VerdictPolicy
+from app.config import LifeCyclePolicy
 from app.ta import lifecycle, policy
 
 POLICY = LifeCyclePolicy()
@@ -39,15 +39,14 @@ def test_a_sampled_draw_wins_over_the_verdict():
 
 @pytest.mark.parametrize(("draw", "vehicle"), [(90, "H"), (94, "H"), (95, "L"), (99, "L")])
 def test_the_draws_range_names_the_tested_vehicle(draw, vehicle):
-    assert policy.tested_vehicle(draw, ["H", "L"], POLICY) == vehicle
-    assert policy.tested_vehicle(draw, ["L"], POLICY) == "L"  # a one-vehicle family tests its vehicle
+    assert policy.tested_vehicle(draw, 10, ["H", "L"], POLICY) == vehicle
+    assert policy.tested_vehicle(draw, 10, ["L"], POLICY) == "L"  # a one-vehicle family tests its vehicle
 
 
-def test_the_ranges_must_cover_the_sampled_draws_once_each():
-    with pytest.raises(ValueError, match="must cover the sampled draws 80-99"):
-        Settings(verdict_policy=VerdictPolicy(sampling_rate_pct=20))
-    with pytest.raises(ValueError, match="must cover the sampled draws 90-99"):
-        Settings(life_cycle_policy=LifeCyclePolicy(sampled_vehicle_ranges={"H": (90, 95), "L": (95, 99)}))
+def test_the_split_follows_the_draws_own_sampling_rate_and_the_policy_names_the_lower_half():
+    assert [policy.tested_vehicle(draw, 50, ["H", "L"], POLICY) for draw in (50, 74, 75, 99)] == ["H", "H", "L", "L"]
+    swapped = LifeCyclePolicy(lower_draws_test="L")
+    assert [policy.tested_vehicle(draw, 10, ["H", "L"], swapped) for draw in (90, 99)] == ["L", "H"]
 
 
 def test_de_is_rounded_to_four_decimals_and_the_verification_factor_is_one_beyond_four_percent():
