@@ -236,6 +236,7 @@ def result_view(session_factory: sessionmaker[Session], result_id: str, principa
             "report_url": f"/api/v1/results/{result.id}/report.xlsx",
             "notification_id": notification,
             "notification_url": f"/api/v1/notifications/{notification}" if notification else None,
+            "case_url": f"/api/v1/cases/{result.family_id}" if draw else None,
         }
 
 
