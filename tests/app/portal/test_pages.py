@@ -284,3 +284,28 @@ def test_auditor_exports_the_filtered_results_as_csv_and_xlsx(client, keys, resu
     client.post("/portal/sign-out", data={"csrf_token": csrf_of(client.get("/portal/jobs").text)})
     sign_in(client, keys["manufacturer"])
     assert client.get("/portal/audit/results.csv").status_code == 403
+
+
+def test_the_family_case_page_is_for_its_tenants_and_its_forms_for_the_roles_the_rule_names(client, keys, result_id):
+    family_page = "/portal/cases/IP-10-AAA-2017-0000"
+    sign_in(client, keys["other_manufacturer"])
+    assert client.get(family_page).status_code == 404
+    sign_in(client, keys["manufacturer"])
+    page = client.get(family_page)
+    assert page.status_code == 200 and page.text.count("signature verified") == 1
+    assert 'id="steps"' not in page.text  # confirmed or sampled: the next step is the authority's
+    assert client.post(f"{family_page}/tests", data={"csrf_token": csrf_of(page.text)}).status_code == 403
+    refused = client.post(f"{family_page}/steps", data={"step": "accept_declared", "csrf_token": csrf_of(page.text)})
+    assert refused.status_code == 403 and "taken by the authority" in refused.text
+    with client.stream("GET", f"{family_page}/chain.json") as chain:
+        assert chain.status_code == 200 and '"co2ta.ec-notification/2"' in chain.read().decode()
+
+    sign_in(client, keys["authority"])
+    page = client.get(family_page)
+    assert 'id="step-accept_declared"' in page.text or 'id="test-form"' in page.text
+    expired = client.post(f"{family_page}/steps", data={"step": "accept_declared", "csrf_token": "stale"})
+    assert expired.status_code == 422 and "the form had expired" in expired.text
+    incomplete = client.post(f"{family_page}/tests", data={"csrf_token": csrf_of(page.text), "vehicle": "X"})
+    assert incomplete.status_code == 422
+    assert all(name in incomplete.text for name in ("co2_g_km", "test_date", "report", "vehicle"))
+    assert "nothing was stored" in incomplete.text
