@@ -7,6 +7,7 @@ Nested values use ``__`` (e.g. ``CO2TA_VERDICT_POLICY__TOLERANCE_PCT=4``). Compo
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import BaseModel, Field, SecretStr, ValidationError
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -20,6 +21,28 @@ class VerdictPolicy(BaseModel):
     version: str = "2026.2"  # 2026.2: each cycle's verdict with the prediction's interval
     tolerance_pct: float = Field(4.0, gt=0, description="largest deviation (%) that still confirms")
     sampling_rate_pct: int = Field(10, ge=0, le=100, description="share (%) of families drawn for a test")
+
+
+class LifeCyclePolicy(BaseModel):
+    """The versioned rules after the verdict (``app.ta.policy``, ``app.ta.lifecycle``); recorded in every
+    life-cycle record."""
+
+    version: str = "2026.1"
+    lower_draws_test: Literal["H", "L"] = Field(
+        "H",
+        description="which vehicle a sampled family tests: the lower half of the sampled draws (90-94 at a 10 % "
+        "sampling rate, as the DICE scenarios split them) tests this vehicle, the upper half (95-99) the other",
+    )
+    one_vehicle_family: Literal["its_vehicle"] = Field(
+        "its_vehicle", description="a sampled one-vehicle family tests its one vehicle, whichever range"
+    )
+    far_from_prediction_pct: float = Field(
+        15.0, gt=0, description="a measured NEDC further than this from the prediction needs a confirmation and a reason"
+    )
+    verification_tolerance_pct: float = Field(
+        4.0, gt=0, description="a randomly tested vehicle measuring more than this above its declared value has verification factor 1"
+    )
+    deviation_decimals: int = Field(4, ge=0, le=10, description="De is rounded to this many decimals")
 
 
 class Settings(BaseSettings):
@@ -71,6 +94,7 @@ class Settings(BaseSettings):
     log_level: str = Field("INFO", description="level of the service's and workers' logs")
 
     verdict_policy: VerdictPolicy = VerdictPolicy()
+    life_cycle_policy: LifeCyclePolicy = LifeCyclePolicy()
     authority: str = Field("co2ta type-approval service", description="named as authority in EC records")
 
     notify_url: str | None = Field(None, description="EC notification receiver; no delivery when unset")

@@ -78,7 +78,7 @@ def record_result(
         ledgered: list[tuple[str, object]] = [("result", result)]
         draw = record = None
         if submission.mode == "ta" and submission.family_id:
-            _lock_ledger(session)
+            lock_record_chain(session)
             draw, reused = _family_draw(session, key, settings, submission, result)
             result.draw_id, result.draw_reused = draw.id, reused
             if not reused:
@@ -110,7 +110,9 @@ SUBMISSION_FACTS = (
 _SUBMISSION = select(*SUBMISSION_FACTS).where(Submission.id == bindparam("submission_id"))
 
 
-def _lock_ledger(session: Session) -> None:
+def lock_record_chain(session: Session) -> None:
+    """Serialises draws and the EC records' chains (the workers' and the life-cycle steps') until the
+    transaction ends (SQLite: its write transaction holds the database)."""
     if session.bind.dialect.name == "postgresql":
         session.execute(text("SELECT pg_advisory_xact_lock(:lock_id)"), {"lock_id": _LEDGER_LOCK_ID})
 
@@ -234,6 +236,7 @@ def result_view(session_factory: sessionmaker[Session], result_id: str, principa
             "report_url": f"/api/v1/results/{result.id}/report.xlsx",
             "notification_id": notification,
             "notification_url": f"/api/v1/notifications/{notification}" if notification else None,
+            "case_url": f"/api/v1/cases/{result.family_id}" if draw else None,
         }
 
 
@@ -257,12 +260,20 @@ def _sampling_view(mode: str, draw: FamilyDraw | None, reused: bool | None) -> d
     }
 
 
-def report_xlsx(session_factory: sessionmaker[Session], result_id: str, principal: Principal) -> bytes:
-    with session_factory() as session:
-        document = get_or_raise(session, Result, result_id, "result", principal).document
+def report_xlsx(
+    session_factory: sessionmaker[Session], settings: Settings, key: ServiceKey, result_id: str, principal: Principal
+) -> bytes:
+    """The result's report; a TA result's carries its family case (official values, De, verification
+    factor) while the case follows it."""
     from app.reports.excel import write_report
+    from app.services.cases import case_view_in
 
-    return write_report(document)
+    with session_factory() as session:
+        result = get_or_raise(session, Result, result_id, "result", principal)
+        life_cycle = case_view_in(session, settings, key, result.family_id, principal) if result.draw_id else None
+    if life_cycle is not None and life_cycle["result_id"] != result_id:
+        life_cycle = None
+    return write_report(result.document, life_cycle)
 
 
 def job_view(session_factory: sessionmaker[Session], job_id: str, principal: Principal) -> dict:
