@@ -218,9 +218,11 @@ def validate(folder: Path, workers: int | None, as_json: bool) -> None:
         CYCLES,
         PHASES,
         case_folders,
-        coverage,
+        leave_one_set_out,
         phase_summary,
-        structural_table,
+        self_check_structural_pct,
+        shipped_coverage,
+        structural_estimate,
         summary,
     )
     from app.validation import validate as validate_cases
@@ -232,13 +234,16 @@ def validate(folder: Path, workers: int | None, as_json: bool) -> None:
     with click.progressbar(length=total, label="cases", file=click.get_text_stream("stderr")) as bar:
         outcomes = validate_cases(folder, workers, on_done=lambda _: bar.update(1))
     table, phase_table = summary(outcomes), phase_summary(outcomes)
-    intervals, structural = coverage(outcomes), structural_table(outcomes)
+    checks = [check for outcome in outcomes for check in outcome.intervals]
+    shipped, estimate = shipped_coverage(outcomes), structural_estimate(checks)
+    self_check_pct, left_out = self_check_structural_pct(checks), leave_one_set_out(outcomes)
     seconds = time.perf_counter() - started
     speed = {"cases": total, "workers": workers, "seconds": seconds, "cases_per_s": total / seconds}
     if as_json:
         cases = [
             {
                 "case": o.case,
+                "set": o.case_set,
                 "predicted_g_km": o.predicted_g_km,
                 "truth_g_km": o.truth_g_km,
                 "error_pct": {c: o.error_pct(c) for c in CYCLES},
@@ -248,28 +253,78 @@ def validate(folder: Path, workers: int | None, as_json: bool) -> None:
             for o in outcomes
         ]
         click.echo(json.dumps(
-            {"summary": table, "phase_summary": phase_table, "coverage": intervals,
-             "structural_error_pct": structural, "cases": cases, "speed": speed}, indent=1
+            {"summary": table, "phase_summary": phase_table, "shipped_interval_coverage": shipped,
+             "structural_estimate": {"pct": estimate.pct, "counts": estimate.counts,
+                                     "self_check_pct": self_check_pct},
+             "leave_one_set_out": {case_set: {"structural_pct": item.fit.pct, "counts": item.fit.counts,
+                                              "coverage": item.coverage, "meets_target": item.meets_target()}
+                                   for case_set, item in left_out.items()},
+             "cases": cases, "speed": speed}, indent=1
         ))
         return
     for o in outcomes:
         errors = "  ".join(
             f"{c} {e:+6.2f} %" if (e := o.error_pct(c)) is not None else f"{c}    n/a" for c in CYCLES
         )
-        click.echo(f"{o.case:<16} {errors}" + (f"  ERROR {o.error}" if o.error else ""))
+        click.echo(f"{o.case_set + '/' + o.case:<44} {errors}" + (f"  ERROR {o.error}" if o.error else ""))
     click.echo(f"\n{'':12}{'n':>6}{'mean':>8}{'std':>8}{'min':>8}{'max':>8}{'±2.5%':>8}{'±4%':>8}{'IQR':>8}")
     for cycle, row in (table | phase_table).items():
         click.echo(
             f"{cycle:<12}{row['count']:>6}{row['mean_pct']:>8.2f}{row['std_pct']:>8.2f}{row['min_pct']:>8.2f}"
             f"{row['max_pct']:>8.2f}{row['within_2_5_pct']:>7.0f}%{row['within_4_pct']:>7.0f}%{row['iqr_pct']:>8.2f}"
         )
-    click.echo(f"\n95 % intervals (structural part left out of sample per vehicle){'n':>10}{'coverage':>10}{'half-width':>12}")
-    for group, row in intervals.items():
-        click.echo(f"  {group:<60}{row['count']:>6}{row['coverage_pct']:>9.0f}%{row['mean_half_width_pct']:>11.2f}%")
-    click.echo("structural error from these cases [%, 1 σ]: "
-               + ", ".join(f"{key} {value:.2f}" for key, value in structural.items()))
+    for line in _interval_lines(shipped, estimate, self_check_pct, left_out):
+        click.echo(line)
     click.echo(f"\n{total} cases in {seconds:.1f} s on {workers} processes: {speed['cases_per_s']:.1f} cases/s "
                "(from the command's start: imports, reading, correlations, statistics)")
+
+
+def _interval_lines(shipped: dict, estimate, self_check_pct: float, left_out: dict) -> list[str]:
+    """The interval part of ``co2ta validate``'s table: the shipped intervals' coverage, the structural terms
+    re-estimated from the validated sets and, with several sets, the leave-one-set-out table."""
+    from app.validation import NEDC_PHASES, TARGET_COVERAGE_PCT, TARGET_MEAN_HALF_WIDTH_PCT
+    from simcore.uncertainty import SELF_CHECK_STRUCTURAL_ERROR_PCT, STRUCTURAL_ERROR_PCT
+
+    header = f"  {'set':<36}{'gearbox':<11}" + "".join(f"{phase + ': n  cover  half-w':>24}" for phase in NEDC_PHASES)
+
+    def rows(table: dict) -> list[str]:
+        lines = []
+        for case_set, by_gearbox in table.items():
+            for n, (gearbox, by_phase) in enumerate(by_gearbox.items()):
+                cells = "".join(
+                    f"{row['count']:>10}{row['coverage_pct']:>6.0f} %{row['mean_half_width_pct']:>6.2f} %"
+                    if (row := by_phase.get(phase)) else f"{'':>24}" for phase in NEDC_PHASES
+                )
+                lines.append(f"  {'' if n else case_set:<36}{gearbox:<11}{cells}")
+        return lines
+
+    def terms(pct: dict[str, dict[str, float]], fit=None) -> list[str]:
+        lines = []
+        for phase, values in pct.items():
+            text = ", ".join(f"{term} {value:.2f}" for term, value in values.items()) or "none"
+            if fit is not None and (pooled := fit.pooled(phase)):
+                text += "; too few values (the largest gearbox term for a gearbox type, pooled for a state): " + ", ".join(
+                    f"{term} ({n})" for term, n in pooled.items())
+            lines.append(f"    {phase:<9} {text}")
+        return lines
+
+    lines = ["", "95 % intervals as `co2ta run` ships them (simcore.uncertainty.STRUCTURAL_ERROR_PCT): NEDC",
+             header, *rows(shipped["nedc"]),
+             "WLTP self-checks (judged against the bags they were fitted on)", header, *rows(shipped["wltp"]),
+             "", "Structural terms [% of the value, 1 σ] re-estimated from all these sets (maximum likelihood beside "
+             "the other sources; what STRUCTURAL_ERROR_PCT holds when it is current):",
+             *terms(estimate.pct, estimate), f"    WLTP self-check {self_check_pct:.2f}",
+             "  shipped:", *terms(STRUCTURAL_ERROR_PCT), f"    WLTP self-check {SELF_CHECK_STRUCTURAL_ERROR_PCT:.2f}"]
+    if left_out:
+        low, high = TARGET_COVERAGE_PCT
+        lines += ["", "Leave one set out: the structural terms re-estimated from the other sets, the NEDC intervals "
+                  "rebuilt with them, on the set left out", f"(target: {low:.0f}–{high:.0f} % coverage and a mean "
+                  f"half-width ≤ {TARGET_MEAN_HALF_WIDTH_PCT:g} % in every phase)", header]
+        for case_set, item in left_out.items():
+            lines += rows({case_set: item.coverage})
+            lines += [f"    {'meets' if item.meets_target() else 'misses'} the target; the terms without it:",
+                      *terms(item.fit.pct, item.fit)]
+    return lines
 
 
 INPUT_MODES = click.Choice(["ta", "declaration", "engineering"])

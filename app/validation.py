@@ -1,14 +1,19 @@
 """Accuracy of the correlation on a folder of cases with known NEDC truth (``co2ta validate``).
 
 Each case folder holds ``case.xlsx`` (a CO2MPAS-format input) and, where known, ``truth.json`` with
-``nedc_h.combined`` / ``nedc_l.combined`` [g/km]. The error of a case is ``(predicted / truth − 1) · 100``;
-the summary per NEDC-H and NEDC-L is the paper's table (Fontaras et al. 2018, Table 5).
+``nedc_h`` / ``nedc_l`` ``combined`` (and ``udc``, ``eudc``) [g/km]. The error of a case is
+``(predicted / truth − 1) · 100``; the summary per NEDC-H and NEDC-L is the paper's table (Fontaras et al.
+2018, Table 5). A set is a folder that holds case folders (``dev-cases``, ``load-signal-cases/torque``).
 
-The intervals (``simcore.uncertainty``) are checked by their coverage: the share of predicted values whose
-truth lies inside the 95 % interval (NEDC-H/L against truth.json, each WLTP self-check against its bags).
-The structural part of each interval is estimated out of sample by leaving out the vehicle: for the values
-of one case it comes from the other cases alone (``structural_error_pct``), so no case is judged with an
-estimate it was part of.
+The intervals (``simcore.uncertainty``) are checked by their coverage, the share of predicted values whose
+truth lies inside the 95 % interval, beside their mean half-width [% of the predicted value]: first exactly
+the intervals ``co2ta run`` ships (``shipped_coverage``), per set, gearbox type and phase (combined, UDC,
+EUDC), the WLTP self-checks (judged against the bags they were fitted on) apart. Then the structural terms
+are re-estimated (``structural_estimate``: the joint maximum-likelihood terms per gearbox type and
+calibration state beside the other sources' variance) from all sets, which is what
+``simcore.uncertainty.STRUCTURAL_ERROR_PCT`` holds, and with one set left out at a time
+(``leave_one_set_out``), the intervals rebuilt with them measured on the set left out: the coverage to
+expect on vehicles of a physics none of the estimate saw.
 """
 
 from __future__ import annotations
@@ -29,23 +34,52 @@ from app.inputs.errors import InputErrors
 from app.process.cores import usable_cores
 from simcore.calibrate.vehicle import measured_combined_g_km
 from simcore.correlate import correlate
-from simcore.uncertainty import Z_95
+from simcore.types import CalibrationState, CorrelationResult, CycleResult, CycleUncertainty
+from simcore.uncertainty import COMBINED, GEARBOX_TYPES, Z_95, structural_error
 
 CYCLES = ("nedc_h", "nedc_l")
 PHASES = ("udc", "eudc")
 SELF_CHECKS = ("wltp_h", "wltp_l")
+# A structural term is estimated from at least this many values carrying it (and, for a calibration state's
+# term, as many without it): with fewer, one value more or less moves it by a percent. Its values are pooled
+# into the other terms' estimate instead.
+MIN_VALUES_PER_TERM = 5
+# What the intervals should do on every set left out (issue #37): cover the truth that often, that sharply.
+TARGET_COVERAGE_PCT = (90.0, 99.0)
+TARGET_MEAN_HALF_WIDTH_PCT = 3.0
 
 
 @dataclass(frozen=True)
 class IntervalCheck:
-    """One predicted value's error against its truth [%], with what its interval was made of [% of the value,
-    1 σ]: the sources the calibration knows (``other_sigma_pct``) and the structural key it was given
-    (``simcore.uncertainty.STRUCTURAL_ERROR_PCT``: the gearbox type, or ``wltp`` for a self-check)."""
+    """One predicted value (``value``: nedc_h, nedc_l, wltp_h, wltp_l; ``phase``: combined, udc, eudc) against
+    its truth [g/km], with the 95 % interval ``co2ta run`` shipped for it, the σ of the sources the calibration
+    knows [% of the predicted value] and the calibration state its structural term was taken for (``None``
+    on a WLTP self-check)."""
 
-    value: str  # nedc_h, nedc_l, wltp_h, wltp_l
-    structural_key: str
-    error_pct: float
+    value: str
+    phase: str
+    state: CalibrationState | None
+    predicted_g_km: float
+    truth_g_km: float
+    interval_g_km: tuple[float, float]
     other_sigma_pct: float
+
+    @property
+    def error_pct(self) -> float:
+        """The miss [% of the predicted value, the unit of the interval's σ]."""
+        return (self.predicted_g_km - self.truth_g_km) / self.predicted_g_km * 100.0
+
+    @property
+    def covered(self) -> bool:
+        return self.interval_g_km[0] <= self.truth_g_km <= self.interval_g_km[1]
+
+    @property
+    def half_width_pct(self) -> float:
+        return (self.interval_g_km[1] - self.interval_g_km[0]) / 2.0 / self.predicted_g_km * 100.0
+
+    @property
+    def gearbox(self) -> str:
+        return self.state.gearbox_type if self.state is not None else "wltp"
 
 
 def _relative_error_pct(predicted: float | None, truth: float | None) -> float | None:
@@ -102,27 +136,34 @@ def run_case(folder: Path, case_set: str = "") -> CaseOutcome:
     predicted = {c: r.co2_g_km if r is not None else None for c, r in results.items()}
     predicted_phases = {c: dict(r.phases_g_km) for c, r in results.items() if r is not None}
     return CaseOutcome(folder.name, predicted, truth, None, predicted_phases, truth_phases, case_set,
-                       _interval_checks(case, result, truth))
+                       _interval_checks(case, result, truth, truth_phases))
 
 
-def _interval_checks(case, result, truth: dict[str, float | None]) -> tuple[IntervalCheck, ...]:
-    gearbox = case.vehicle.drivetrain.gearbox_type
+def _interval_checks(case, result: CorrelationResult, truth: dict[str, float | None],
+                     truth_phases: dict[str, dict[str, float]]) -> tuple[IntervalCheck, ...]:
     checks = []
-    for value, key, reference in (
-        *((cycle, gearbox, truth.get(cycle)) for cycle in CYCLES),
-        *((test, "wltp", measured_combined_g_km(getattr(case, test)) if getattr(case, test) else None)
-          for test in SELF_CHECKS),
-    ):
-        predicted = getattr(result, value)
-        if predicted is None or not reference or predicted.uncertainty is None:
+    for cycle in CYCLES:
+        predicted = getattr(result, cycle)
+        if predicted is None or predicted.uncertainty is None:
             continue
-        uncertainty = predicted.uncertainty
-        other_variance = max(uncertainty.sigma_g_km**2 - uncertainty.structural_sigma_g_km**2, 0.0)
-        checks.append(IntervalCheck(
-            value, key, (predicted.co2_g_km / reference - 1.0) * 100.0,
-            float(np.sqrt(other_variance)) / predicted.co2_g_km * 100.0,
-        ))
+        checks += _checks(cycle, COMBINED, predicted.co2_g_km, truth.get(cycle), predicted.uncertainty)
+        for phase, uncertainty in predicted.uncertainty.phases.items():
+            checks += _checks(cycle, phase, predicted.phases_g_km[phase], truth_phases[cycle].get(phase), uncertainty)
+    for test in SELF_CHECKS:
+        simulated: CycleResult | None = getattr(result, test)
+        if simulated is not None and simulated.uncertainty is not None:
+            checks += _checks(test, COMBINED, simulated.co2_g_km, measured_combined_g_km(getattr(case, test)),
+                              simulated.uncertainty)
     return tuple(checks)
+
+
+def _checks(value: str, phase: str, predicted_g_km: float, truth_g_km: float | None,
+            uncertainty: CycleUncertainty) -> list[IntervalCheck]:
+    if not truth_g_km:
+        return []
+    other_variance = max(uncertainty.sigma_g_km**2 - uncertainty.structural_sigma_g_km**2, 0.0)
+    return [IntervalCheck(value, phase, uncertainty.calibration_state, predicted_g_km, truth_g_km,
+                          uncertainty.interval_g_km, float(np.sqrt(other_variance)) / predicted_g_km * 100.0)]
 
 
 def validate(root: Path, workers: int | None = None, on_done: Callable[[CaseOutcome], None] | None = None) -> list[CaseOutcome]:
@@ -144,10 +185,10 @@ def validate(root: Path, workers: int | None = None, on_done: Callable[[CaseOutc
 
 
 def _case_set(root: Path, folder: Path) -> str:
-    """The development set of a case: the first folder below ``root`` on its way (``root``'s own name when
-    the cases lie directly in it)."""
-    parts = folder.relative_to(root).parts
-    return parts[0] if len(parts) > 1 else root.resolve().name
+    """The set of a case: the folder that holds it, relative to ``root`` (``root``'s own name when the cases
+    lie directly in it)."""
+    parent = folder.parent.relative_to(root)
+    return parent.as_posix() if parent.parts else Path(root).resolve().name
 
 
 def _reported(outcome: CaseOutcome, on_done: Callable[[CaseOutcome], None] | None) -> CaseOutcome:
@@ -191,72 +232,140 @@ def _error_statistics(errors: np.ndarray) -> dict[str, float]:
     }
 
 
-def structural_error_pct(checks: list[tuple[str, IntervalCheck]], key: str, leave_out: str | None = None) -> float:
-    """The structural σ [%] of ``key`` from the checks of every case but ``leave_out``: the maximum-likelihood
-    σ_s of errors e_i ~ N(0, σ_s² + σ_i²), each with the σ_i its other sources give (0 where they explain
-    the errors). ``checks`` pairs each check with its case."""
-    return _sigma_without(*_key_errors(checks, key), leave_out)
+NEDC_PHASES = (COMBINED, *PHASES)
 
 
-def _key_errors(checks: list[tuple[str, IntervalCheck]], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The case, the error [%] and the other sources' σ [%] of every check of ``key``, in the checks' order."""
-    rows = [(case, check.error_pct, check.other_sigma_pct) for case, check in checks if check.structural_key == key]
-    cases, errors, others = zip(*rows, strict=True) if rows else ((), (), ())
-    return np.array(cases, dtype=object), np.array(errors, dtype=float), np.array(others, dtype=float)
+@dataclass(frozen=True)
+class StructuralFit:
+    """Structural terms [% of the predicted value, 1 σ] per phase (the form of
+    ``simcore.uncertainty.STRUCTURAL_ERROR_PCT``: a term per gearbox type and per calibration state flag) and,
+    per phase, how many values carry each term, estimated or pooled (fewer than ``MIN_VALUES_PER_TERM``)."""
+
+    pct: dict[str, dict[str, float]]
+    counts: dict[str, dict[str, int]]
+
+    def pooled(self, phase: str) -> dict[str, int]:
+        """The terms of ``phase`` that were not estimated, with the number of values that carry them."""
+        return {term: n for term, n in self.counts[phase].items() if term not in self.pct[phase]}
 
 
-def _sigma_without(cases: np.ndarray, errors: np.ndarray, others: np.ndarray, leave_out: str | None) -> float:
-    """The maximum-likelihood structural σ [%] of the checks of every case but ``leave_out``."""
-    kept = cases != leave_out
-    return _likelihood_sigma_pct(errors[kept], others[kept])
+def structural_estimate(checks: list[IntervalCheck]) -> StructuralFit:
+    """The structural terms of the NEDC checks among ``checks``, per phase: the maximum-likelihood terms σ_k
+    of errors e_i ~ N(0, σ_i² + Σ_k x_ik σ_k²), where σ_i is what the other sources give value i and x_ik
+    says whether term k (its gearbox type; each flag of its calibration state) applies to it. A gearbox type
+    with too few values is left out of the estimate (its intervals take the largest gearbox term); a flag
+    with too few values with or without it gets no term of its own, its values pooled into the others'."""
+    flags = CalibrationState.flag_names()
+    pct, counts = {}, {}
+    for phase in NEDC_PHASES:
+        rows = [check for check in checks if check.phase == phase and check.state is not None]
+        gearbox_counts = {gearbox: sum(check.gearbox == gearbox for check in rows) for gearbox in GEARBOX_TYPES}
+        gearboxes = [gearbox for gearbox, n in gearbox_counts.items() if n >= MIN_VALUES_PER_TERM]
+        rows = [check for check in rows if check.gearbox in gearboxes]
+        flag_counts = {flag: sum(flag in check.state.flags for check in rows) for flag in flags}
+        estimated_flags = [flag for flag, n in flag_counts.items()
+                           if n >= MIN_VALUES_PER_TERM and len(rows) - n >= MIN_VALUES_PER_TERM]
+        terms = [*gearboxes, *estimated_flags]
+        design = np.array([[check.gearbox == term or term in check.state.flags for term in terms] for check in rows],
+                          dtype=float).reshape(len(rows), len(terms))
+        sigmas = _likelihood_sigmas_pct(np.array([c.error_pct for c in rows]),
+                                        np.array([c.other_sigma_pct for c in rows]), design)
+        pct[phase] = dict(zip(terms, (float(s) for s in sigmas), strict=True))
+        counts[phase] = gearbox_counts | flag_counts
+    return StructuralFit(pct, counts)
 
 
-def _likelihood_sigma_pct(errors: np.ndarray, others: np.ndarray) -> float:
-    if not errors.size:
+def self_check_structural_pct(checks: list[IntervalCheck]) -> float:
+    """The maximum-likelihood structural σ [%] of the WLTP self-checks among ``checks``."""
+    rows = [check for check in checks if check.state is None]
+    if not rows:
         return float("nan")
+    return float(_likelihood_sigmas_pct(np.array([c.error_pct for c in rows]), np.array([c.other_sigma_pct for c in rows]),
+                                        np.ones((len(rows), 1)))[0])
+
+
+def _likelihood_sigmas_pct(errors: np.ndarray, others: np.ndarray, design: np.ndarray) -> np.ndarray:
+    """The σ_k ≥ 0 (at most 10 %) maximising the likelihood of ``errors`` under variances others² + design·σ²."""
+    if not design.shape[1]:
+        return np.zeros(0)
     # here, not with the module: the worker processes forked from it never need scipy.optimize (0.4 s)
-    from scipy.optimize import minimize_scalar
+    from scipy.optimize import minimize
 
-    def negative_log_likelihood(sigma: float) -> float:
-        variance = sigma**2 + others**2
-        return float(np.sum(np.log(variance) + errors**2 / variance))
+    def negative_log_likelihood(variances: np.ndarray) -> tuple[float, np.ndarray]:
+        total = np.maximum(others**2 + design @ variances, 1e-12)
+        return float(np.sum(np.log(total) + errors**2 / total)), design.T @ (1.0 / total - errors**2 / total**2)
 
-    return float(minimize_scalar(negative_log_likelihood, bounds=(0.0, 10.0), method="bounded").x)
-
-
-def structural_table(outcomes: list[CaseOutcome]) -> dict[str, float]:
-    """The structural σ [%] per key from every case (what ``simcore.uncertainty.STRUCTURAL_ERROR_PCT`` holds).
-    Automatic and CVT boxes are pooled: the development sets hold too few CVTs with a truth to judge apart."""
-    checks = [(o.case, _pooled(check)) for o in outcomes for check in o.intervals]
-    return {key: structural_error_pct(checks, key) for key in sorted({c.structural_key for _, c in checks})}
+    fits = [minimize(negative_log_likelihood, np.full(design.shape[1], start), jac=True, method="L-BFGS-B",
+                     bounds=[(0.0, 100.0)] * design.shape[1], options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 1000})
+            for start in (0.25, 4.0)]  # two starts: the likelihood of several terms need not have one maximum
+    return np.sqrt(min(fits, key=lambda fit: fit.fun).x)
 
 
-def coverage(outcomes: list[CaseOutcome]) -> dict[str, dict[str, float]]:
-    """Per development set and structural key (and over all): the share [%] of values whose truth lies inside
-    the 95 % interval rebuilt with the structural σ left out of sample, and the mean half-width [%]."""
-    checks = [(o.case, _pooled(check)) for o in outcomes for check in o.intervals]
-    sets = {o.case: o.case_set for o in outcomes}
-    # one estimate per case and key, not per value: a case's values share it (a campaign of 7 916 cases
-    # holds 31 664 values, and each estimate reads every value of its key)
-    left_out: dict[tuple[str, str], float] = {}
-    for key in sorted({check.structural_key for _, check in checks}):
-        key_errors = _key_errors(checks, key)
-        for case in dict.fromkeys(key_errors[0]):
-            left_out[case, key] = _sigma_without(*key_errors, case)
-    rows: dict[str, list[tuple[bool, float]]] = {}
-    for case, check in checks:
-        structural = left_out[case, check.structural_key]
-        half_width = Z_95 * float(np.sqrt(check.other_sigma_pct**2 + (0.0 if np.isnan(structural) else structural**2)))
-        inside = abs(check.error_pct) <= half_width
-        for group in (f"{sets[case]} {check.structural_key}", sets[case], "all"):
-            rows.setdefault(group, []).append((inside, half_width))
-    return {
-        group: {"count": len(values), "coverage_pct": 100.0 * float(np.mean([v[0] for v in values])),
-                "mean_half_width_pct": float(np.mean([v[1] for v in values]))}
-        for group, values in sorted(rows.items())
-    }
+def _checks_by_set(outcomes: list[CaseOutcome]) -> dict[str, list[IntervalCheck]]:
+    by_set: dict[str, list[IntervalCheck]] = {}
+    for outcome in outcomes:
+        by_set.setdefault(outcome.case_set, []).extend(outcome.intervals)
+    return dict(sorted(by_set.items()))
 
 
-def _pooled(check: IntervalCheck) -> IntervalCheck:
-    return check if check.structural_key != "cvt" else IntervalCheck(check.value, "automatic", check.error_pct,
-                                                                      check.other_sigma_pct)
+def _coverage_rows(rows: list[tuple[str, IntervalCheck, bool, float]]) -> dict[str, dict[str, dict[str, dict]]]:
+    """Per set (and ``all``), gearbox type (and ``all``; a self-check's only) and phase: the count, the
+    coverage [%] and the mean half-width [%] of ``rows`` (set, check, covered, half-width [%])."""
+    grouped: dict[tuple[str, str, str], list[tuple[bool, float]]] = {}
+    for case_set, check, covered, half_width in rows:
+        for group_set in (case_set, "all"):
+            for gearbox in dict.fromkeys(("all", check.gearbox if check.state is not None else "all")):
+                grouped.setdefault((group_set, gearbox, check.phase), []).append((covered, half_width))
+    table: dict[str, dict[str, dict[str, dict]]] = {}
+    for (case_set, gearbox, phase), values in sorted(grouped.items()):
+        table.setdefault(case_set, {}).setdefault(gearbox, {})[phase] = {
+            "count": len(values),
+            "coverage_pct": 100.0 * float(np.mean([covered for covered, _ in values])),
+            "mean_half_width_pct": float(np.mean([width for _, width in values])),
+        }
+    return table
+
+
+def shipped_coverage(outcomes: list[CaseOutcome]) -> dict[str, dict]:
+    """The coverage and mean half-width of exactly the intervals ``co2ta run`` ships (the NEDC's, per set,
+    gearbox type and phase; the WLTP self-checks', per set, apart)."""
+    rows = [(case_set, check, check.covered, check.half_width_pct)
+            for case_set, checks in _checks_by_set(outcomes).items() for check in checks]
+    return {"nedc": _coverage_rows([row for row in rows if row[1].state is not None]),
+            "wltp": _coverage_rows([row for row in rows if row[1].state is None])}
+
+
+@dataclass(frozen=True)
+class LeftOutSet:
+    """One set left out: the structural terms estimated without it and the coverage, on it, of the NEDC
+    intervals rebuilt with them (``coverage``: per gearbox type and ``all``, per phase)."""
+
+    fit: StructuralFit
+    coverage: dict[str, dict[str, dict]]
+
+    def meets_target(self) -> bool:
+        """Whether every phase of the set covers within ``TARGET_COVERAGE_PCT``, no wider than
+        ``TARGET_MEAN_HALF_WIDTH_PCT`` on average."""
+        low, high = TARGET_COVERAGE_PCT
+        return all(low <= row["coverage_pct"] <= high and row["mean_half_width_pct"] <= TARGET_MEAN_HALF_WIDTH_PCT
+                   for row in self.coverage["all"].values())
+
+
+def leave_one_set_out(outcomes: list[CaseOutcome]) -> dict[str, LeftOutSet]:
+    """For each set with NEDC truth, the structural terms estimated from every other set, and the coverage
+    on it of its NEDC intervals rebuilt with them (the other sources' σ as shipped). Empty with fewer than
+    two sets."""
+    by_set = {case_set: [check for check in checks if check.state is not None]
+              for case_set, checks in _checks_by_set(outcomes).items()}
+    by_set = {case_set: checks for case_set, checks in by_set.items() if checks}
+    if len(by_set) < 2:
+        return {}
+    left_out = {}
+    for case_set, checks in by_set.items():
+        fit = structural_estimate([check for other, rest in by_set.items() if other != case_set for check in rest])
+        rows = []
+        for check in checks:
+            half_width = Z_95 * float(np.hypot(check.other_sigma_pct, structural_error(check.state, fit.pct).pct[check.phase]))
+            rows.append((case_set, check, abs(check.error_pct) <= half_width, half_width))
+        left_out[case_set] = LeftOutSet(fit, _coverage_rows(rows)[case_set])
+    return left_out

@@ -32,11 +32,18 @@ from simcore.types import (
     CorrelationResult,
     CycleConditions,
     CycleResult,
+    CycleUncertainty,
     FitQuality,
     RoadLoad,
     WltpMeasurement,
 )
-from simcore.uncertainty import cycle_uncertainty
+from simcore.uncertainty import (
+    SELF_CHECK_STRUCTURAL_ERROR,
+    StructuralError,
+    calibration_state,
+    cycle_uncertainty,
+    structural_error,
+)
 
 NEDC_INITIAL_TEMPERATURE_C = 25.0
 NEDC_INITIAL_SOC_PCT = 99.0
@@ -127,29 +134,31 @@ def _declared_equivalent(result: CycleResult, case: CorrelationCase) -> CycleRes
     def corrected(value: float) -> float:
         return value * case.ki_multiplicative + case.ki_additive_g_km
 
-    uncertainty = result.uncertainty
-    if uncertainty is not None:
+    def corrected_uncertainty(uncertainty: CycleUncertainty) -> CycleUncertainty:
         low, high = uncertainty.interval_g_km
-        uncertainty = replace(
+        return replace(
             uncertainty,
             interval_g_km=(corrected(low), corrected(high)),
             sigma_g_km=uncertainty.sigma_g_km * case.ki_multiplicative,
             structural_sigma_g_km=uncertainty.structural_sigma_g_km * case.ki_multiplicative,
+            phases={phase: corrected_uncertainty(value) for phase, value in uncertainty.phases.items()},
         )
+
     return replace(
         result,
         co2_g_km=corrected(result.co2_g_km),
         phases_g_km={k: corrected(v) for k, v in result.phases_g_km.items()},
-        uncertainty=uncertainty,
+        uncertainty=None if result.uncertainty is None else corrected_uncertainty(result.uncertainty),
     )
 
 
-def with_uncertainty(model: VehicleModel, result: CycleResult, conditions: CycleConditions, structural_key: str) -> CycleResult:
-    """``result`` with its 95 % interval (``simcore.uncertainty``)."""
+def with_uncertainty(model: VehicleModel, result: CycleResult, conditions: CycleConditions,
+                     structural: StructuralError) -> CycleResult:
+    """``result`` with its 95 % intervals (``simcore.uncertainty``)."""
     electrics = model.electrics
     uncertainty = cycle_uncertainty(
-        result.co2_g_km, result.series, conditions.phase_bounds_s, result.distance_km, model.co2, model.engine_map,
-        electrics.alternator_voltage_v / (1000.0 * electrics.alternator_efficiency), model.uncertainty, structural_key,
+        result.co2_g_km, result.phases_g_km, result.series, conditions.phase_bounds_s, model.co2, model.engine_map,
+        electrics.alternator_voltage_v / (1000.0 * electrics.alternator_efficiency), model.uncertainty, structural,
     )
     return replace(result, uncertainty=uncertainty)
 
@@ -200,7 +209,7 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
         warnings += list(report.warnings)
         conditions, wltc_warnings = theoretical_wltc_conditions(model, test, wltp_name)
         warnings += wltc_warnings
-        self_check = with_uncertainty(model, simulate(model, conditions), conditions, "wltp")
+        self_check = with_uncertainty(model, simulate(model, conditions), conditions, SELF_CHECK_STRUCTURAL_ERROR)
         self_checks[wltp_name] = self_check
         measured = measured_combined_g_km(test)
         check = deviation_pct(self_check.co2_g_km, measured)
@@ -212,7 +221,8 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
         if nedc_name is not None and nedc_road_load is not None:
             nedc_cond, cycle = nedc_conditions(model, nedc_road_load, nedc_name, declared)
             predicted = simulate(model, nedc_cond, cycle.clutch_disengaged)
-            predicted = with_uncertainty(model, predicted, nedc_cond, model.spec.drivetrain.gearbox_type)
+            structural = structural_error(calibration_state(report, model.spec.drivetrain.gearbox_type))
+            predicted = with_uncertainty(model, predicted, nedc_cond, structural)
             predictions[nedc_name] = _declared_equivalent(predicted, case)
     # an engineering cycle runs on the models of vehicle H, or of L in a family of L alone
     reference = "wltp_h" if "wltp_h" in models else "wltp_l"

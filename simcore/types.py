@@ -7,7 +7,7 @@ every field name (``_kmh``, ``_rpm``, ``_kw``, ``_c`` for degrees Celsius, ``_g_
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Literal
 
 import numpy as np
@@ -190,14 +190,46 @@ class CorrelationCase:
 
 
 @dataclass(frozen=True)
+class CalibrationState:
+    """How the calibration of one WLTP test went, as far as it tells how far the NEDC predicted from it may
+    miss beyond its own errors: each flag set adds its own term to the structural error
+    (``simcore.uncertainty.STRUCTURAL_ERROR_PCT``), as does a gearbox type no truth stands behind. Built from
+    the calibration's report by ``simcore.uncertainty.calibration_state``; every field but the gearbox type
+    is a flag."""
+
+    gearbox_type: GearboxType
+    shape_terms_at_priors: bool = False  # no shape term of the CO2 map was informed by the data
+    quality_check_failed: bool = False  # a calibrated submodel missed its quality limit
+    load_signal_left_out: bool = False  # the calibration did not use the engine-load signal
+
+    @classmethod
+    def flag_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls) if f.name != "gearbox_type")
+
+    @property
+    def flags(self) -> tuple[str, ...]:
+        """The names of the flags set."""
+        return tuple(name for name in self.flag_names() if getattr(self, name))
+
+
+@dataclass(frozen=True)
 class CycleUncertainty:
-    """A predicted cycle's 95 % interval [g/km], its standard deviation and the share of its variance from
-    each source (``simcore.uncertainty.SOURCES``); ``structural_sigma_g_km`` is the structural source's σ."""
+    """A predicted value's 95 % interval [g/km], its standard deviation and the share of its variance from
+    each source (``simcore.uncertainty.SOURCES``); ``structural_sigma_g_km`` is the structural source's σ.
+
+    ``calibration_state`` is the state the structural σ was taken for (``None`` on a WLTP self-check) and
+    ``widened_by`` what widened it beyond the gearbox type's term: the state's flags that carry a term, and
+    ``gearbox_without_truth``. ``phases`` holds each NEDC phase's own interval (UDC, EUDC), of the same form
+    without phases of its own.
+    """
 
     interval_g_km: tuple[float, float]
     sigma_g_km: float
     variance_shares: dict[str, float]
     structural_sigma_g_km: float
+    calibration_state: CalibrationState | None = None
+    widened_by: tuple[str, ...] = ()
+    phases: dict[str, CycleUncertainty] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -238,7 +270,8 @@ class CalibrationReport:
     ``parameters`` are the identified scalars (CO2 parameters a, b, c, a2, l, l2, t, idle speed,
     dynamic radius …); ``series`` holds measured and simulated WLTP series for comparison plots
     (``engine_speed_measured_rpm``, ``engine_speed_simulated_rpm``, ``coolant_measured_c``,
-    ``coolant_simulated_c``, ``co2_identified_g_s``, ``co2_simulated_g_s``).
+    ``coolant_simulated_c``, ``co2_identified_g_s``, ``co2_simulated_g_s``). ``load_signal_used`` says
+    whether the CO2 fit used the test's engine-load signal, ``load_signal_note`` why not.
     """
 
     cycle: str
@@ -246,6 +279,8 @@ class CalibrationReport:
     quality: tuple[FitQuality, ...]
     series: dict[str, np.ndarray]
     warnings: tuple[str, ...] = ()
+    load_signal_used: bool = True
+    load_signal_note: str = ""
 
 
 @dataclass(frozen=True)
