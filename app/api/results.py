@@ -32,10 +32,18 @@ class PredictedCycle(_Open):
         description="share of the variance from each source: co2_parameters, engine_speed, coolant_temperature, "
         "alternator, structural"
     )
+    phase_intervals_g_km: dict[str, list[float]] | None = Field(
+        None, description="per NEDC phase (udc, eudc): its own 95 % interval [low, high]; absent on a WLTP self-check"
+    )
+    phase_sigmas_g_km: dict[str, float] | None = Field(None, description="per NEDC phase: its standard deviation")
+    interval_widened_by: list[str] | None = Field(
+        None, description="what widened the structural part of an NEDC's intervals beyond its gearbox type's term: "
+        "shape_terms_at_priors, quality_check_failed, load_signal_left_out, gearbox_without_truth"
+    )
 
 
 class ResultDocument(_Open):
-    """The stored result document (schema co2ta.result/3); a vehicle a one-vehicle family lacks is null."""
+    """The stored result document (schema co2ta.result/4); a vehicle a one-vehicle family lacks is null."""
 
     schema_: str = Field(alias="schema")
     model_version: str

@@ -12,7 +12,10 @@ stored but derived from the rates (``plot_series``): schema 1 stored it, a quart
 The WLTP self-check on the theoretical WLTC is summarised by its figures only.
 Every predicted cycle (NEDC-H/L, each WLTP self-check) carries its 95 % interval ``interval_g_km``
 [low, high], its standard deviation ``sigma_g_km`` and the share of the variance from each source
-(``variance_shares``, ``simcore.uncertainty.SOURCES``); schema 3 added them.
+(``variance_shares``, ``simcore.uncertainty.SOURCES``); schema 3 added them. Schema 4 added, per NEDC, each
+phase's interval and σ (``phase_intervals_g_km``, ``phase_sigmas_g_km``: UDC, EUDC) and what widened the
+structural part of its intervals beyond its gearbox type's term (``interval_widened_by``: calibration states,
+``gearbox_without_truth``).
 Engineering-mode results carry ``"engineering": true``.
 """
 
@@ -28,7 +31,7 @@ from app.inputs import ValidatedInput
 from app.inputs.quality import combined_bag_co2_g_km
 from simcore.types import CalibrationReport, CorrelationResult, CycleResult
 
-DOCUMENT_SCHEMA = "co2ta.result/3"
+DOCUMENT_SCHEMA = "co2ta.result/4"
 SERIES_RESOLUTION = {
     "times_s": 3,
     "velocity_kmh": 2,
@@ -101,6 +104,13 @@ def _cycle(result: CycleResult) -> dict:
         values["interval_g_km"] = [_number(bound) for bound in uncertainty.interval_g_km]
         values["sigma_g_km"] = _number(uncertainty.sigma_g_km)
         values["variance_shares"] = {source: _number(share) for source, share in uncertainty.variance_shares.items()}
+        if uncertainty.phases:
+            values["phase_intervals_g_km"] = {
+                phase: [_number(bound) for bound in phase_uncertainty.interval_g_km]
+                for phase, phase_uncertainty in uncertainty.phases.items()
+            }
+            values["phase_sigmas_g_km"] = {phase: _number(u.sigma_g_km) for phase, u in uncertainty.phases.items()}
+            values["interval_widened_by"] = list(uncertainty.widened_by)
     return values
 
 
@@ -225,7 +235,11 @@ def summary_lines(document: dict) -> list[str]:
         values = document.get(name)
         if not values:
             continue
-        phases = "  ".join(f"{phase} {value:.2f}" for phase, value in values["phases_g_km"].items())
+        phase_intervals = values.get("phase_intervals_g_km") or {}
+        phases = "  ".join(
+            f"{phase} {value:.2f}" + (f" [{bounds[0]:.2f}-{bounds[1]:.2f}]" if (bounds := phase_intervals.get(phase)) else "")
+            for phase, value in values["phases_g_km"].items()
+        )
         declared = values.get("declared_g_km")
         deviation = document["deviation_pct"].get(name)
         interval = values.get("interval_g_km")
