@@ -34,7 +34,8 @@ from simcore.gearbox import speed_velocity_ratios_rpm_per_kmh
 from simcore.gearshift.automatic import ShiftLimits
 from simcore.gearshift.cvt import CVTModel
 from simcore.simulate import VehicleModel, simulate
-from simcore.types import CycleConditions, RoadLoad, WltpMeasurement
+from simcore.types import CalibrationState, CycleConditions, RoadLoad, WltpMeasurement
+from simcore.uncertainty import calibration_state, structural_error
 
 NEDC_TOLERANCE_PCT = 1.0
 UDC_TOLERANCE_PCT = 1.5
@@ -159,12 +160,16 @@ def test_without_the_engine_load_the_prior_shape_holds_on_the_other_maps(
 def test_the_known_vehicles_nedc_lies_inside_the_predicted_interval(shape, diesel_model, wltc_conditions, nedc_conditions):
     known = _vehicle(diesel_model, shape, "manual")
     measured = _measured_wltp(known, wltc_conditions.road_load, NEEDS_LOAD_SIGNAL[shape])
-    recovered, _ = calibrate_vehicle(known.spec, measured, "wltp_h")
+    recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
     conditions, cycle = nedc_conditions_for(recovered, nedc_conditions.road_load, "nedc_h", None)
-    predicted = with_uncertainty(recovered, simulate(recovered, conditions, cycle.clutch_disengaged), conditions, "manual")
-    low, high = predicted.uncertainty.interval_g_km
-    assert low < _nedc(known, nedc_conditions.road_load).co2_g_km < high
-    assert sum(predicted.uncertainty.variance_shares.values()) == pytest.approx(1.0)
+    structural = structural_error(calibration_state(report, "manual"))
+    predicted = with_uncertainty(recovered, simulate(recovered, conditions, cycle.clutch_disengaged), conditions, structural)
+    truth = _nedc(known, nedc_conditions.road_load)
+    for uncertainty, value in ((predicted.uncertainty, truth.co2_g_km),
+                               *((predicted.uncertainty.phases[phase], truth.phases_g_km[phase]) for phase in ("udc", "eudc"))):
+        low, high = uncertainty.interval_g_km
+        assert low < value < high
+        assert sum(uncertainty.variance_shares.values()) == pytest.approx(1.0)
 
 
 def test_more_bag_noise_widens_the_interval(diesel_model, wltc_conditions, nedc_conditions):
@@ -176,7 +181,8 @@ def test_more_bag_noise_widens_the_interval(diesel_model, wltc_conditions, nedc_
     def co2_parameter_sigma_g_km(test: WltpMeasurement) -> float:
         model, _ = calibrate_vehicle(known.spec, test, "wltp_h")
         conditions, cycle = nedc_conditions_for(model, nedc_conditions.road_load, "nedc_h", None)
-        uncertainty = with_uncertainty(model, simulate(model, conditions, cycle.clutch_disengaged), conditions, "manual").uncertainty
+        structural = structural_error(CalibrationState("manual"))
+        uncertainty = with_uncertainty(model, simulate(model, conditions, cycle.clutch_disengaged), conditions, structural).uncertainty
         return uncertainty.sigma_g_km * np.sqrt(uncertainty.variance_shares["co2_parameters"])
 
     assert co2_parameter_sigma_g_km(noisy) > 3.0 * co2_parameter_sigma_g_km(measured)
