@@ -304,9 +304,14 @@ class Figure:
     svg: Markup
 
 
+def _interval(bounds: list[float | None] | None) -> tuple[float, float] | None:
+    return tuple(bounds) if bounds and None not in bounds else None
+
+
 def result_figures(document: dict) -> list[Figure]:
     """The plots of a result document: per WLTP test measured vs simulated engine speed, coolant
-    temperature and cumulative CO2; the NEDC predicted CO2 per phase; the NEDC cumulative CO2."""
+    temperature and cumulative CO2; the NEDC predicted CO2 per phase and combined, each bar with its 95 %
+    interval; the NEDC cumulative CO2."""
     series = plot_series(document)
     figures = []
     for test in ("wltp_h", "wltp_l", "wltp_m"):
@@ -341,14 +346,18 @@ def result_figures(document: dict) -> list[Figure]:
     if nedc:
         phases = list(dict.fromkeys(phase for values in nedc.values() for phase in values["phases_g_km"]))
         groups = [
-            BarGroup(phase.upper(), [values["phases_g_km"].get(phase) for values in nedc.values()])
+            BarGroup(
+                phase.upper(),
+                [values["phases_g_km"].get(phase) for values in nedc.values()],
+                [_interval((values.get("phase_intervals_g_km") or {}).get(phase)) for values in nedc.values()],
+            )
             for phase in phases
         ]
         groups.append(
             BarGroup(
                 "combined",
                 [values.get("co2_g_km") for values in nedc.values()],
-                [tuple(values["interval_g_km"]) if values.get("interval_g_km") else None for values in nedc.values()],
+                [_interval(values.get("interval_g_km")) for values in nedc.values()],
             )
         )
         labels = [TEST_NAMES[test] for test in nedc]

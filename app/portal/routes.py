@@ -372,8 +372,10 @@ async def result_page(request: Request, context: Context, result_id: str) -> HTM
         for check in report["quality"]
     ]  # fmt: skip
     wltp = {test: document[test] for test in ("wltp_h", "wltp_l", "wltp_m") if document.get(test)}
+    phased = {cycle: document[cycle] for cycle in ("nedc_h", "nedc_l")
+              if (document.get(cycle) or {}).get("phase_intervals_g_km")}  # documents of schema 4 on
     return render(request, "result.html", principal, result=view, document=document, figures=figures,
-                  quality=quality, wltp=wltp)  # fmt: skip
+                  quality=quality, wltp=wltp, phased=phased)  # fmt: skip
 
 
 @dataclass(frozen=True)

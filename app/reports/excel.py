@@ -1,7 +1,7 @@
 """The Excel output report of one result document (openpyxl, native Excel charts).
 
-Sheets: ``Summary`` (declared, predicted and deviation per cycle, the verdict and sampling when the
-document carries them, failures and warnings), ``Calibration`` (identified parameters and fit
+Sheets: ``Summary`` (declared, predicted and deviation per cycle with its 95 % interval, each NEDC phase's
+interval, the verdict and sampling when the document carries them, failures and warnings), ``Calibration`` (identified parameters and fit
 quality per WLTP test), one sheet of 1 Hz series per cycle, and charts: engine speed and coolant
 temperature measured vs simulated on each WLTP test, cumulative CO2 (identified vs simulated on
 WLTP, predicted on NEDC).
@@ -78,7 +78,7 @@ def _summary(workbook: Workbook, document: dict) -> None:
     sheet.append([])
     columns = [
         "Cycle", "Declared [g/km]", "Predicted [g/km]", "95 % interval low [g/km]", "95 % interval high [g/km]",
-        "Deviation [%]", "Outcome", "Phases [g/km]", "Variance shares",
+        "Deviation [%]", "Outcome", "Phases [g/km]", "Variance shares", "Interval widened by",
     ]
     sheet.append([_bold(sheet, title) for title in columns])
     cycle_verdicts = verdict.get("cycles", {}) if isinstance(verdict, dict) else {}
@@ -103,9 +103,12 @@ def _summary(workbook: Workbook, document: dict) -> None:
         shares = ", ".join(
             f"{source} {share:.0%}" for source, share in (values.get("variance_shares") or {}).items() if share is not None
         )
-        row = [CYCLE_LABELS[name], declared, values.get("co2_g_km"), low, high, deviation, outcome, phases, shares]
+        widened_by = ", ".join(values["interval_widened_by"]) or "none" if "interval_widened_by" in values else None
+        row = [CYCLE_LABELS[name], declared, values.get("co2_g_km"), low, high, deviation, outcome, phases, shares,
+               widened_by]
         sheet.append([_number(sheet, value) for value in row])
     sheet.append([])
+    _phase_intervals(sheet, document)
     for title, items in (
         ("Failures", document.get("failures") or []),
         (
@@ -116,6 +119,23 @@ def _summary(workbook: Workbook, document: dict) -> None:
         for index, item in enumerate(items or ["none"]):
             sheet.append([_bold(sheet, title) if index == 0 else None, _text(item)])
         sheet.append([])
+
+
+def _phase_intervals(sheet, document: dict) -> None:
+    """Each NEDC phase's predicted value and 95 % interval (documents of schema 4 on)."""
+    rows = [
+        [f"{CYCLE_LABELS[name]} {phase.upper()}", None, (values.get("phases_g_km") or {}).get(phase), low, high]
+        for name in ("nedc_h", "nedc_l")
+        if (values := document.get(name))
+        for phase, (low, high) in (values.get("phase_intervals_g_km") or {}).items()
+    ]
+    if not rows:
+        return
+    sheet.append([_bold(sheet, title) for title in (
+        "Phase", None, "Predicted [g/km]", "95 % interval low [g/km]", "95 % interval high [g/km]")])
+    for row in rows:
+        sheet.append([_number(sheet, value) for value in row])
+    sheet.append([])
 
 
 def _calibration(workbook: Workbook, document: dict) -> None:

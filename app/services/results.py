@@ -178,6 +178,8 @@ def _notification_record(
         draw_reused=reused,
         submitted_at=submission.created_at,
         completed_at=result.created_at,
+        phase_intervals_g_km={cycle: (result.document.get(cycle) or {}).get("phase_intervals_g_km")
+                              for cycle in ("nedc_h", "nedc_l")},
     )
     return NotificationRecord(
         id=record_id,

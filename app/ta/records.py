@@ -1,12 +1,13 @@
 """The EC notification record: one signed JSON document per TA result, chained to the previous one.
 
-Record fields (schema ``co2ta.ec-notification/2``; version 1 had no interval):
+Record fields (schema ``co2ta.ec-notification/3``; version 1 had no interval, version 2 no phase intervals):
 ``record_id``, ``sequence`` (1, 2, … in issue order), ``previous_record_sha256`` (SHA-256 of the previous
 record's canonical JSON including its signature; ``null`` for the first), ``family_id``,
 ``manufacturer``, ``authority``, ``result_id``, ``submission_id``, ``input_sha256``, ``model_version``,
 ``policy`` (version, tolerance_pct, sampling_rate_pct), ``verdict`` (overall outcome and flags),
 ``cycles`` (per ``nedc_h`` / ``nedc_l``: declared_g_km, predicted_g_km, the prediction's 95 % interval_g_km,
-deviation_pct, declared_in_interval, outcome; ``null`` for the vehicle a one-vehicle family does not have),
+deviation_pct, declared_in_interval, outcome, and ``phase_intervals_g_km``: the 95 % interval of each NEDC
+phase, ``udc`` and ``eudc``; ``null`` for the vehicle a one-vehicle family does not have),
 ``draw`` (draw, sampled, reused, and the signed draw record with its signature, so the draw can be
 recomputed), ``submitted_at``, ``completed_at``, ``issued_at`` (ISO 8601 UTC), ``key_id`` and finally
 ``signature``: Ed25519 over the canonical JSON of every other field (see ``app.ta.signing``).
@@ -22,7 +23,7 @@ from app.canonical import canonical_json
 from app.ta.sampling import SignedDraw, verify_draw
 from app.ta.signing import ServiceKey, sha256_hex, verify_signature
 
-RECORD_SCHEMA = "co2ta.ec-notification/2"
+RECORD_SCHEMA = "co2ta.ec-notification/3"
 RECORD_CYCLE_FIELDS = (
     "declared_g_km", "predicted_g_km", "interval_g_km", "deviation_pct", "declared_in_interval", "outcome"
 )
@@ -46,7 +47,10 @@ def build_record(
     draw_reused: bool,
     submitted_at: datetime,
     completed_at: datetime,
+    phase_intervals_g_km: dict[str, dict[str, list[float]] | None] | None = None,
 ) -> dict:
+    """The signed record; ``phase_intervals_g_km`` maps an NEDC cycle to its phases' intervals (the result
+    document's)."""
     unsigned = {
         "schema": RECORD_SCHEMA,
         "record_id": record_id,
@@ -64,6 +68,7 @@ def build_record(
         "cycles": {
             cycle: None if values is None else
             {name: values.get(name) for name in RECORD_CYCLE_FIELDS}
+            | {"phase_intervals_g_km": (phase_intervals_g_km or {}).get(cycle)}
             for cycle, values in verdict["cycles"].items()
         },
         "draw": {

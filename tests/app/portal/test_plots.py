@@ -125,3 +125,17 @@ def test_result_figures_cover_wltp_signals_and_nedc_phases():
             del signals[name]
             signals[rate_name] = [1.0, 2.0, 3.0]
     assert [figure.heading for figure in result_figures(document)] == headings
+
+
+def test_the_nedc_bars_carry_the_interval_of_each_phase_and_of_the_combined_value():
+    nedc = {"co2_g_km": 150.0, "phases_g_km": {"udc": 190.0, "eudc": 130.0}, "interval_g_km": [145.0, 155.0],
+            "phase_intervals_g_km": {"udc": [180.0, 200.0], "eudc": [126.0, 134.0]}}
+    old_schema = {"co2_g_km": 140.0, "phases_g_km": {"udc": 180.0, "eudc": 120.0}, "interval_g_km": [135.0, 145.0]}
+    figure = next(figure for figure in result_figures({"nedc_h": nedc, "nedc_l": old_schema})
+                  if figure.heading == "NEDC predicted CO2 per phase")
+    chart = ElementTree.fromstring(str(figure.svg))
+    assert len([path for path in chart.iter(f"{SVG}path") if path.get("class") == "error-bar"]) == 4
+    description = chart.find(f"{SVG}desc").text
+    assert "NEDC-H UDC 190.0 (95 % interval 180.0-200.0)" in description
+    assert "NEDC-H EUDC 130.0 (95 % interval 126.0-134.0)" in description
+    assert "NEDC-L UDC 180.0;" in description and "NEDC-L combined 140.0 (95 % interval 135.0-145.0)" in description

@@ -51,6 +51,12 @@ def test_report_has_the_summary_with_verdict_and_sampling(report, document):
     assert nedc_h[5].value == pytest.approx(document["deviation_pct"]["nedc_h"])
     assert nedc_h[6].value == "confirmed"
     assert "structural" in nedc_h[8].value
+    assert nedc_h[9].value == (", ".join(document["nedc_h"]["interval_widened_by"]) or "none")
+    for phase in ("udc", "eudc"):
+        row = _find_row(summary, f"NEDC-H {phase.upper()}")
+        low, high = document["nedc_h"]["phase_intervals_g_km"][phase]
+        assert row[2].value == pytest.approx(document["nedc_h"]["phases_g_km"][phase])
+        assert (row[3].value, row[4].value) == (pytest.approx(low), pytest.approx(high)) and low < row[2].value < high
 
 
 def test_report_has_calibration_and_series_sheets(report, document):

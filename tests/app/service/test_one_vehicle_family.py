@@ -68,6 +68,8 @@ def test_a_family_of_vehicle_l_alone_runs_from_submission_to_ec_record(settings,
         low, high = record["cycles"]["nedc_l"]["interval_g_km"]
         assert low < record["cycles"]["nedc_l"]["predicted_g_km"] < high
         assert record["cycles"]["nedc_l"]["interval_g_km"] == result["document"]["nedc_l"]["interval_g_km"]
+        phase_intervals = record["cycles"]["nedc_l"]["phase_intervals_g_km"]
+        assert phase_intervals == result["document"]["nedc_l"]["phase_intervals_g_km"] and set(phase_intervals) == {"udc", "eudc"}
         assert record["family_id"] == "IP-10-AAA-2017-1003" and record["draw"]["record"]["family_id"] == record["family_id"]
         key = load_or_create_key(settings.resolved_signing_key_path)
         assert verify_record(record, key.public_key) == []
@@ -81,6 +83,8 @@ def test_a_family_of_vehicle_l_alone_runs_from_submission_to_ec_record(settings,
         assert 'data-absent="nedc_h"' in page.text and "vehicle L only" in page.text
         assert f'data-interval="nedc_l">{low:.2f} – {high:.2f}<' in page.text
         assert 'class="error-bar"' in page.text
+        for phase, (phase_low, phase_high) in phase_intervals.items():
+            assert f'data-interval="nedc_l.{phase}">{phase_low:.2f} – {phase_high:.2f}<' in page.text
         assert "WLTP-L engine speed" in page.text and "WLTP-H engine speed" not in page.text
 
         client.headers.update(bearer(auditor))

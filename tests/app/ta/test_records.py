@@ -56,6 +56,7 @@ def a_record(sequence=1, previous=None) -> dict:
         draw_reused=False,
         submitted_at=NOW,
         completed_at=NOW,
+        phase_intervals_g_km={"nedc_h": {"udc": [130.0, 142.0], "eudc": [108.0, 114.0]}},
     )
 
 
@@ -65,7 +66,9 @@ def test_a_record_verifies_with_the_public_key_and_names_what_it_states():
     assert record["cycles"]["nedc_h"]["outcome"] == "confirmed"
     assert record["cycles"]["nedc_h"]["interval_g_km"] == [117.0, 125.0]
     assert record["cycles"]["nedc_h"]["declared_in_interval"] is True
-    assert record["schema"] == "co2ta.ec-notification/2"
+    assert record["cycles"]["nedc_h"]["phase_intervals_g_km"] == {"udc": [130.0, 142.0], "eudc": [108.0, 114.0]}
+    assert record["cycles"]["nedc_l"]["phase_intervals_g_km"] is None
+    assert record["schema"] == "co2ta.ec-notification/3"
     assert record["draw"]["record"]["family_id"] == record["family_id"]
     published = load_public_key(KEY.public_description()["public_key_pem"])
     assert verify_record(record, published) == []
