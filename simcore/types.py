@@ -200,7 +200,7 @@ class CalibrationState:
     gearbox_type: GearboxType
     shape_terms_at_priors: bool = False  # no shape term of the CO2 map was informed by the data
     quality_check_failed: bool = False  # a calibrated submodel missed its quality limit
-    load_signal_left_out: bool = False  # the calibration did not use the engine-load signal
+    load_signal_left_out: bool = False  # the test gave an engine-load signal the calibration left out
 
     @classmethod
     def flag_names(cls) -> tuple[str, ...]:
@@ -271,7 +271,8 @@ class CalibrationReport:
     dynamic radius …); ``series`` holds measured and simulated WLTP series for comparison plots
     (``engine_speed_measured_rpm``, ``engine_speed_simulated_rpm``, ``coolant_measured_c``,
     ``coolant_simulated_c``, ``co2_identified_g_s``, ``co2_simulated_g_s``). ``load_signal_used`` says
-    whether the CO2 fit used the test's engine-load signal, ``load_signal_note`` why not.
+    whether the engine-load column shaped the fuel map; ``load_signal_note`` why a given column was left out
+    (empty where none was given or it was used).
     """
 
     cycle: str

@@ -94,7 +94,8 @@ def calibration_state(report: CalibrationReport, gearbox_type: GearboxType) -> C
             report.parameters.get(f"co2_{name}_identification", 1.0) >= SHAPE_TERM_INFORMED_BELOW for name in SHAPE_TERMS
         ),
         quality_check_failed=any(not quality.passed for quality in report.quality),
-        load_signal_left_out=not report.load_signal_used,
+        # a file without the column has none to leave out: its shape terms stay at their priors
+        load_signal_left_out=not report.load_signal_used and bool(report.load_signal_note),
     )
 
 

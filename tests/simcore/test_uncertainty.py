@@ -9,9 +9,10 @@ from simcore.types import CalibrationReport, CalibrationState, FitQuality
 from simcore.uncertainty import GEARBOX_WITHOUT_TRUTH, calibration_state, structural_error
 
 
-def _report(parameters=None, passed=True, load_signal_used=True) -> CalibrationReport:
+def _report(parameters=None, passed=True, load_signal_used=True, load_signal_note="") -> CalibrationReport:
     quality = (FitQuality("co2_params", "max |phase error| [%]", 0.5, 1.0, passed),)
-    return CalibrationReport("wltp_h", parameters or {}, quality, {}, load_signal_used=load_signal_used)
+    return CalibrationReport("wltp_h", parameters or {}, quality, {}, load_signal_used=load_signal_used,
+                             load_signal_note=load_signal_note)
 
 
 def test_the_calibration_state_follows_the_report():
@@ -21,8 +22,10 @@ def test_the_calibration_state_follows_the_report():
     assert not calibration_state(_report(informed), "manual").shape_terms_at_priors
     uninformed = {"co2_b_identification": 0.9, "co2_c_identification": 1.2}
     assert calibration_state(_report(uninformed), "manual").shape_terms_at_priors
-    assert calibration_state(_report(informed, passed=False, load_signal_used=False), "cvt").flags == (
-        "quality_check_failed", "load_signal_left_out")
+    assert calibration_state(_report(informed, passed=False, load_signal_used=False, load_signal_note="its idle is off"),
+                             "cvt").flags == ("quality_check_failed", "load_signal_left_out")
+    # a test without the column has no signal to leave out
+    assert calibration_state(_report(load_signal_used=False), "manual").flags == ("shape_terms_at_priors",)
 
 
 def test_each_state_with_a_term_widens_the_structural_error_in_variance():
