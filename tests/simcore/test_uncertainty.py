@@ -1,0 +1,39 @@
+"""The structural part of an interval: the calibration's state and the terms it adds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from simcore.types import CalibrationReport, CalibrationState, FitQuality
+from simcore.uncertainty import GEARBOX_WITHOUT_TRUTH, calibration_state, structural_error
+
+
+def _report(parameters=None, passed=True, load_signal_used=True, load_signal_note="") -> CalibrationReport:
+    quality = (FitQuality("co2_params", "max |phase error| [%]", 0.5, 1.0, passed),)
+    return CalibrationReport("wltp_h", parameters or {}, quality, {}, load_signal_used=load_signal_used,
+                             load_signal_note=load_signal_note)
+
+
+def test_the_calibration_state_follows_the_report():
+    held = calibration_state(_report(), "manual")
+    assert held == CalibrationState("manual", shape_terms_at_priors=True) and held.flags == ("shape_terms_at_priors",)
+    informed = {"co2_b_identification": 0.9, "co2_c_identification": 0.3, "co2_a_identification": 0.1}
+    assert not calibration_state(_report(informed), "manual").shape_terms_at_priors
+    uninformed = {"co2_b_identification": 0.9, "co2_c_identification": 1.2}
+    assert calibration_state(_report(uninformed), "manual").shape_terms_at_priors
+    assert calibration_state(_report(informed, passed=False, load_signal_used=False, load_signal_note="its idle is off"),
+                             "cvt").flags == ("quality_check_failed", "load_signal_left_out")
+    # a test without the column has no signal to leave out
+    assert calibration_state(_report(load_signal_used=False), "manual").flags == ("shape_terms_at_priors",)
+
+
+def test_each_state_with_a_term_widens_the_structural_error_in_variance():
+    table = {"combined": {"manual": 1.0, "automatic": 2.0, "quality_check_failed": 3.0, "shape_terms_at_priors": 0.0}}
+    assert structural_error(CalibrationState("manual"), table).pct == {"combined": 1.0}
+    failed = structural_error(CalibrationState("manual", shape_terms_at_priors=True, quality_check_failed=True), table)
+    assert failed.pct["combined"] == pytest.approx(np.hypot(1.0, 3.0))
+    assert failed.widened_by == ("quality_check_failed",)  # a state estimated at zero widens nothing
+    # a state the table has no term for (too few values) adds nothing; a gearbox type without one takes the largest
+    no_signal = structural_error(CalibrationState("cvt", load_signal_left_out=True), table)
+    assert no_signal.pct["combined"] == 2.0 and no_signal.widened_by == (GEARBOX_WITHOUT_TRUTH,)
