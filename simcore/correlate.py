@@ -25,6 +25,7 @@ from simcore.cycles import (
     wltc,
     wltc_class,
 )
+from simcore.electrics import WLTP_INITIAL_SOC_PCT
 from simcore.simulate import VehicleModel, simulate
 from simcore.types import (
     CalibrationReport,
@@ -47,7 +48,6 @@ from simcore.uncertainty import (
 
 NEDC_INITIAL_TEMPERATURE_C = 25.0
 NEDC_INITIAL_SOC_PCT = 99.0
-WLTP_INITIAL_SOC_PCT = 90.0
 NEDC_DYNO_AXES = 1
 # Beyond this deviation of the WLTP self-prediction from the measured WLTP the calibration is not trusted.
 WLTP_SELF_CHECK_TOLERANCE_PCT = 4.0

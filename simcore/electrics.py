@@ -8,6 +8,12 @@ While the engine runs the alternator delivers its calibrated running current (th
 the difference to the load), but no more than the load once the battery is full; on braking with energy
 recuperation it delivers its recuperation current. With the engine off (start-stop) the battery alone
 carries the load.
+
+An alternator with a state-of-charge strategy (the official tool's charging statuses: off, on for the SOC,
+on for braking recuperation) lets the battery carry the load while its charge is high: it starts charging
+when the state of charge falls below one level and charges until it rises above a higher one (hysteresis).
+Then the running current is what it delivers while not charging, and its charging current while charging.
+Without such a strategy the running current holds at every state of charge.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# The state of charge a WLTP test starts from as the official tool assumes it (notes: WLTP 90 %, NEDC 99 %).
+WLTP_INITIAL_SOC_PCT = 90.0
 
 @dataclass(frozen=True)
 class ElectricsModel:
@@ -28,19 +36,31 @@ class ElectricsModel:
     alternator_efficiency: float
     battery_capacity_ah: float
     has_energy_recuperation: bool = False
+    # The state-of-charge strategy [A, %]: None where the running current holds at every state of charge.
+    charging_current_a: float | None = None
+    charge_from_soc_pct: float = 0.0
+    charge_to_soc_pct: float = 100.0
+
+
+def charging(model: ElectricsModel, soc_pct: float, was_charging: bool) -> bool:
+    """Whether the state-of-charge strategy charges this second, given whether it charged the one before."""
+    if model.charging_current_a is None:
+        return False
+    return soc_pct < (model.charge_to_soc_pct if was_charging else model.charge_from_soc_pct)
 
 
 def alternator_delivered_current_a(
-    model: ElectricsModel, engine_on: bool, braking: bool, battery_full: bool
+    model: ElectricsModel, engine_on: bool, braking: bool, battery_full: bool, is_charging: bool = False
 ) -> float:
     """Current the alternator delivers [A, ≥ 0] in one state (called once per second by the state loop of ``simulate``)."""
     if not engine_on:
         return 0.0
     if braking and model.has_energy_recuperation:
         return model.recuperation_current_a
+    current = model.charging_current_a if is_charging else model.running_current_a
     if battery_full:
-        return min(model.running_current_a, model.load_current_a)
-    return model.running_current_a
+        return min(current, model.load_current_a)
+    return current
 
 
 def alternator_power_kw(delivered_current_a: np.ndarray, model: ElectricsModel) -> np.ndarray:

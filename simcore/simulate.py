@@ -27,6 +27,7 @@ from simcore.electrics import (
     ElectricsModel,
     alternator_delivered_current_a,
     alternator_power_kw,
+    charging,
     state_of_charge_step_pct,
 )
 from simcore.engine import (
@@ -186,6 +187,7 @@ def _engine_state_loop(
     soc = conditions.initial_state_of_charge_pct
     on = True
     on_time = 0.0
+    is_charging = False
     temperatures = [0.0] * n
     engine_on = [True] * n
     currents = [0.0] * n
@@ -194,7 +196,8 @@ def _engine_state_loop(
     capacity = electrics.battery_capacity_ah
     for i in range(n):
         on, on_time = engine_step(ss, times[i], still[i], leaving[i], temperature, on, on_time)
-        delivered = alternator_delivered_current_a(electrics, on, decelerating[i], soc >= 100.0)
+        is_charging = charging(electrics, soc, is_charging)
+        delivered = alternator_delivered_current_a(electrics, on, decelerating[i], soc >= 100.0, is_charging)
         soc = state_of_charge_step_pct(soc, delivered - load, capacity)
         temperatures[i] = temperature
         engine_on[i] = on

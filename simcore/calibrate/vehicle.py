@@ -33,7 +33,7 @@ from simcore.calibrate.thermal import calibrate_thermal
 from simcore.clutch_tc import coupling_power_in_kw
 from simcore.co2 import EngineMapContext, fuel_rate_g_s, initial_co2_parameters
 from simcore.cycles import WLTC_PHASE_BOUNDS_S, phase_distances_km
-from simcore.electrics import alternator_power_kw
+from simcore.electrics import WLTP_INITIAL_SOC_PCT, alternator_power_kw
 from simcore.engine import (
     auxiliary_power_kw,
     brake_mean_effective_pressure_bar,
@@ -256,7 +256,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
     measured_test = CycleConditions(
         name=name, road_load=test.road_load, times_s=times, velocity_kmh=velocity,
         phase_names=WLTP_PHASES, phase_bounds_s=WLTC_PHASE_BOUNDS_S,
-        initial_temperature_c=test.initial_temperature_c, initial_state_of_charge_pct=90.0,
+        initial_temperature_c=test.initial_temperature_c, initial_state_of_charge_pct=WLTP_INITIAL_SOC_PCT,
         gears=gears if spec.drivetrain.gearbox_type == "manual" else None,
     )
     resimulated = simulate(model, measured_test)

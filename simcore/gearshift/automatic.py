@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from simcore.calibrate.stumps import best_threshold, best_thresholds
 from simcore.engine import full_load_power_kw
 
 # Near the NEDC's constant speeds the limits are moved so that a steady cruise runs in the higher gear.
@@ -140,36 +141,6 @@ def _walk_gears(limits: ShiftLimits, velocity_kmh, wheel_power_kw, feasible, ned
     return np.asarray(gears, dtype=int)
 
 
-def _best_thresholds(values: np.ndarray, exceeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per row of ``values`` (candidates × samples): the threshold with the fewest misclassified samples
-    for the rule ``value > threshold ⇔ exceeds``, and that number of misclassified samples.
-
-    A decision stump: every midpoint between sorted neighbours is a candidate, errors are counted with
-    cumulative sums, then recounted exactly at the chosen threshold (ties in the values).
-    """
-    order = np.argsort(values, axis=1, kind="stable")
-    x = np.take_along_axis(values, order, axis=1)
-    y = exceeds[order]
-    zeros = np.zeros((x.shape[0], 1), dtype=int)
-    # errors(k) with the threshold just above x[k-1]: exceeding samples at or below + holding ones above.
-    exceeding_below = np.concatenate((zeros, np.cumsum(y, axis=1)), axis=1)
-    holding_above = np.concatenate((zeros, np.cumsum((~y)[:, ::-1], axis=1)), axis=1)[:, ::-1]
-    errors = exceeding_below + holding_above
-    k = np.argmin(errors[:, 1:-1], axis=1) + 1 if x.shape[1] > 1 else np.ones(x.shape[0], dtype=int)
-    rows = np.arange(x.shape[0])
-    thresholds = 0.5 * (x[rows, k - 1] + x[rows, np.minimum(k, x.shape[1] - 1)])
-    misclassified = np.sum((values > thresholds[:, None]) != exceeds[None, :], axis=1)
-    return thresholds, misclassified
-
-
-def _best_threshold(values: np.ndarray, exceeds: np.ndarray) -> float | None:
-    """The stump threshold for one set of values; None without samples of both classes."""
-    if values.size == 0 or exceeds.all() or not exceeds.any():
-        return None
-    thresholds, _ = _best_thresholds(values[None, :], exceeds)
-    return float(thresholds[0])
-
-
 def _discriminant_slope(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> float | None:
     """Power slope s [km/h per kW] of the linear discriminant between held and left seconds.
 
@@ -192,8 +163,9 @@ def _discriminant_slope(velocity: np.ndarray, power: np.ndarray, exceeds: np.nda
 SLOPE_GRID_KMH_PER_KW = np.linspace(0.0, 1.5, 31)
 
 
-def _gspv_boundary(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> tuple[float, float] | None:
-    """(v0, s) of the boundary v = v0 + s·P with the fewest misclassified seconds.
+def _gspv_boundaries(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(v0, s) of every boundary v = v0 + s·P with the fewest misclassified seconds: several where the
+    seconds do not tell the slopes apart (``fit_limits`` chooses among them).
 
     A fixed grid of slopes and a finer one around the discriminant's slope are tried, each with its best
     intercept (a stump on v − s·P): the discriminant alone is imprecise where the data are separable.
@@ -202,9 +174,25 @@ def _gspv_boundary(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray)
     if slope is None:
         return None
     candidates = np.unique(np.concatenate((SLOPE_GRID_KMH_PER_KW, slope * np.linspace(0.5, 1.5, 21))))
-    thresholds, misclassified = _best_thresholds(velocity[None, :] - candidates[:, None] * power[None, :], exceeds)
-    best = int(np.argmin(misclassified))
-    return float(thresholds[best]), float(candidates[best])
+    thresholds, misclassified = best_thresholds(velocity[None, :] - candidates[:, None] * power[None, :], exceeds)
+    best = misclassified == misclassified.min()
+    return thresholds[best], candidates[best]
+
+
+def _choose_among_equals(found: list) -> None:
+    """Sets each gear's limit and slope from its equally good boundaries (``_gspv_boundaries``): the slope
+    nearest the median of the slopes the other gears' seconds decide alone.
+
+    Where a gear's seconds leave the slope open they come from one kind of driving: first gear is left in
+    the WLTP's launches only, at high power, so any slope separates them equally well and the lowest one
+    would keep the box in first at a light cruise the WLTP never shows in first (the NEDC's 15 km/h). The box's
+    other gears tell how its limits move with the load.
+    """
+    decided = [slopes[0] for _, _, slopes, _, _ in found if slopes.size == 1]
+    reference = float(np.median(decided)) if decided else 0.0
+    for gear, thresholds, slopes, limits, gear_slopes in found:
+        k = int(np.argmin(np.abs(slopes - reference)))
+        limits[gear - 1], gear_slopes[gear - 1] = thresholds[k], slopes[k]
 
 
 def fit_limits(
@@ -236,6 +224,7 @@ def fit_limits(
     down = np.full(n_gears, np.nan)
     up_slope = np.zeros(n_gears)
     down_slope = np.zeros(n_gears)
+    boundaries_by_direction: tuple[list, list] = ([], [])
     for gear in range(1, n_gears + 1):
         in_gear = decided & (previous == gear)
         cases = (
@@ -243,13 +232,15 @@ def fit_limits(
             # Held means at or above the down-shift limit: the "exceeds" class is the held one.
             (in_gear & (gear > 1) & (current <= gear) & feasible[rows, gear], current == gear, down, down_slope),
         )
-        for mask, exceeds, limits, slopes in cases:
-            boundary = _gspv_boundary(v_now[mask], p_now[mask], exceeds[mask]) if kind.startswith("GSPV") else None
-            if boundary is not None:
-                limits[gear - 1], slopes[gear - 1] = boundary
+        for found, (mask, exceeds, limits, slopes) in zip(boundaries_by_direction, cases, strict=True):
+            boundaries = _gspv_boundaries(v_now[mask], p_now[mask], exceeds[mask]) if kind.startswith("GSPV") else None
+            if boundaries is not None:
+                found.append((gear, *boundaries, limits, slopes))
             else:
-                threshold = _best_threshold(v_now[mask], exceeds[mask])
+                threshold = best_threshold(v_now[mask], exceeds[mask])
                 limits[gear - 1] = threshold if threshold is not None else np.nan
+    for found in boundaries_by_direction:
+        _choose_among_equals(found)
     default_up = np.linspace(15.0, 15.0 * n_gears, n_gears)
     up = np.maximum.accumulate(np.where(np.isfinite(up), up, default_up))
     up[-1] = np.inf

@@ -144,8 +144,8 @@ def test_authority_uploads_follows_the_job_reads_the_result_downloads_and_signs_
     errors = page.locator("#input-errors")
     assert "2 problems to fix; nothing was stored or queued" in errors.inner_text()
     rows = errors.locator("tbody tr").all_inner_texts()
-    assert any("Inputs.mt!C12" in row and "two litres" in row and "valid number" in row for row in rows), rows
-    assert any("Inputs.mt!D31" in row and "greater than or equal to 400" in row for row in rows), rows
+    assert any("Inputs.mt!C12" in row and "two litres" in row and "is not a number" in row for row in rows), rows
+    assert any("Inputs.mt!D31" in row and "below the lowest value allowed, 400" in row for row in rows), rows
     screenshot(page, "03-upload-errors")
 
     drop_file(page, "[data-drop-zone]", "co2mpas_conventional_ta.xlsx", DEMO.read_bytes())

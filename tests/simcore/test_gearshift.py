@@ -155,6 +155,21 @@ def test_fit_limits_recovers_gspv_power_slopes():
     assert gspv_match > 0.97 and gspv_match > cmv_match
 
 
+def test_a_gear_whose_seconds_leave_its_slope_open_takes_the_slope_the_other_gears_decide():
+    cycle = cycles.wltc("3b")
+    velocity = np.asarray(cycle.velocity_kmh, dtype=float)
+    power = (1500.0 * np.gradient(velocity / 3.6) + 150.0 + 0.04 * velocity**2) * velocity / 3600.0
+    slopes = (0.3,) * 6
+    truth = ShiftLimits("GSPV", (15.0, 30.0, 45.0, 60.0, 78.0, math.inf), (0.0, 8.0, 20.0, 33.0, 46.0, 62.0),
+                        up_slope_kmh_per_kw=slopes, down_slope_kmh_per_kw=slopes)
+    gears = predict_gears(truth, velocity, power, all_feasible(velocity.size))
+    fitted = fit_limits(gears, velocity, power, 6, "GSPV")
+    # First gear is left in launches only, where every slope separates the seconds equally well: the lowest
+    # slope would hold first up to 17 km/h at any load, the true box leaves it at 15 km/h on a light cruise.
+    assert fitted.up_slope_kmh_per_kw[0] == pytest.approx(0.3, abs=0.05)
+    assert fitted.up_kmh[0] == pytest.approx(15.0, abs=0.5)
+
+
 def test_shifted_limits_move_together_and_the_calibration_keeps_the_offset_with_the_least_speed_error():
     from simcore.calibrate.shifting import calibrate_shifting, shifted
 

@@ -18,6 +18,7 @@ from app.jobs import queue
 from app.jobs.worker import Worker
 from app.main import create_app
 from app.services.access import revoke_key
+from app.ta.records import RECORD_SCHEMA
 
 XLSX = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
 DEMO = files("app") / "data" / "co2mpas_conventional_ta.xlsx"
@@ -298,7 +299,7 @@ def test_the_family_case_page_is_for_its_tenants_and_its_forms_for_the_roles_the
     refused = client.post(f"{family_page}/steps", data={"step": "accept_declared", "csrf_token": csrf_of(page.text)})
     assert refused.status_code == 403 and "taken by the authority" in refused.text
     with client.stream("GET", f"{family_page}/chain.json") as chain:
-        assert chain.status_code == 200 and '"co2ta.ec-notification/2"' in chain.read().decode()
+        assert chain.status_code == 200 and f'"{RECORD_SCHEMA}"' in chain.read().decode()
 
     sign_in(client, keys["authority"])
     page = client.get(family_page)

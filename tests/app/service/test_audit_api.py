@@ -127,7 +127,8 @@ def check_filters_and_pagination_select_the_right_results(world):
     assert total(created_from="2000-01-01T00:00:00", created_to="2000-01-02") == 0  # no zone: UTC
     assert total(mode="ta") == len(items) and total(mode="engineering") == 0
 
-    pages = [as_auditor(world, "/api/v1/audit/results", limit=3, offset=offset).json() for offset in (0, 3, 6)]
+    pages = [as_auditor(world, "/api/v1/audit/results", limit=3, offset=offset).json()
+             for offset in range(0, len(items) + 3, 3)]
     paged_ids = [item["result_id"] for page in pages for item in page["items"]]
     assert paged_ids == [item["result_id"] for item in items]  # same order, no duplicates, nothing lost
 
