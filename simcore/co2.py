@@ -148,6 +148,7 @@ class EngineMapContext:
     technologies: Technologies = Technologies()
     idle_speed_rpm: float = 0.0  # hot idle speed
     idle_fuel_g_s: float | None = None  # hot idle consumption; None: idling follows the map
+    idle_load_power_kw: float = 0.0  # what it drives while idling (``simcore.calibrate.vehicle.idle_load_power_kw``)
 
 
 def _in_region(bmep, piston_speed, ctx: EngineMapContext, region: tuple[float, float]) -> np.ndarray:

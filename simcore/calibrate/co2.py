@@ -84,10 +84,11 @@ IDLE_AGREEMENT_RATIO = 1.3
 MIN_IDLE_SAMPLES = 10
 # The coolant within this margin of the thermostat counts as warm for the idle agreement [K].
 WARM_MARGIN_K = 5.0
-# Without the engine load, the warm map at zero load and idle speed continues the declared hot idle
-# consumption (1 σ, relative): a fuel map is continuous, so the idle pins the friction at low speed, where the
-# NEDC idles and cruises. With the load the data show the map there and the constraint is dropped: the
-# official tool's own engines idle on a separate branch, up to 40 % below their map.
+# Without the engine load, the warm map at idle speed, driving the idle's own loads (the auxiliaries and the
+# alternator supplying the electric load: the battery is balanced when the idle consumption is declared),
+# continues the declared hot idle consumption (1 σ, relative): a fuel map is continuous, so the idle pins the
+# friction at low speed, where the NEDC idles and cruises. With the load the data show the map there and the
+# constraint is dropped: the official tool's own engines idle on a separate branch, up to 40 % below their map.
 IDLE_CONTINUITY_SIGMA_RELATIVE = 0.05
 # The 95 % quantile of χ² with one degree of freedom: the continuity is one constraint, dropped where the
 # fit's objective rises by more than this when it is imposed (a likelihood-ratio test, not a fitted constant).
@@ -325,9 +326,10 @@ def _explained_share(model: np.ndarray, observed: np.ndarray) -> float:
 
 
 def _map_idle_fuel_g_s(params: CO2Parameters, ctx: EngineMapContext) -> float:
-    """The warm map's fuel [g/s] at the idle speed and zero brake power."""
+    """The warm map's fuel [g/s] at the idle speed, driving what the engine drives at idle (``idle_load_power_kw``)."""
     speed = np.array([ctx.idle_speed_rpm])
-    return float(fuel_rate_g_s(np.array([1e-6]), speed, np.array([params.trg_c]), params, ctx)[0])
+    power = np.array([max(ctx.idle_load_power_kw, 1e-6)])
+    return float(fuel_rate_g_s(power, speed, np.array([params.trg_c]), params, ctx)[0])
 
 
 def _map_fit(series, bag_g, bounds, ctx, priors, start: CO2Parameters, rebuilt, idle_continuity: bool):

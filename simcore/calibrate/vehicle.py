@@ -33,7 +33,7 @@ from simcore.calibrate.thermal import calibrate_thermal
 from simcore.clutch_tc import coupling_power_in_kw
 from simcore.co2 import EngineMapContext, fuel_rate_g_s, initial_co2_parameters
 from simcore.cycles import WLTC_PHASE_BOUNDS_S, phase_distances_km
-from simcore.electrics import WLTP_INITIAL_SOC_PCT, alternator_power_kw
+from simcore.electrics import WLTP_INITIAL_SOC_PCT, ElectricsModel, alternator_power_kw
 from simcore.engine import (
     auxiliary_power_kw,
     brake_mean_effective_pressure_bar,
@@ -85,7 +85,17 @@ UNMEASURED_CURRENT_SHARE = 0.5
 HOT_START_MARGIN_K = 10.0
 
 
-def _engine_map_context(spec: VehicleSpec, idle_rpm: float, full_load: tuple[np.ndarray, np.ndarray]) -> EngineMapContext:
+def idle_load_power_kw(idle_rpm: float, capacity_cc: float, electrics: ElectricsModel) -> float:
+    """What the engine drives while it idles with the battery balanced, as its idle consumption is declared [kW]:
+    the auxiliaries and the alternator supplying the electric load."""
+    speed = np.array([idle_rpm])
+    return float((auxiliary_power_kw(speed, capacity_cc)
+                  + alternator_power_kw(np.array([electrics.load_current_a]), electrics))[0])
+
+
+def _engine_map_context(
+    spec: VehicleSpec, idle_rpm: float, full_load: tuple[np.ndarray, np.ndarray], electrics: ElectricsModel
+) -> EngineMapContext:
     """The engine as the fuel map sees it; a declared hot idle consumption is the fuel while idling."""
     engine = spec.engine
     speeds, powers = full_load
@@ -100,6 +110,7 @@ def _engine_map_context(spec: VehicleSpec, idle_rpm: float, full_load: tuple[np.
         technologies=spec.technologies,
         idle_speed_rpm=idle_rpm,
         idle_fuel_g_s=engine.idle_fuel_g_s,
+        idle_load_power_kw=idle_load_power_kw(idle_rpm, engine.capacity_cc, electrics),
     )
 
 
@@ -215,7 +226,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         + engine_inertia_power_kw(running_speed, times, spec.engine.capacity_cc),
         0.0,
     )
-    ctx = _engine_map_context(spec, idle.hot_idle_rpm, full_load)
+    ctx = _engine_map_context(spec, idle.hot_idle_rpm, full_load, electrics)
     initial = initial_co2_parameters(spec.engine.ignition_type, spec.engine.is_turbo, spec.engine.stroke_mm, thermostat)
     idling = disengaged & engine_on
     series = OperatingSeries(times, velocity, running_speed, engine_power, coolant, idling)

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from simcore import cycles
-from simcore.calibrate.vehicle import calibrate_vehicle
+from simcore.calibrate.vehicle import calibrate_vehicle, idle_load_power_kw
 from simcore.clutch_tc import SlipModel
 from simcore.co2 import CO2Parameters, fuel_rate_g_s, initial_co2_parameters
 from simcore.correlate import nedc_conditions as nedc_conditions_for
@@ -330,9 +330,11 @@ def test_a_percent_torque_column_is_left_out_and_named(shape, diesel_model, wltc
 
 
 def _with_declared_idle(model: VehicleModel, share_of_map: float) -> VehicleModel:
-    """``model`` idling on ``share_of_map`` of its warm map's fuel at idle speed, with that consumption declared."""
+    """``model`` idling on ``share_of_map`` of its warm map's fuel at idle speed and the idle's own loads, with that
+    consumption declared."""
     idle_rpm = model.idle.hot_idle_rpm
-    on_map = float(fuel_rate_g_s(np.array([1e-6]), np.array([idle_rpm]), np.array([model.co2.trg_c]),
+    idle_power = idle_load_power_kw(idle_rpm, model.engine_map.capacity_cc, model.electrics)
+    on_map = float(fuel_rate_g_s(np.array([idle_power]), np.array([idle_rpm]), np.array([model.co2.trg_c]),
                                  model.co2, replace(model.engine_map, idle_speed_rpm=idle_rpm))[0])
     declared = share_of_map * on_map
     engine = replace(model.spec.engine, idle_fuel_g_s=declared)
@@ -355,3 +357,19 @@ def test_the_idle_continuity_is_kept_only_where_the_bags_agree(
     assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
     truth, predicted = _nedc(known, nedc_conditions.road_load), _nedc(recovered, nedc_conditions.road_load)
     assert (predicted.co2_g_km / truth.co2_g_km - 1.0) * 100.0 == pytest.approx(0.0, abs=1.5)
+
+
+def test_the_idle_continuity_holds_the_map_at_the_idle_loads(diesel_model, wltc_conditions):
+    """The idle consumption is declared with the battery balanced: the engine idles driving its auxiliaries and
+    the alternator that supplies the electric load (here 25 A, about 0.5 kW). The recovered map burns the
+    declared consumption there, not at zero power, and its friction is the known engine's."""
+    known = _with_declared_idle(_vehicle(diesel_model, "indicated", "manual"), 1.0)
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=False)
+    recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
+    assert report.parameters["co2_idle_continuity_used"] == 1.0
+    idle_power = idle_load_power_kw(recovered.idle.hot_idle_rpm, recovered.engine_map.capacity_cc, recovered.electrics)
+    assert idle_power == pytest.approx(0.55, abs=0.05)
+    on_map = fuel_rate_g_s(np.array([idle_power]), np.array([recovered.idle.hot_idle_rpm]),
+                           np.array([recovered.co2.trg_c]), recovered.co2, recovered.engine_map)[0]
+    assert on_map == pytest.approx(known.spec.engine.idle_fuel_g_s, rel=0.02)
+    assert recovered.co2.l == pytest.approx(known.co2.l, abs=0.1)
