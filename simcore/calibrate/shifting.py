@@ -11,6 +11,9 @@ from simcore.gearshift.automatic import ShiftLimits, feasible_gears, fit_limits,
 
 # The common offsets of the limits tried [km/h]: a lead or lag of a few seconds of a WLTP acceleration.
 LIMIT_OFFSETS_KMH = tuple(np.arange(-4.0, 4.01, 0.5))
+# The minimum times in gear tried [s]: none, or a box that holds each gear it engages up to 4 s (the dev
+# generator's boxes hold 3 s; GTR 15's manual gear use asks for at least 3 s per gear).
+MIN_TIMES_IN_GEAR_S = (1, 2, 3, 4)
 
 
 def calibrate_shifting(
@@ -23,8 +26,13 @@ def calibrate_shifting(
     min_driving_speed_rpm: float,
     full_load: tuple[np.ndarray, np.ndarray],
 ) -> tuple[ShiftLimits, dict[str, float], float]:
-    """Fit both candidate models; keep the one whose predicted gears best reproduce the engine speed, its
-    limits then moved together by the offset that reproduces the engine speed best.
+    """Fit both candidate models, each with every minimum time in gear (``MIN_TIMES_IN_GEAR_S``); keep the one
+    whose predicted gears best reproduce the engine speed, its limits then moved together by the offset that
+    reproduces the engine speed best.
+
+    A box that holds each gear it engages for a few seconds passes its gears at that pace through a hard
+    acceleration: without that minimum the limits fitted to its seconds come out too high (the seconds it held
+    a gear just engaged look like seconds below the limit) and it holds a low gear on a light cruise.
 
     Each limit is fitted to classify the seconds that held or left a gear, not to reproduce the engine speed,
     which is what the CO2 follows; the official tool optimises its limits on the engine-speed error for that
@@ -38,15 +46,19 @@ def calibrate_shifting(
     feasible = feasible_gears(velocity_kmh, gearbox_power_kw, svr, min_driving_speed_rpm, *full_load)
     moving = (velocity_kmh > 0.0) & (engine_speed_rpm > 0.0)
     scores: dict[str, float] = {}
-    candidates = [fit_limits(gears, velocity_kmh, wheel_power_kw, n_gears, kind, feasible) for kind in ("CMV", "GSPV")]
 
     def speed_error_rpm(limits: ShiftLimits) -> float:
         predicted = predict_gears(limits, velocity_kmh, wheel_power_kw, feasible)
         return float(np.mean(np.abs(velocity_kmh[moving] * (svr[predicted[moving]] - svr[gears[moving]]))))
 
-    for limits in candidates:
-        scores[limits.kind] = speed_error_rpm(limits)
-    best = min(candidates, key=lambda limits: scores[limits.kind])
+    best, best_error = None, np.inf
+    for kind in ("CMV", "GSPV"):
+        for min_time_s in MIN_TIMES_IN_GEAR_S:
+            limits = fit_limits(gears, velocity_kmh, wheel_power_kw, n_gears, kind, feasible, min_time_s)
+            error = speed_error_rpm(limits)
+            scores[kind] = min(scores.get(kind, np.inf), error)
+            if error < best_error:
+                best, best_error = limits, error
     offset = min(LIMIT_OFFSETS_KMH, key=lambda kmh: speed_error_rpm(shifted(best, kmh)))
     return shifted(best, offset), scores, float(offset)
 

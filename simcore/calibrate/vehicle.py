@@ -345,6 +345,7 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         **{f"gear_ratio_{i + 1}": r for i, r in enumerate(gear_ratios)},
         **{f"shifting_mae_{k}_rpm": v for k, v in shifting_scores.items()},
         **({} if shift_offset is None else {"shifting_limit_offset_kmh": shift_offset}),
+        **({} if shifting is None else {"shifting_min_time_in_gear_s": float(shifting.min_time_in_gear_s)}),
         **({} if shifting_speed_mae is None else {"engine_speed_mae_predicted_gears_rpm": shifting_speed_mae}),
     }
     report = CalibrationReport(

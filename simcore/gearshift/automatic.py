@@ -35,6 +35,8 @@ class ShiftLimits:
 
     ``up_kmh`` has no meaning for the top gear and ``down_kmh`` none for first (set to inf / 0). The
     slopes [km/h per kW of positive wheel power] move each limit with the load (GSPV); empty = 0 (CMV).
+    A box that holds each gear it engages for a few seconds (``min_time_in_gear_s`` > 1) shifts once per
+    decision; with 1 it may pass several gears in one second.
     """
 
     kind: str  # "CMV" | "GSPV"
@@ -42,6 +44,7 @@ class ShiftLimits:
     down_kmh: tuple[float, ...]
     up_slope_kmh_per_kw: tuple[float, ...] = ()
     down_slope_kmh_per_kw: tuple[float, ...] = ()
+    min_time_in_gear_s: int = 1  # a gear engaged is held at least this long [s]
 
     def slopes(self) -> tuple[np.ndarray, np.ndarray]:
         """Per-gear (up, down) slopes, zeros where none are set."""
@@ -80,6 +83,14 @@ def feasible_gears(
     return ok
 
 
+def seconds_in_gear(gears: np.ndarray) -> np.ndarray:
+    """For each second, how long [s] its gear has been engaged, counting that second (1 on a change)."""
+    g = np.asarray(gears, dtype=int)
+    index = np.arange(g.size)
+    starts = np.where(np.concatenate(([True], np.diff(g) != 0)), index, 0)
+    return index - np.maximum.accumulate(starts) + 1
+
+
 def predict_gears(
     limits: ShiftLimits,
     velocity_kmh: np.ndarray,
@@ -115,28 +126,43 @@ def _walk_gears(limits: ShiftLimits, velocity_kmh, wheel_power_kw, feasible, ned
     feasible = np.asarray(feasible)
     feasible_bits = (feasible @ (1 << np.arange(feasible.shape[1]))).tolist()
     bit = [1 << g for g in range(top + 2)]
+    dwell = limits.min_time_in_gear_s
+    # One shift per decision where the box holds its gears: the gear just engaged is then held.
+    steps = top if dwell <= 1 else 1
     gears = [1] * len(velocity)
     gear = 1
+    held_s = dwell
     for i, v in enumerate(velocity):
+        engaged = gear
         if v <= 0.0:
             gear = 1
         else:
             allowed = feasible_bits[i]
             p = power[i]
-            while gear < top and allowed & bit[gear + 1]:
+            free = held_s >= dwell
+            shifted = 0
+            while free and shifted < steps and gear < top and allowed & bit[gear + 1]:
                 limit = up[gear] + up_slope[gear] * p
                 if nedc_cruise_correction:
                     limit = _below_cruise(limit, _NEDC_CRUISE_SPEEDS_UP_KMH, 0.5)
                 if v <= limit:
                     break
                 gear += 1
+                shifted += 1
+            # A gear the engine can no longer drive is left at once, held or not.
             while gear > 1:
+                if not allowed & bit[gear]:
+                    gear -= 1
+                    continue
+                if not free:
+                    break
                 limit = down[gear] + down_slope[gear] * p
                 if nedc_cruise_correction:
                     limit = _below_cruise(limit, _NEDC_CRUISE_SPEEDS_DOWN_KMH, 1.0)
-                if v >= limit and allowed & bit[gear]:
+                if v >= limit:
                     break
                 gear -= 1
+        held_s = held_s + 1 if gear == engaged else 1
         gears[i] = gear
     return np.asarray(gears, dtype=int)
 
@@ -202,6 +228,7 @@ def fit_limits(
     n_gears: int,
     kind: str,
     feasible: np.ndarray | None = None,
+    min_time_in_gear_s: int = 1,
 ) -> ShiftLimits:
     """Limits that reproduce the gears observed on a WLTP test second by second.
 
@@ -210,7 +237,9 @@ def fit_limits(
     limit. CMV: each limit is the velocity threshold that misclassifies the fewest of those seconds (a
     decision stump on held vs left). GSPV: each limit is a linear boundary in (velocity, wheel power), a
     per-gear intercept and power slope, with the fewest misclassified seconds. Gears never left upwards get a limit
-    proportional to their position.
+    proportional to their position. A second the box held its gear because it had just engaged it
+    (``min_time_in_gear_s``) says nothing of the limits and is left out: beyond them the box would otherwise seem
+    to hold each gear a few km/h longer than it does.
     """
     g = np.asarray(gears, dtype=int)
     velocity = np.asarray(velocity_kmh, dtype=float)
@@ -218,7 +247,8 @@ def fit_limits(
     if feasible is None:
         feasible = np.ones((g.size, n_gears + 1), dtype=bool)
     previous, current = g[:-1], g[1:]
-    decided = (previous > 0) & (current > 0) & (velocity[1:] > 0.0)
+    locked = (seconds_in_gear(g)[:-1] < min_time_in_gear_s) & (current == previous)
+    decided = (previous > 0) & (current > 0) & (velocity[1:] > 0.0) & ~locked
     v_now, p_now, rows = velocity[1:], power[1:], np.arange(1, g.size)
     up = np.full(n_gears, np.nan)
     down = np.full(n_gears, np.nan)
@@ -252,4 +282,5 @@ def fit_limits(
         "up_slope_kmh_per_kw": tuple(float(x) for x in up_slope),
         "down_slope_kmh_per_kw": tuple(float(x) for x in down_slope),
     }
-    return ShiftLimits(kind, tuple(float(u) for u in up), tuple(float(d) for d in down), **slopes)
+    return ShiftLimits(kind, tuple(float(u) for u in up), tuple(float(d) for d in down), **slopes,
+                       min_time_in_gear_s=min_time_in_gear_s)

@@ -1,12 +1,19 @@
 """Automatic shifting: limits and hysteresis on synthetic traces, the NEDC correction, fitting limits back."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from simcore import cycles
-from simcore.gearshift.automatic import ShiftLimits, feasible_gears, fit_limits, predict_gears
+from simcore.gearshift.automatic import (
+    ShiftLimits,
+    feasible_gears,
+    fit_limits,
+    predict_gears,
+    seconds_in_gear,
+)
 
 UP_KMH = (15.0, 30.0, 45.0, 60.0, 75.0, math.inf)
 DOWN_KMH = (0.0, 10.0, 25.0, 40.0, 55.0, 70.0)
@@ -192,3 +199,52 @@ def test_shifted_limits_move_together_and_the_calibration_keeps_the_offset_with_
     error = float(np.mean(np.abs(velocity[moving] * (svr[predicted[moving]] - svr[gears[moving]]))))
     assert error <= min(scores.values()) + 1e-9
     assert offset in np.arange(-4.0, 4.01, 0.5)
+
+
+def test_seconds_in_gear_count_from_each_change():
+    assert seconds_in_gear(np.array([1, 1, 2, 2, 2, 3, 1])).tolist() == [1, 2, 1, 2, 3, 1, 1]
+
+
+def test_a_box_that_holds_its_gears_shifts_once_per_decision_and_holds_each_gear_its_minimum_time():
+    # From 5 km/h to a speed above three up-shift limits at once.
+    velocity = np.array([0.0, 5.0] + [50.0] * 8)
+    feasible = all_feasible(velocity.size)
+    free = predict_gears(CMV, velocity, np.zeros(velocity.size), feasible)
+    held = predict_gears(replace(CMV, min_time_in_gear_s=3), velocity, np.zeros(velocity.size), feasible)
+    assert free.tolist() == [1, 1, 4, 4, 4, 4, 4, 4, 4, 4]
+    assert held.tolist() == [1, 1, 2, 2, 2, 3, 3, 3, 4, 4]
+
+
+def test_fit_limits_leaves_out_the_seconds_a_gear_is_held_because_it_was_just_engaged():
+    # An 8-speed box with limits a few km/h apart, holding each gear 3 s: through the WLTC's accelerations it
+    # often could shift again before its 3 s are up.
+    velocity = np.asarray(cycles.wltc("3b").velocity_kmh, dtype=float)
+    power = np.zeros(velocity.size)
+    truth = ShiftLimits("CMV", (12.0, 18.0, 25.0, 32.0, 40.0, 50.0, 62.0, math.inf),
+                        (0.0, 7.0, 12.0, 18.0, 24.0, 31.0, 40.0, 50.0), min_time_in_gear_s=3)
+    feasible = all_feasible(velocity.size, 8)
+    gears = predict_gears(truth, velocity, power, feasible)
+    aware = fit_limits(gears, velocity, power, 8, "CMV", feasible, min_time_in_gear_s=3)
+    naive = fit_limits(gears, velocity, power, 8, "CMV", feasible)
+    # Counting the held seconds right after each up-shift as "below the limit" lifts the limits.
+    assert np.allclose(aware.up_kmh[2:6], truth.up_kmh[2:6], atol=1.0)
+    assert naive.up_kmh[4] > truth.up_kmh[4] + 3.0
+    assert np.mean(predict_gears(aware, velocity, power, feasible) == gears) > 0.99
+    assert np.mean(predict_gears(naive, velocity, power, feasible) == gears) < 0.9
+
+
+def test_the_calibration_finds_the_minimum_time_in_gear_by_the_engine_speed_it_reproduces():
+    from simcore.calibrate.shifting import calibrate_shifting
+
+    cycle = cycles.wltc("3b")
+    velocity = np.asarray(cycle.velocity_kmh, dtype=float)
+    power = (1500.0 * np.gradient(velocity / 3.6) + 150.0 + 0.04 * velocity**2) * velocity / 3600.0
+    svr = np.array([0.0, 150.0, 100.0, 75.0, 58.0, 47.0, 38.0, 31.0, 25.0])
+    full_load = (np.array([600.0, 6000.0]), np.array([200.0, 200.0]))
+    for min_time_s in (1, 3):
+        truth = ShiftLimits("CMV", (12.0, 18.0, 25.0, 32.0, 40.0, 50.0, 62.0, math.inf),
+                            (0.0, 7.0, 12.0, 18.0, 24.0, 31.0, 40.0, 50.0), min_time_in_gear_s=min_time_s)
+        gears = predict_gears(truth, velocity, power, all_feasible(velocity.size, 8))
+        speed = velocity * svr[gears]
+        limits, _, _ = calibrate_shifting(gears, velocity, power, power, speed, svr, 0.0, full_load)
+        assert limits.min_time_in_gear_s == min_time_s
