@@ -3,8 +3,10 @@
 Both are described by the slip speed ``engine − gearbox input`` [rpm] and the power they dissipate.
 
 * Torque converter: below the lock-up velocity (48 km/h, or while accelerating harder than
-  0.3 m/s²) the converter slips. The slip is modelled as a linear function of the transmitted power
-  and the acceleration, calibrated on WLTP; above lock-up it is zero. Its efficiency follows the
+  0.3 m/s²) the converter slips, except in the gears from which the box locks it whatever the velocity
+  (``locked_from_gear``: many boxes lock it from second or third gear on; read off the WLTP). The slip is
+  modelled as a linear function of the transmitted power and the acceleration, calibrated on WLTP; where
+  locked it is zero. Its efficiency follows the
   k-factor curve: the speed ratio ``gearbox / engine`` rises from the stall ratio to the lock-up ratio.
 * Clutch (manual): engaged, no slip, except while launching in first gear, when the engine is held
   at the launch speed until the gearbox speed catches up.
@@ -26,8 +28,9 @@ LOCKUP_SPEED_RATIO = 0.87
 class SlipModel:
     """Slip speed [rpm] = c0 + c_power · P_gearbox⁺ [kW] + c_accel · a⁺ [m/s²] where the coupling slips.
 
-    ``lockup_velocity_kmh`` is where a torque converter locks; a clutch uses ``launch_speed_rpm``
-    as the minimum engine speed while launching instead.
+    ``lockup_velocity_kmh`` is where a torque converter locks, and ``locked_from_gear`` the lowest gear in which
+    it is locked at any velocity (0: none); a clutch uses ``launch_speed_rpm`` as the minimum engine speed while
+    launching instead.
     """
 
     kind: str  # "torque_converter" | "clutch" | "none"
@@ -36,15 +39,19 @@ class SlipModel:
     c_accel_rpm_per_ms2: float = 0.0
     lockup_velocity_kmh: float = LOCKUP_VELOCITY_KMH
     launch_speed_rpm: float = 0.0
+    locked_from_gear: int = 0
 
 
-def slipping(model: SlipModel, velocity_kmh: np.ndarray, acceleration_ms2: np.ndarray) -> np.ndarray:
+def slipping(model: SlipModel, velocity_kmh: np.ndarray, acceleration_ms2: np.ndarray, gears: np.ndarray) -> np.ndarray:
     """Where the coupling slips (bool)."""
     v = np.asarray(velocity_kmh, dtype=float)
     if model.kind == "torque_converter":
-        return (v > 0.0) & (
+        slips = (v > 0.0) & (
             (v < model.lockup_velocity_kmh) | (np.asarray(acceleration_ms2) > LOCKUP_MAX_ACCELERATION_MS2)
         )
+        if model.locked_from_gear > 0:
+            slips &= np.asarray(gears) < model.locked_from_gear
+        return slips
     return np.zeros(v.shape, dtype=bool)
 
 
@@ -53,9 +60,10 @@ def slip_speed_rpm(
     velocity_kmh: np.ndarray,
     acceleration_ms2: np.ndarray,
     gearbox_power_kw: np.ndarray,
+    gears: np.ndarray,
 ) -> np.ndarray:
     """Slip speed engine − gearbox [rpm] (≥ 0)."""
-    slips = slipping(model, velocity_kmh, acceleration_ms2)
+    slips = slipping(model, velocity_kmh, acceleration_ms2, gears)
     slip = (
         model.c0_rpm
         + model.c_power_rpm_per_kw * np.maximum(np.asarray(gearbox_power_kw, dtype=float), 0.0)

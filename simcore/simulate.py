@@ -123,7 +123,7 @@ def predict_driveline(
     )
     gearbox_in = gearbox_power_in_kw(gearbox_out, gearbox_speed, oil_temperature, model.gearbox_losses)
     gearbox_in = np.where(disengaged, 0.0, gearbox_in)
-    slip = slip_speed_rpm(model.slip, velocity, acceleration, gearbox_in)
+    slip = slip_speed_rpm(model.slip, velocity, acceleration, gearbox_in, gears)
     launching = (gears == 1) & (velocity > 0.0) & (acceleration > 0.0)
     launch_speed = model.slip.launch_speed_rpm if model.slip.kind == "clutch" else 0.0
     coupled = coupled_engine_speed_rpm(gearbox_speed, slip, launching, launch_speed)

@@ -13,6 +13,12 @@ ENGINE_RUNNING_MIN_RPM = 100.0
 IDLE_FLOOR_MARGIN_RPM = 50.0
 # A converter slip this large while driving is a gear identified wrongly, not slip.
 GEAR_STEP_OUTLIER_RPM = 1000.0
+# A gear whose median slip below the lock-up velocity is under this share of the gearbox speed has its converter
+# locked: a locked converter shows only the speed noise (±10 rpm, 0.5 % at 2000 rpm, ≈ 0 in a median), a slipping
+# one 1-2 % at a steady cruise and several percent while accelerating.
+LOCKED_SLIP_SHARE = 0.005
+# Seconds a gear needs below the lock-up velocity for its converter to be judged.
+MIN_LOCKUP_SECONDS = 10
 
 
 def identify_thermostat_c(coolant_temperature_c: np.ndarray) -> float:
@@ -78,7 +84,8 @@ def identify_slip(
 
     Torque converter: non-negative least squares of the slip on [1, P⁺, a⁺] where it slips, on the
     seconds the engine runs above its idle speed: at the idle floor the engine speed is set by the idle
-    governor, not by the converter (the model reproduces that floor itself).
+    governor, not by the converter (the model reproduces that floor itself). Where it slips: below the lock-up
+    velocity, in the gears below the lowest one from which every gear holds it locked (``locked_from_gear``).
     Clutch: the median engine speed while launching in first gear below 12 km/h.
     """
     velocity = np.asarray(velocity_kmh, dtype=float)
@@ -86,9 +93,12 @@ def identify_slip(
     if kind == "torque_converter":
         probe = SlipModel("torque_converter", lockup_velocity_kmh=LOCKUP_VELOCITY_KMH)
         above_idle = engine_speed_rpm > np.asarray(idle_speed_rpm, dtype=float) + IDLE_FLOOR_MARGIN_RPM
-        mask = slipping(probe, velocity, acceleration_ms2) & running & above_idle & (gears > 0) & (velocity > 2.0)
+        mask = slipping(probe, velocity, acceleration_ms2, gears) & running & above_idle & (gears > 0) & (velocity > 2.0)
+        locked_from = _locked_from_gear(engine_speed_rpm, gearbox_speed_rpm, gears, mask)
+        if locked_from > 0:
+            mask &= gears < locked_from
         if mask.sum() < 20:
-            return probe
+            return SlipModel("torque_converter", lockup_velocity_kmh=LOCKUP_VELOCITY_KMH, locked_from_gear=locked_from)
         slip = engine_speed_rpm[mask] - gearbox_speed_rpm[mask]
         design = np.column_stack(
             [np.ones(mask.sum()), np.maximum(gearbox_power_kw[mask], 0.0), np.maximum(acceleration_ms2[mask], 0.0)]
@@ -97,7 +107,23 @@ def identify_slip(
         # only a full gear step, a mis-identified gear, is an outlier.
         keep = np.abs(slip) < GEAR_STEP_OUTLIER_RPM
         coefficients = non_negative_least_squares(design[keep], np.maximum(slip[keep], 0.0))
-        return SlipModel("torque_converter", *map(float, coefficients), lockup_velocity_kmh=LOCKUP_VELOCITY_KMH)
+        return SlipModel("torque_converter", *map(float, coefficients), lockup_velocity_kmh=LOCKUP_VELOCITY_KMH,
+                         locked_from_gear=locked_from)
     launching = running & (gears == 1) & (velocity > 0.0) & (velocity < 12.0) & (acceleration_ms2 > 0.0)
     launch = float(np.median(engine_speed_rpm[launching])) if launching.sum() >= 5 else 0.0
     return SlipModel("clutch", launch_speed_rpm=launch)
+
+
+def _locked_from_gear(engine_speed_rpm, gearbox_speed_rpm, gears, below_lockup) -> int:
+    """The lowest gear from which every gear judged (``MIN_LOCKUP_SECONDS``) keeps its converter locked below the
+    lock-up velocity (``LOCKED_SLIP_SHARE``); 0 where the highest gear judged slips."""
+    locked_from = 0
+    for gear in sorted(np.unique(gears[below_lockup & (gears > 0)]), reverse=True):
+        seconds = below_lockup & (gears == gear)
+        if seconds.sum() < MIN_LOCKUP_SECONDS:
+            continue
+        share = np.median((engine_speed_rpm[seconds] - gearbox_speed_rpm[seconds]) / gearbox_speed_rpm[seconds])
+        if share >= LOCKED_SLIP_SHARE:
+            break
+        locked_from = int(gear)
+    return locked_from

@@ -346,6 +346,12 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         **{f"shifting_mae_{k}_rpm": v for k, v in shifting_scores.items()},
         **({} if shift_offset is None else {"shifting_limit_offset_kmh": shift_offset}),
         **({} if shifting is None else {"shifting_min_time_in_gear_s": float(shifting.min_time_in_gear_s)}),
+        **({} if slip.kind != "torque_converter" else {
+            "torque_converter_slip_rpm": slip.c0_rpm,
+            "torque_converter_slip_rpm_per_kw": slip.c_power_rpm_per_kw,
+            "torque_converter_slip_rpm_per_ms2": slip.c_accel_rpm_per_ms2,
+            "torque_converter_locked_from_gear": float(slip.locked_from_gear),
+        }),
         **({} if shifting_speed_mae is None else {"engine_speed_mae_predicted_gears_rpm": shifting_speed_mae}),
     }
     report = CalibrationReport(

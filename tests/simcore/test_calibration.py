@@ -17,7 +17,7 @@ import pytest
 from simcore import cycles
 from simcore.calibrate.engine_speed import identify_slip
 from simcore.calibrate.vehicle import calibrate_vehicle
-from simcore.clutch_tc import SlipModel
+from simcore.clutch_tc import SlipModel, slip_speed_rpm
 from simcore.co2 import initial_co2_parameters
 from simcore.correlate import correlate, failure_message, nedc_conditions, theoretical_wltc_conditions
 from simcore.gearshift.cvt import CVTModel
@@ -175,21 +175,47 @@ def test_an_automatic_is_judged_on_its_engine_speed_model_apart_from_its_shift_m
 
 
 def test_launch_slip_is_data_not_outliers():
-    """Most slipping seconds barely slip (coupled cruising below the lock-up speed); the launches slip by
-    hundreds of rpm. They are what the slip model is for, not outliers to filter away."""
+    """Most slipping seconds barely slip (a converter not locked in third, cruising below the lock-up speed at
+    2 %); the launches slip by hundreds of rpm. They are what the slip model is for, not outliers to filter
+    away."""
     cruise, launch = 300, 100
     acceleration = np.concatenate([np.zeros(cruise), np.linspace(0.5, 1.5, launch)])
     velocity = np.concatenate([np.full(cruise, 35.0), np.linspace(5.0, 20.0, launch)])
     gears = np.concatenate([np.full(cruise, 3), np.ones(launch, dtype=int)])
     gearbox_speed = velocity * np.where(gears == 1, 100.0, 40.0)
     power = np.where(gears == 1, 20.0, 5.0)
-    engine_speed = gearbox_speed + 2.0 + 300.0 * acceleration
+    engine_speed = gearbox_speed + 28.0 + 300.0 * acceleration
     slip = identify_slip(
         "torque_converter", velocity, acceleration, engine_speed, gearbox_speed, power, gears, np.full(velocity.size, 700.0)
     )
-    assert slip.c0_rpm == pytest.approx(2.0, abs=0.01)
+    assert slip.locked_from_gear == 0
+    assert slip.c0_rpm == pytest.approx(28.0, abs=0.01)
     assert slip.c_power_rpm_per_kw == pytest.approx(0.0, abs=1e-3)
     assert slip.c_accel_rpm_per_ms2 == pytest.approx(300.0, rel=1e-3)
+
+
+def test_a_converter_locked_from_third_gear_slips_in_first_and_second_only():
+    """Many boxes lock the converter from second or third gear at any speed: there the engine turns with the
+    gearbox (speed noise only), below it slips. The slip is fitted on the gears that slip, and the model
+    keeps the others locked below the lock-up velocity too."""
+    rng = np.random.default_rng(3)
+    per_gear = 120
+    gears = np.repeat([1, 2, 3, 4], per_gear)
+    velocity = np.tile(np.linspace(8.0, 40.0, per_gear), 4)
+    acceleration = np.tile(np.r_[np.zeros(per_gear // 2), np.full(per_gear // 2, 0.8)], 4)
+    svr = np.array([0.0, 120.0, 75.0, 50.0, 38.0])
+    gearbox_speed = velocity * svr[gears]
+    power = np.full(velocity.size, 8.0)
+    true_slip = np.where(gears < 3, 30.0 + 250.0 * acceleration, 0.0)
+    engine_speed = gearbox_speed + true_slip + rng.normal(0.0, 10.0, velocity.size)
+    slip = identify_slip(
+        "torque_converter", velocity, acceleration, engine_speed, gearbox_speed, power, gears, np.full(velocity.size, 600.0)
+    )
+    assert slip.locked_from_gear == 3
+    assert slip.c0_rpm + 8.0 * slip.c_power_rpm_per_kw == pytest.approx(30.0, abs=5.0)
+    assert slip.c_accel_rpm_per_ms2 == pytest.approx(250.0, rel=0.05)
+    predicted = slip_speed_rpm(slip, velocity, acceleration, power, gears)
+    assert np.all(predicted[gears >= 3] == 0.0) and np.all(predicted[gears < 3] > 20.0)
 
 
 def test_noise_and_missing_currents_degrade_gracefully_with_a_warning(known_vehicle, road_loads):

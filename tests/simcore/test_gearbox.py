@@ -150,7 +150,7 @@ def test_gearbox_temperature_of_a_hot_start_stays_finite_and_capped():
 def test_clutch_does_not_slip_and_transmits_power_unchanged():
     clutch = SlipModel(kind="clutch", c0_rpm=50.0, launch_speed_rpm=1100.0)
     velocity, acceleration, power = np.array([5.0, 30.0]), np.array([1.0, 0.5]), np.array([10.0, 20.0])
-    assert np.all(slip_speed_rpm(clutch, velocity, acceleration, power) == 0.0)
+    assert np.all(slip_speed_rpm(clutch, velocity, acceleration, power, np.array([1, 2])) == 0.0)
     np.testing.assert_array_equal(coupling_power_in_kw(clutch, power, np.array([1200.0, 2000.0]), np.array([1200.0, 2000.0])), power)
 
 
@@ -159,7 +159,7 @@ def test_torque_converter_slips_below_lockup_and_costs_power():
     velocity = np.array([0.0, 20.0, LOCKUP_VELOCITY_KMH + 10.0, LOCKUP_VELOCITY_KMH + 10.0])
     acceleration = np.array([0.0, 0.5, 0.1, 0.8])
     power = np.array([0.0, 10.0, 10.0, 10.0])
-    slip = slip_speed_rpm(converter, velocity, acceleration, power)
+    slip = slip_speed_rpm(converter, velocity, acceleration, power, np.array([1, 2, 5, 5]))
     # Standstill and a locked cruise: no slip; slipping while slow or accelerating hard: c0 + cP·P + ca·a.
     np.testing.assert_allclose(slip, [0.0, 100.0 + 50.0 + 25.0, 0.0, 100.0 + 50.0 + 40.0])
     gearbox_speed = np.array([1000.0, 1500.0, 2000.0])
