@@ -30,8 +30,11 @@ import simcore.calibrate.co2 as co2_calibration
 import simcore.co2 as co2_map
 from app.inputs import load_input_path
 from app.validation import CYCLES, case_folders
+from simcore.calibrate.engine_speed import LOCKED_SLIP_SHARE
+from simcore.calibrate.shifting import MIN_TIMES_IN_GEAR_S
 from simcore.calibrate.vehicle import CO2_PHASE_ERROR_LIMIT_PCT
 from simcore.correlate import correlate
+from simcore.uncertainty import STRUCTURAL_ERROR_PCT
 
 WEIGHT_GRID = (0.0, 0.2, 0.5, 0.8, 1.0)
 # The reading each shared set's load column is made in (None: no fuel form; the column must be left out).
@@ -61,6 +64,14 @@ FITTED_CONSTANTS = (
      "physics, per-revolution and torque sets", "midpoint rule (in log) with one set left out: the table below"),
     ("simcore.calibrate.vehicle.CO2_PHASE_ERROR_LIMIT_PCT", lambda: CO2_PHASE_ERROR_LIMIT_PCT,
      "the bags' measurement uncertainty (±0.5-1 %)", "not fitted; co2ta checks gives its false alarms and detection"),
+    ("simcore.calibrate.engine_speed.LOCKED_SLIP_SHARE", lambda: LOCKED_SLIP_SHARE,
+     "the engine-speed noise (±10 rpm) and the cruise slip of converters not locked (1-2 %, dev-cases)",
+     "physics, not a fit: between the two; the physics sets show no slip in any gear"),
+    ("simcore.calibrate.shifting.MIN_TIMES_IN_GEAR_S", lambda: MIN_TIMES_IN_GEAR_S,
+     "none: the range tried", "each vehicle's minimum time in gear chosen on its own WLTP by the engine speed it reproduces"),
+    ("simcore.uncertainty.STRUCTURAL_ERROR_PCT", lambda: STRUCTURAL_ERROR_PCT,
+     "every shared set (joint maximum likelihood beside the other sources)",
+     "co2ta validate prints it and each set left out; tests/app/test_structural_constants.py holds it to that"),
 )
 
 
