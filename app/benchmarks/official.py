@@ -28,7 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from app.benchmarks.model import machine
@@ -45,6 +45,13 @@ class ProcessRun:
     wall_s: float
     peak_mib: float
     returncode: int
+    # The official tool exits 0 when its model fails (a missing dependency, a broken input): a run counts as
+    # done only where it wrote its summary workbook.
+    produced_result: bool = True
+
+    @property
+    def failed(self) -> bool:
+        return self.returncode != 0 or not self.produced_result
 
 
 def timed_process(command: list[str], cwd: Path | None = None) -> ProcessRun:
@@ -58,14 +65,16 @@ def timed_process(command: list[str], cwd: Path | None = None) -> ProcessRun:
 
 
 def _summary(runs: list[ProcessRun]) -> dict[str, object]:
-    walls = [run.wall_s for run in runs]
+    """The runs' times and peak memory; the times of the runs that did their job (None where none did)."""
+    done = [run for run in runs if not run.failed]
+    walls = [run.wall_s for run in done]
     return {
         "runs": len(runs),
-        "median_s": statistics.median(walls),
-        "min_s": min(walls),
-        "max_s": max(walls),
-        "peak_mib": max(run.peak_mib for run in runs),
-        "failed": sum(run.returncode != 0 for run in runs),
+        "median_s": statistics.median(walls) if walls else None,
+        "min_s": min(walls) if walls else None,
+        "max_s": max(walls) if walls else None,
+        "peak_mib": max(run.peak_mib for run in done) if done else None,
+        "failed": len(runs) - len(done),
     }
 
 
@@ -122,7 +131,8 @@ def side_by_side(co2mpas: Path, workbook: Path, rounds: int, co2ta_runs: int) ->
             # its cache and key folders default to the working directory: keep them in the temporary one
             output = Path(folder) / f"round-{round_number}"
             output.mkdir()
-            official.append(timed_process([str(co2mpas), "run", str(workbook), "-O", str(output)], cwd=output))
+            run = timed_process([str(co2mpas), "run", str(workbook), "-O", str(output)], cwd=output)
+            official.append(replace(run, produced_result=any(output.glob("*summary.xlsx"))))
         # read after every timed run, so that no process starts from a parent grown by openpyxl
         summaries = sorted(Path(folder).glob("round-*/*summary.xlsx"))
         reference_predictions = official_predictions(summaries[-1]) if summaries else {}
@@ -132,7 +142,8 @@ def side_by_side(co2mpas: Path, workbook: Path, rounds: int, co2ta_runs: int) ->
         "parent_peak_mib": parent_peak_mib,
         "co2ta": co2ta,
         "official": reference,
-        "official_over_co2ta": reference["median_s"] / co2ta["median_s"],
+        "official_over_co2ta": (reference["median_s"] / co2ta["median_s"]
+                                if reference["median_s"] is not None and co2ta["median_s"] is not None else None),
         "predictions_g_km": {"co2ta": co2ta_predictions(workbook), "official": reference_predictions},
         "machine": machine(),
         "runs": [{"tool": "co2ta", **asdict(run)} for run in ours] + [{"tool": "official", **asdict(run)} for run in official],
@@ -143,11 +154,16 @@ def format_table(figures: dict[str, object]) -> str:
     lines = [f"{Path(figures['workbook']).name}, whole processes (os.wait4)"]
     for name in ("co2ta", "official"):
         row = figures[name]
+        if row["median_s"] is None:
+            lines.append(f"  {name:<9} every one of its {row['runs']} runs failed (an exit status other than 0, or "
+                         "no result written): run it alone to see why")
+            continue
         lines.append(f"  {name:<9} {row['median_s']:8.3f} s median ({row['min_s']:.3f}–{row['max_s']:.3f}) of "
-                     f"{row['runs']}, peak {row['peak_mib']:.0f} MiB, {row['failed']} failed")
-    lines.append(f"  the official tool takes {figures['official_over_co2ta']:.0f}× co2ta's time "
-                 f"(load {figures['machine']['load_average_1min']:.2f}; no peak reads below this process's "
-                 f"{figures['parent_peak_mib']:.0f} MiB)")
+                     f"{row['runs'] - row['failed']} done, peak {row['peak_mib']:.0f} MiB, {row['failed']} failed")
+    if figures["official_over_co2ta"] is not None:
+        lines.append(f"  the official tool takes {figures['official_over_co2ta']:.0f}× co2ta's time "
+                     f"(load {figures['machine']['load_average_1min']:.2f}; no peak reads below this process's "
+                     f"{figures['parent_peak_mib']:.0f} MiB)")
     predictions = figures["predictions_g_km"]
     for cycle in NEDC_CYCLES:
         ours, theirs = predictions["co2ta"].get(cycle), predictions["official"].get(cycle)

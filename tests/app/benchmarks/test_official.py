@@ -61,3 +61,16 @@ def test_co2ta_predictions_come_from_its_own_run_of_the_workbook():
         assert predictions[cycle]["declared"] == pytest.approx(declared, abs=0.01)
         # the combined value lies between its urban and extra-urban parts
         assert predictions[cycle]["eudc"] < predictions[cycle]["combined"] < predictions[cycle]["udc"]
+
+
+def test_an_official_run_that_exits_0_without_a_result_counts_as_failed(tmp_path, capsys):
+    """CO2MPAS exits 0 when its model cannot run (seen here: a missing module): its 0.2 s must not be timed as a
+    correlation, nor divided by co2ta's."""
+    fake = tmp_path / "co2mpas"
+    fake.write_text("#!/bin/sh\necho 'ModuleNotFoundError: No module named xlref' >&2\nexit 0\n")
+    fake.chmod(0o755)
+    main(["--co2mpas", str(fake), "--rounds", "1", "--co2ta-runs", "1"])
+    printed = capsys.readouterr().out
+    assert "official  every one of its 1 runs failed" in printed
+    assert "× co2ta's time" not in printed
+    assert "co2ta" in printed and "1 done" in printed
