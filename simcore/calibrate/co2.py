@@ -26,6 +26,10 @@ The continuity of the warm map at idle is a hypothesis, not a fact: some engines
 of their control, well below their driving map. It is kept where the bags allow it: the fit with it is
 compared with the fit without it, and dropped where it costs more than a 95 % likelihood-ratio test of one
 constraint allows (``IDLE_CONTINUITY_CHI2_95``); forcing it there is what made the bags miss their check.
+With the continuity the map's curvature ``a2`` is fitted too (``CONTINUITY_CURVATURE_SIGMA``): the map fitted
+on the bags with its curvature held reaches the idle above the declared consumption on every dev vehicle (by 1 to
+45 %, WLTP-H), and the gasoline manuals that miss it most over-predicted their UDC most (+2.4 to +5.9 % at 12 to
+37 % above, +1.3 % at 8 %, −5.2 % at 1 %).
 
 With four bags the levels (efficiency ``a``, friction ``l``, cold exponent ``t``) are fitted and the shape
 terms held at their priors; with the engine load the speed and load shape of the map is seen within the
@@ -90,8 +94,16 @@ WARM_MARGIN_K = 5.0
 # friction at low speed, where the NEDC idles and cruises. With the load the data show the map there and the
 # constraint is dropped: the official tool's own engines idle on a separate branch, up to 40 % below their map.
 IDLE_CONTINUITY_SIGMA_RELATIVE = 0.05
+# With the idle continuity the map's curvature a2 (the efficiency's fall with load) is fitted as well: the bags
+# span the WLTP's loads and the idle is the map's zero-load end, so together they show how the map bends, where
+# the bags alone extrapolate a straight line to the NEDC's lighter loads. Its prior is left weak, ten times the
+# spread of engine types (``SHAPE_PRIOR_SIGMA``): the data decide it, within its bounds (on the dev cases the NEDC
+# is the same from three times on).
+CONTINUITY_CURVATURE_SIGMA = 0.01
 # The 95 % quantile of χ² with one degree of freedom: the continuity is one constraint, dropped where the
-# fit's objective rises by more than this when it is imposed (a likelihood-ratio test, not a fitted constant).
+# fit's objective rises by more than this when it is imposed (a likelihood-ratio test, not a fitted constant):
+# where the idle lies off the map (the official tool's engines idle on their own branch), the curvature it
+# would take hits its bound or the bags.
 IDLE_CONTINUITY_CHI2_95 = 3.841
 # Shape terms: the spread of real engines around the engine-type values (1 σ). It covers both the official
 # tool's default maps (efficiency rising with piston speed, b ≈ 0.01-0.03) and an indicated-efficiency map
@@ -189,8 +201,10 @@ def co2_priors(initial: CO2Parameters, has_cold_start: bool, has_load_signal: bo
     The levels are weakly held: the bags always inform them. The shape terms are fitted only on the engine
     load: four bags cannot tell a speed effect from a load effect (along the WLTP both rise from phase to
     phase), so without it a free shape term fits the bags' noise and extrapolates it to the NEDC (on the
-    development set without load signals, free shape terms doubled the spread of the NEDC error). Without a
-    cold part in the test the cold exponent has nothing to be fitted on and keeps its value.
+    development set without load signals, free shape terms doubled the spread of the NEDC error). The one
+    exception is the curvature a2 where the declared idle consumption joins the bags (``calibrate_co2``:
+    ``CONTINUITY_CURVATURE_SIGMA``). Without a cold part in the test the cold exponent has nothing to be fitted
+    on and keeps its value.
     """
     shape_sigma = SHAPE_PRIOR_SIGMA if has_load_signal else dict.fromkeys(SHAPE_PRIOR_SIGMA, 0.0)
     return {
@@ -263,9 +277,10 @@ def calibrate_co2(
         priors = co2_priors(initial, has_cold_start, has_load_signal=False)
         fit = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, None, idle_continuity=False)
         if ctx.idle_fuel_g_s is not None:
-            continuous = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, None, idle_continuity=True)
+            curved = {**priors, "a2": Prior(initial.a2, CONTINUITY_CURVATURE_SIGMA)}
+            continuous = _map_fit(series, bag_g, phase_bounds_s, ctx, curved, initial, None, idle_continuity=True)
             if continuous[5] - fit[5] <= IDLE_CONTINUITY_CHI2_95:
-                fit, idle_continuity = continuous, True
+                fit, priors, idle_continuity = continuous, curved, True
     else:
         fit = chosen[1]
     params, names, covariance, data_chi2, data_count, _ = fit

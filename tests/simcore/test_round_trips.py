@@ -24,6 +24,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+import simcore.calibrate.co2 as co2_calibration
 from simcore import cycles
 from simcore.calibrate.vehicle import calibrate_vehicle, idle_load_power_kw
 from simcore.clutch_tc import SlipModel
@@ -373,3 +374,23 @@ def test_the_idle_continuity_holds_the_map_at_the_idle_loads(diesel_model, wltc_
                            np.array([recovered.co2.trg_c]), recovered.co2, recovered.engine_map)[0]
     assert on_map == pytest.approx(known.spec.engine.idle_fuel_g_s, rel=0.02)
     assert recovered.co2.l == pytest.approx(known.co2.l, abs=0.1)
+
+
+def test_the_idle_continuity_fits_the_maps_curvature(diesel_model, wltc_conditions, nedc_conditions, monkeypatch):
+    """An engine whose efficiency falls faster with load than its type's prior (a2 three times the prior), its
+    idle on its map: the bags and the idle together show the curvature, which the bags alone cannot, and the
+    NEDC follows. Held at its prior, the curvature sends the map's straight line through the bags over the
+    NEDC's lighter loads."""
+    curved = _vehicle(diesel_model, "indicated", "manual")
+    curved = replace(curved, co2=replace(curved.co2, a2=3.0 * curved.co2.a2))
+    known = _with_declared_idle(curved, 1.0)
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=False)
+    truth = _nedc(known, nedc_conditions.road_load).co2_g_km
+    recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
+    assert report.parameters["co2_idle_continuity_used"] == 1.0
+    assert recovered.co2.a2 == pytest.approx(known.co2.a2, rel=0.3)
+    fitted_error = abs(_nedc(recovered, nedc_conditions.road_load).co2_g_km / truth - 1.0) * 100.0
+    monkeypatch.setattr(co2_calibration, "CONTINUITY_CURVATURE_SIGMA", 0.0)
+    held, _ = calibrate_vehicle(known.spec, measured, "wltp_h")
+    held_error = abs(_nedc(held, nedc_conditions.road_load).co2_g_km / truth - 1.0) * 100.0
+    assert fitted_error < 0.15 and held_error > 2.5 * fitted_error
