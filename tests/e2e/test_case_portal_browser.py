@@ -8,19 +8,16 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import subprocess
 import time
 
 import httpx
 import openpyxl
 import pytest
-from helpers.processes import CO2TA, start_api
-from test_portal_browser import CHROMIUM, CHROMIUM_ARGS, screenshot, sign_in_by_keyboard
+from helpers.browser import launched_chromium, portal_service, screenshot, sign_in_by_keyboard
+from helpers.processes import CO2TA
 
-from app.db.session import make_engine, make_session_factory
 from app.inputs.jsonform import example_case
-from app.services.access import create_key, create_organisation
 
 pytestmark = pytest.mark.slow
 RESULT_TIMEOUT_S = 120
@@ -28,26 +25,8 @@ RESULT_TIMEOUT_S = 120
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
-    data_dir = tmp_path_factory.mktemp("case-portal-service")
-    environment = {**os.environ, "CO2TA_DATA_DIR": str(data_dir), "CO2TA_LOG_LEVEL": "WARNING"}
-    environment.pop("CO2TA_DATABASE_URL", None)
-    subprocess.run([*CO2TA, "migrate"], env=environment, check=True, capture_output=True)
-    engine = make_engine(f"sqlite:///{data_dir / 'co2ta.sqlite3'}")
-    session_factory = make_session_factory(engine)
-    create_organisation(session_factory, "Type-Approval Authority", "authority")
-    create_organisation(
-        session_factory, "Demo Motors", "manufacturer", ("AAA",), ("Type-Approval Authority",)
-    )
-    keys = {
-        "authority": create_key(session_factory, "Type-Approval Authority", "authority").key,
-        "manufacturer": create_key(session_factory, "Demo Motors", "manufacturer").key,
-    }
-    engine.dispose()
-    service, base_url = start_api(environment, data_dir / "serve.log", concurrency=1)
-    try:
-        yield base_url, keys, environment
-    finally:
-        service.stop()
+    with portal_service(tmp_path_factory.mktemp("case-portal-service"), ("authority", "manufacturer")) as started:
+        yield started
 
 
 def not_confirmed_family(base_url: str, key: str) -> str:
@@ -85,14 +64,8 @@ def report_workbook() -> bytes:
 
 @pytest.fixture(scope="module")
 def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as playwright:
-        chromium = playwright.chromium.launch(
-            executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
-        )
+    with launched_chromium() as chromium:
         yield chromium
-        chromium.close()
 
 
 def test_the_manufacturer_asks_for_a_test_the_authority_records_it_and_the_chain_verifies(

@@ -8,25 +8,14 @@ import base64
 import csv
 import io
 import json
-import os
-import subprocess
 from importlib.resources import files
 from pathlib import Path
 
 import openpyxl
 import pytest
-from helpers.processes import CO2TA, start_api
-
-from app.db.session import make_engine, make_session_factory
-from app.services.access import create_key, create_organisation
+from helpers.browser import launched_chromium, portal_service, screenshot, sign_in_by_keyboard
 
 pytestmark = pytest.mark.slow
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-]  # fmt: skip
-ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "portal"
 DEMO = files("app") / "data" / "co2mpas_conventional_ta.xlsx"
 RESULT_TIMEOUT_MS = 120_000
 
@@ -45,41 +34,14 @@ def broken_workbook() -> bytes:
 def service(tmp_path_factory):
     """The started service and one key per role: authority (overseeing the demo's manufacturer, WMI
     AAA) and auditor."""
-    data_dir = tmp_path_factory.mktemp("portal-service")
-    environment = {**os.environ, "CO2TA_DATA_DIR": str(data_dir), "CO2TA_LOG_LEVEL": "WARNING"}
-    environment.pop("CO2TA_DATABASE_URL", None)
-    subprocess.run([*CO2TA, "migrate"], env=environment, check=True, capture_output=True)
-    engine = make_engine(f"sqlite:///{data_dir / 'co2ta.sqlite3'}")
-    session_factory = make_session_factory(engine)
-    create_organisation(session_factory, "Type-Approval Authority", "authority")
-    create_organisation(
-        session_factory, "Demo Motors", "manufacturer", ("AAA",), ("Type-Approval Authority",)
-    )
-    create_organisation(session_factory, "European Commission", "commission")
-    keys = {
-        "authority": create_key(session_factory, "Type-Approval Authority", "authority").key,
-        "auditor": create_key(session_factory, "European Commission", "auditor").key,
-    }
-    engine.dispose()
-    service, base_url = start_api(environment, data_dir / "serve.log", concurrency=1)
-    try:
+    with portal_service(tmp_path_factory.mktemp("portal-service"), ("authority", "auditor")) as (base_url, keys, _):
         yield base_url, keys
-    finally:
-        service.stop()
 
 
 @pytest.fixture(scope="module")
 def browser():
-    if not CHROMIUM.exists():
-        pytest.fail(f"{CHROMIUM} is missing: scripts/test.sh installs the Debian package chromium")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as playwright:
-        chromium = playwright.chromium.launch(
-            executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
-        )
+    with launched_chromium() as chromium:
         yield chromium
-        chromium.close()
 
 
 @pytest.fixture
@@ -92,19 +54,6 @@ def page(browser, service):
     page.set_default_timeout(15_000)
     yield page
     context.close()
-
-
-def screenshot(page, name: str) -> None:
-    ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=True)
-
-
-def sign_in_by_keyboard(page, key: str) -> None:
-    page.goto("/portal")
-    assert page.url.endswith("/portal/sign-in")
-    page.get_by_label("API key").fill(key)
-    page.get_by_label("API key").press("Enter")
-    page.wait_for_load_state()
 
 
 def drop_file(page, selector: str, name: str, data: bytes) -> None:
