@@ -100,26 +100,43 @@ def _vehicle(diesel_model: VehicleModel, shape: str, gearbox_type: str) -> Vehic
     return model
 
 
-def _measured_wltp(model: VehicleModel, road_load: RoadLoad, with_load_signal: bool) -> WltpMeasurement:
+def _load_column(form: str, series: dict[str, np.ndarray], model: VehicleModel) -> np.ndarray:
+    """The engine-load column a car's OBD would report in ``form`` (as ``load-signal-cases`` re-derives them)."""
+    fuel, speed, power = series["fuel_g_s"], series["engine_speed_rpm"], series["engine_power_kw"]
+    if form == "fuel_rate":
+        column = fuel
+    elif form == "fuel_per_revolution":
+        column = np.divide(fuel, speed, out=np.zeros_like(fuel), where=speed > 300.0)
+    else:  # percent of the full-load torque at that speed: 0 on overrun
+        full_load = full_load_power_kw(speed, (model.full_load_speeds_rpm, model.full_load_powers_kw))
+        column = np.clip(np.divide(power, full_load, out=np.zeros_like(power), where=full_load > 0.0), 0.0, 1.0)
+    return 100.0 * column / column.max()
+
+
+def _measured_wltp(
+    model: VehicleModel, road_load: RoadLoad, with_load_signal: bool, load_form: str = "fuel_rate"
+) -> WltpMeasurement:
+    """The WLTC 3b test of ``model`` as a laboratory measures it, with an engine-load column in ``load_form``
+    (``_load_column``) where ``with_load_signal``."""
     cycle = cycles.wltc("3b")
     conditions = CycleConditions(
         name="wltp", road_load=road_load, times_s=cycle.times_s, velocity_kmh=cycle.velocity_kmh,
         phase_names=cycle.phase_names, phase_bounds_s=cycle.phase_bounds_s,
         initial_temperature_c=23.0, initial_state_of_charge_pct=90.0,
     )
-    series = simulate(model, conditions).series
-    fuel = series["fuel_g_s"]
+    simulated = simulate(model, conditions)
+    series = simulated.series
     return WltpMeasurement(
         road_load=road_load,
         times_s=np.asarray(cycle.times_s, dtype=float),
         velocity_kmh=np.asarray(cycle.velocity_kmh, dtype=float),
         engine_speed_rpm=series["engine_speed_rpm"],
         coolant_temperature_c=series["coolant_temperature_c"],
-        bag_co2_g_km=dict(simulate(model, conditions).phases_g_km),
+        bag_co2_g_km=dict(simulated.phases_g_km),
         gears=None if model.cvt is not None else series["gear"],
         alternator_current_a=series["alternator_current_a"],
         battery_current_a=series["battery_current_a"],
-        engine_load_pct=100.0 * fuel / fuel.max() if with_load_signal else None,
+        engine_load_pct=_load_column(load_form, series, model) if with_load_signal else None,
     )
 
 
@@ -274,37 +291,13 @@ def test_a_known_vehicle_comes_back_through_sensor_and_bag_noise(shape, gearbox_
     assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
 
 
-def _load_column(form: str, series: dict[str, np.ndarray], model: VehicleModel) -> np.ndarray:
-    """The engine-load column a car's OBD would report in ``form`` (as ``load-signal-cases`` re-derives them)."""
-    fuel, speed, power = series["fuel_g_s"], series["engine_speed_rpm"], series["engine_power_kw"]
-    if form == "fuel_rate":
-        column = fuel
-    elif form == "fuel_per_revolution":
-        column = np.divide(fuel, speed, out=np.zeros_like(fuel), where=speed > 300.0)
-    else:  # percent of the full-load torque at that speed: 0 on overrun
-        full_load = full_load_power_kw(speed, (model.full_load_speeds_rpm, model.full_load_powers_kw))
-        column = np.clip(np.divide(power, full_load, out=np.zeros_like(power), where=full_load > 0.0), 0.0, 1.0)
-    return 100.0 * column / column.max()
-
-
-def _wltp_with_load_column(model: VehicleModel, road_load: RoadLoad, form: str) -> WltpMeasurement:
-    measured = _measured_wltp(model, road_load, with_load_signal=False)
-    cycle = cycles.wltc("3b")
-    conditions = CycleConditions(
-        name="wltp", road_load=road_load, times_s=cycle.times_s, velocity_kmh=cycle.velocity_kmh,
-        phase_names=cycle.phase_names, phase_bounds_s=cycle.phase_bounds_s,
-        initial_temperature_c=23.0, initial_state_of_charge_pct=90.0,
-    )
-    return replace(measured, engine_load_pct=_load_column(form, simulate(model, conditions).series, model))
-
-
 @pytest.mark.parametrize("form", ["fuel_rate", "fuel_per_revolution"])
 @pytest.mark.parametrize("shape", ["official_diesel", "indicated"])
 def test_a_load_column_of_either_fuel_form_is_read_as_the_fuel_flow(form, shape, diesel_model, wltc_conditions, nedc_conditions):
     """A column proportional to the fuel rate (the demo files) and an OBD calculated load (fuel per stroke)
     carry the same information: each is recognised for what it is and brings the NEDC back."""
     known = _vehicle(diesel_model, shape, "manual")
-    measured = _wltp_with_load_column(known, wltc_conditions.road_load, form)
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=True, load_form=form)
     recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
     truth, predicted = _nedc(known, nedc_conditions.road_load), _nedc(recovered, nedc_conditions.road_load)
     assert report.load_signal_used and report.load_signal_note == ""
@@ -320,7 +313,7 @@ def test_a_percent_torque_column_is_left_out_and_named(shape, diesel_model, wltc
     """Brake torque over full-load torque is not a fuel flow in any form: the calibration leaves it out, says why
     in a warning, and predicts exactly what it predicts without the column."""
     known = _vehicle(diesel_model, shape, "manual")
-    measured = _wltp_with_load_column(known, wltc_conditions.road_load, "percent_torque")
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=True, load_form="percent_torque")
     recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
     without, _ = calibrate_vehicle(known.spec, replace(measured, engine_load_pct=None), "wltp_h")
     assert not report.load_signal_used
