@@ -26,6 +26,12 @@ def all_feasible(n_samples: int, n_gears: int = 6) -> np.ndarray:
     return feasible
 
 
+def wltc_with_wheel_power() -> tuple[np.ndarray, np.ndarray]:
+    """The WLTC 3b velocity [km/h] and a road-load-like wheel power [kW] for a 1500 kg car."""
+    velocity = np.asarray(cycles.wltc("3b").velocity_kmh, dtype=float)
+    return velocity, (1500.0 * np.gradient(velocity / 3.6) + 150.0 + 0.04 * velocity**2) * velocity / 3600.0
+
+
 def check_limits_hold(gears, velocity, limits, offset=None):
     """At every moving sample the gear is one the limits allow: below its up-shift, above its down-shift."""
     offset = np.zeros(len(velocity)) if offset is None else offset
@@ -141,11 +147,7 @@ def test_fit_limits_recovers_the_limits_that_generated_the_gears(wltc_class):
 
 
 def test_fit_limits_recovers_gspv_power_slopes():
-    cycle = cycles.wltc("3b")
-    velocity = np.asarray(cycle.velocity_kmh, dtype=float)
-    acceleration = np.gradient(velocity / 3.6)
-    # A road-load-like wheel power [kW] for a 1500 kg car.
-    power = (1500.0 * acceleration + 150.0 + 0.04 * velocity**2) * velocity / 3600.0
+    velocity, power = wltc_with_wheel_power()
     slopes = (0.3,) * 6
     truth = ShiftLimits("GSPV", (15.0, 30.0, 45.0, 60.0, 78.0, math.inf), (0.0, 8.0, 20.0, 33.0, 46.0, 62.0),
                         up_slope_kmh_per_kw=slopes, down_slope_kmh_per_kw=slopes)
@@ -163,9 +165,7 @@ def test_fit_limits_recovers_gspv_power_slopes():
 
 
 def test_a_gear_whose_seconds_leave_its_slope_open_takes_the_slope_the_other_gears_decide():
-    cycle = cycles.wltc("3b")
-    velocity = np.asarray(cycle.velocity_kmh, dtype=float)
-    power = (1500.0 * np.gradient(velocity / 3.6) + 150.0 + 0.04 * velocity**2) * velocity / 3600.0
+    velocity, power = wltc_with_wheel_power()
     slopes = (0.3,) * 6
     truth = ShiftLimits("GSPV", (15.0, 30.0, 45.0, 60.0, 78.0, math.inf), (0.0, 8.0, 20.0, 33.0, 46.0, 62.0),
                         up_slope_kmh_per_kw=slopes, down_slope_kmh_per_kw=slopes)
@@ -236,9 +236,7 @@ def test_fit_limits_leaves_out_the_seconds_a_gear_is_held_because_it_was_just_en
 def test_the_calibration_finds_the_minimum_time_in_gear_by_the_engine_speed_it_reproduces():
     from simcore.calibrate.shifting import calibrate_shifting
 
-    cycle = cycles.wltc("3b")
-    velocity = np.asarray(cycle.velocity_kmh, dtype=float)
-    power = (1500.0 * np.gradient(velocity / 3.6) + 150.0 + 0.04 * velocity**2) * velocity / 3600.0
+    velocity, power = wltc_with_wheel_power()
     svr = np.array([0.0, 150.0, 100.0, 75.0, 58.0, 47.0, 38.0, 31.0, 25.0])
     full_load = (np.array([600.0, 6000.0]), np.array([200.0, 200.0]))
     for min_time_s in (1, 3):
