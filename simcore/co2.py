@@ -75,13 +75,17 @@ _OFFICIAL_SHAPE = {
 }
 # The weight of the official shape in the prior, against an indicated-efficiency map's.
 OFFICIAL_SHAPE_WEIGHT = 0.2
+# The map shapes a calibration without an engine load weighs (``simcore.calibrate.co2.choose_shape_family``):
+# the blend of the two map families, and the official tool's maps themselves (the weight of the official shape).
+SHAPE_FAMILY_WEIGHTS = {"blended": OFFICIAL_SHAPE_WEIGHT, "official": 1.0}
 
 
 def initial_co2_parameters(
-    ignition_type: str, is_turbo: bool, stroke_mm: float, trg_c: float = 90.0
+    ignition_type: str, is_turbo: bool, stroke_mm: float, trg_c: float = 90.0, shape_family: str = "blended"
 ) -> CO2Parameters:
     """The prior of the fuel map per engine type: the levels a, a2, l are the official tool's defaults
-    (notes §2.3); the speed shape blends the two map families of the development sets.
+    (notes §2.3); the speed shape blends the two map families of the development sets (``shape_family``
+    "blended"), or is the official tool's ("official"; ``SHAPE_FAMILY_WEIGHTS``).
 
     An indicated-efficiency map holds the efficiency flat in piston speed (b = c = 0) and lets friction rise
     with it after the classic correlation fmep [bar] = 0.97 + 0.15·N + 0.05·N² (N in 1000 rpm; Heywood 1988,
@@ -93,11 +97,12 @@ def initial_co2_parameters(
     (mean and σ on the 8 synthetic vehicles H and L; mean on the official tool's 3 vehicles with a truth, their
     load signals withheld): weight 0: +0.41 %, 1.42 %; +1.61 %. 0.1: +0.14 %, 1.23 %; +1.48 %. 0.2: −0.13 %,
     1.08 %; +1.35 %. 0.3: −0.41 %, 0.98 %; +1.22 %. 0.5: −0.95 %, 1.05 %; +0.95 %. With the engine load the
-    data fit the shape themselves (those 3 vehicles: +0.69 % whatever the weight).
+    data fit the shape themselves (those 3 vehicles: +0.69 % whatever the weight). Without it the bags of the
+    family's tests may still tell the official tool's maps from the blend (``simcore.calibrate.co2``).
     """
     key = "compression" if ignition_type == "compression" else ("positive turbo" if is_turbo else "positive")
     official = _OFFICIAL_SHAPE[key]
-    w = OFFICIAL_SHAPE_WEIGHT
+    w = SHAPE_FAMILY_WEIGHTS[shape_family]
     l1 = (1.0 - w) * -4.5 / stroke_mm
     l2 = (1.0 - w) * -45.0 / stroke_mm**2 + w * official["l2"]
     b, c = w * official["b"], w * official["c"]

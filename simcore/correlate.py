@@ -14,6 +14,7 @@ from dataclasses import replace
 import numpy as np
 
 from simcore import MODEL_VERSION
+from simcore.calibrate.co2 import choose_shape_family
 from simcore.calibrate.vehicle import calibrate_vehicle, measured_combined_g_km
 from simcore.cycles import (
     WLTC_CLASS3B_MIN_VELOCITY_KMH,
@@ -183,6 +184,18 @@ def failure_message(cycle: str, quality: FitQuality) -> str:
     return f"{cycle}: {quality.submodel} failed its quality limit ({measured})"
 
 
+def _shape_family_of(report: CalibrationReport) -> str:
+    return "official" if report.parameters.get("co2_official_shape") else "blended"
+
+
+def _family_shape_family(calibrations: dict[str, CalibrationReport]) -> str | None:
+    """The fuel map's shape family from the bags of every test calibrated without a load signal: one engine
+    in each (``simcore.calibrate.co2.choose_shape_family``). None where no test was."""
+    evidence = [report.parameters["co2_shape_evidence"] for report in calibrations.values()
+                if "co2_shape_evidence" in report.parameters]
+    return choose_shape_family(evidence) if evidence else None
+
+
 def correlate(case: CorrelationCase) -> CorrelationResult:
     """Calibrate on each WLTP test and predict the NEDC of the same vehicle (see the module docstring):
     of vehicle H, of vehicle L, or of both."""
@@ -199,12 +212,18 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
         ("wltp_m", case.wltp_m, None, None, None),
     )
     models: dict[str, VehicleModel] = {}
+    for wltp_name, test, *_ in pairs:
+        if test is not None:
+            models[wltp_name], calibrations[wltp_name] = calibrate_vehicle(case.vehicle, test, wltp_name)
+    family_shape = _family_shape_family(calibrations)
     for wltp_name, test, nedc_name, nedc_road_load, declared in pairs:
         if test is None:
             continue
-        model, report = calibrate_vehicle(case.vehicle, test, wltp_name)
-        models[wltp_name] = model
-        calibrations[wltp_name] = report
+        report = calibrations[wltp_name]
+        if family_shape is not None and _shape_family_of(report) != family_shape:
+            models[wltp_name], report = calibrate_vehicle(case.vehicle, test, wltp_name, family_shape)
+            calibrations[wltp_name] = report
+        model = models[wltp_name]
         failures += _failures(report)
         warnings += list(report.warnings)
         conditions, wltc_warnings = theoretical_wltc_conditions(model, test, wltp_name)

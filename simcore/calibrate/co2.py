@@ -31,6 +31,18 @@ on the bags with its curvature held reaches the idle above the declared consumpt
 45 %, WLTP-H), and the gasoline manuals that miss it most over-predicted their UDC most (+2.4 to +5.9 % at 12 to
 37 % above, +1.3 % at 8 %, −5.2 % at 1 %).
 
+Without a usable load signal the map's speed shape is a prior, and the development sets hold two families of
+engines (``simcore.co2.initial_co2_parameters``): the blend of both that the dev generator's engines follow, and the
+official tool's own maps. The bags are fitted under each, and the official map is taken where it fits the bags of
+the family's tests (the same engine in each) better by more than a 95 % test of one degree of freedom
+(``choose_shape_family``, ``SHAPE_FAMILY_CHI2_95``), each test's evidence divided by the dispersion of its better
+fit where its bags scatter beyond their stated uncertainty (``shape_evidence``). On the official tool's 3 vehicles
+without their load signal the official map fits better by 6.7 to 9.8 in the objective, 2.3 to 9.8 as evidence:
+jrc-demo-0 takes it (NEDC −0.23 % against the blend's +1.78 %), the other two keep the blend (+0.64, +1.49 %); all
+24 dev families keep the blend (3 of them would take the official map on the objective alone: case-013 H from +0.60 to
+−4.06 %); on simcore's own round trips with 0.5 % bag noise 1 of 36 single tests of the blend's or the
+indicated map's engines takes the official map (a family sums the evidence of its tests).
+
 With four bags the levels (efficiency ``a``, friction ``l``, cold exponent ``t``) are fitted and the shape
 terms held at their priors; with the engine load the speed and load shape of the map is seen within the
 phases and is fitted too. How far the data moved a
@@ -105,6 +117,9 @@ CONTINUITY_CURVATURE_SIGMA = 0.01
 # where the idle lies off the map (the official tool's engines idle on their own branch), the curvature it
 # would take hits its bound or the bags.
 IDLE_CONTINUITY_CHI2_95 = 3.841
+# The official tool's map shape is taken over the blend where it lowers the family's whole objective by more
+# than this (the same 95 % quantile of χ² with one degree of freedom: the choice is one discrete parameter).
+SHAPE_FAMILY_CHI2_95 = IDLE_CONTINUITY_CHI2_95
 # Shape terms: the spread of real engines around the engine-type values (1 σ). It covers both the official
 # tool's default maps (efficiency rising with piston speed, b ≈ 0.01-0.03) and an indicated-efficiency map
 # whose friction alone rises with speed (b = 0, l1 and l2 from the classic friction correlation).
@@ -182,6 +197,10 @@ class CO2Fit:
     load_signal_form: str | None  # the reading used; None: the bags alone
     idle_continuity_used: bool
     identified_co2_g_s: np.ndarray
+    shape_family: str = "blended"  # the prior's map shape (``simcore.co2.SHAPE_FAMILY_WEIGHTS``)
+    # How much better the official shape fits the bags than the blend (``shape_evidence``); None where the load
+    # signal shaped the map.
+    shape_evidence: float | None = None
 
     @property
     def load_signal_used(self) -> bool:
@@ -246,16 +265,40 @@ def _co2_g_s(series: OperatingSeries, params: CO2Parameters, ctx: EngineMapConte
     return co2_rate_g_s(fuel, ctx)
 
 
+def shape_evidence(fits: dict[str, tuple]) -> float:
+    """How much better the official shape fits one test's bags than the blend: the fall of the whole objective
+    (``_map_fit``), over the dispersion of the better fit's data where they scatter beyond their stated
+    uncertainty (a quasi-likelihood: a bag off by more than its noise then decides nothing, as it widens the
+    covariance in ``calibrate_co2``)."""
+    better = min(fits.values(), key=lambda fit: fit[5])
+    _, names, _, data_chi2, data_count, _ = better
+    dispersion = max(1.0, data_chi2 / max(data_count - len(names), 1))
+    return (fits["blended"][5] - fits["official"][5]) / dispersion
+
+
+def choose_shape_family(evidence: list[float]) -> str:
+    """The map shape of a family's engine from the bags of its tests (``shape_evidence`` of each): the official
+    tool's where, summed, it fits them better by more than ``SHAPE_FAMILY_CHI2_95``."""
+    return "official" if sum(evidence) > SHAPE_FAMILY_CHI2_95 else "blended"
+
+
 def calibrate_co2(
     series: OperatingSeries,
     bag_co2_g_km: np.ndarray,
     phase_bounds_s: tuple[float, ...],
     ctx: EngineMapContext,
-    initial: CO2Parameters,
+    initial_by_shape: dict[str, CO2Parameters],
     has_cold_start: bool,
     engine_load_pct: np.ndarray | None = None,
+    shape_family: str | None = None,
 ) -> CO2Fit:
-    """Willans parameters reproducing the measured bags (see the module docstring for the estimate)."""
+    """Willans parameters reproducing the measured bags (see the module docstring for the estimate).
+
+    ``initial_by_shape`` holds the prior of each map shape family (``simcore.co2.SHAPE_FAMILY_WEIGHTS``); where
+    the bags alone decide, ``shape_family`` imposes one (the family's choice, ``choose_shape_family``), None lets
+    this test's own bags choose.
+    """
+    initial = initial_by_shape["blended"]
     distances = phase_distances_km(series.times_s, series.velocity_kmh, phase_bounds_s)
     bag_g = np.asarray(bag_co2_g_km, dtype=float) * distances
     readings: list[LoadSignalReading] = []
@@ -273,14 +316,13 @@ def calibrate_co2(
             if reading.agrees and (chosen is None or r2 > chosen[0].explained_share):
                 chosen = (reading, fit, rebuilt)
     idle_continuity = False
+    family, evidence = "blended", None
     if chosen is None:  # no signal, or none that reads as the fuel flow: the bags alone decide
-        priors = co2_priors(initial, has_cold_start, has_load_signal=False)
-        fit = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, None, idle_continuity=False)
-        if ctx.idle_fuel_g_s is not None:
-            curved = {**priors, "a2": Prior(initial.a2, CONTINUITY_CURVATURE_SIGMA)}
-            continuous = _map_fit(series, bag_g, phase_bounds_s, ctx, curved, initial, None, idle_continuity=True)
-            if continuous[5] - fit[5] <= IDLE_CONTINUITY_CHI2_95:
-                fit, priors, idle_continuity = continuous, curved, True
+        fits = {name: _bags_only_fit(series, bag_g, phase_bounds_s, ctx, start, has_cold_start)
+                for name, start in initial_by_shape.items()}
+        evidence = shape_evidence({name: found[0] for name, found in fits.items()})
+        family = shape_family or choose_shape_family([evidence])
+        fit, priors, idle_continuity = fits[family]
     else:
         fit = chosen[1]
     params, names, covariance, data_chi2, data_count, _ = fit
@@ -308,7 +350,22 @@ def calibrate_co2(
         load_signal_form=None if chosen is None else chosen[0].form,
         idle_continuity_used=idle_continuity,
         identified_co2_g_s=identified,
+        shape_family=family,
+        shape_evidence=evidence,
     )
+
+
+def _bags_only_fit(series, bag_g, bounds, ctx, initial: CO2Parameters, has_cold_start: bool):
+    """The fit on the bags alone from ``initial``: (the ``_map_fit`` result, its priors, whether the idle
+    continuity holds), the continuity kept where the likelihood-ratio test allows it."""
+    priors = co2_priors(initial, has_cold_start, has_load_signal=False)
+    fit = _map_fit(series, bag_g, bounds, ctx, priors, initial, None, idle_continuity=False)
+    if ctx.idle_fuel_g_s is not None:
+        curved = {**priors, "a2": Prior(initial.a2, CONTINUITY_CURVATURE_SIGMA)}
+        continuous = _map_fit(series, bag_g, bounds, ctx, curved, initial, None, idle_continuity=True)
+        if continuous[5] - fit[5] <= IDLE_CONTINUITY_CHI2_95:
+            return continuous, curved, True
+    return fit, priors, False
 
 
 def _warm_idle_ratio(series: OperatingSeries, rebuilt_co2_g_s: np.ndarray, ctx: EngineMapContext, trg_c: float) -> float | None:

@@ -31,7 +31,7 @@ from simcore.calibrate.shifting import calibrate_shifting
 from simcore.calibrate.start_stop import calibrate_start_stop
 from simcore.calibrate.thermal import calibrate_thermal
 from simcore.clutch_tc import coupling_power_in_kw
-from simcore.co2 import EngineMapContext, fuel_rate_g_s, initial_co2_parameters
+from simcore.co2 import SHAPE_FAMILY_WEIGHTS, EngineMapContext, fuel_rate_g_s, initial_co2_parameters
 from simcore.cycles import WLTC_PHASE_BOUNDS_S, phase_distances_km
 from simcore.electrics import WLTP_INITIAL_SOC_PCT, ElectricsModel, alternator_power_kw
 from simcore.engine import (
@@ -152,7 +152,9 @@ def _gears(spec: VehicleSpec, test: WltpMeasurement, velocity, engine_speed, acc
     return radius, gear_ratios, svr, gears, gears_consistency(gears, velocity, engine_speed, svr, coupled)
 
 
-def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tuple[VehicleModel, CalibrationReport]:
+def calibrate_vehicle(
+    spec: VehicleSpec, test: WltpMeasurement, name: str, shape_family: str | None = None
+) -> tuple[VehicleModel, CalibrationReport]:
     """All submodels calibrated on one WLTP test, and the report of their fit quality."""
     warnings: list[str] = []
     times = np.asarray(test.times_s, dtype=float)
@@ -227,12 +229,17 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         0.0,
     )
     ctx = _engine_map_context(spec, idle.hot_idle_rpm, full_load, electrics)
-    initial = initial_co2_parameters(spec.engine.ignition_type, spec.engine.is_turbo, spec.engine.stroke_mm, thermostat)
+    initial_by_shape = {
+        family: initial_co2_parameters(spec.engine.ignition_type, spec.engine.is_turbo, spec.engine.stroke_mm,
+                                       thermostat, family)
+        for family in SHAPE_FAMILY_WEIGHTS
+    }
     idling = disengaged & engine_on
     series = OperatingSeries(times, velocity, running_speed, engine_power, coolant, idling)
     bags = np.array([test.bag_co2_g_km[p] for p in WLTP_PHASES])
     has_cold_start = bool(np.any(coolant[engine_on] < thermostat - HOT_START_MARGIN_K))
-    co2_fit = calibrate_co2(series, bags, WLTC_PHASE_BOUNDS_S, ctx, initial, has_cold_start, test.engine_load_pct)
+    co2_fit = calibrate_co2(series, bags, WLTC_PHASE_BOUNDS_S, ctx, initial_by_shape, has_cold_start,
+                            test.engine_load_pct, shape_family)
     load_signal_note = ""
     if co2_fit.load_signal_readings and not co2_fit.load_signal_used:
         load_signal_note = left_out_load_signal_note(co2_fit.load_signal_readings)
@@ -328,6 +335,8 @@ def calibrate_vehicle(spec: VehicleSpec, test: WltpMeasurement, name: str) -> tu
         **{f"co2_load_signal_idle_ratio_{r.form}": r.idle_ratio for r in co2_fit.load_signal_readings
            if r.idle_ratio is not None},
         "co2_idle_continuity_used": float(co2_fit.idle_continuity_used),
+        "co2_official_shape": float(co2_fit.shape_family == "official"),
+        **({} if co2_fit.shape_evidence is None else {"co2_shape_evidence": co2_fit.shape_evidence}),
         **{f"co2_{k}_identification": v for k, v in co2_fit.identification.items()},
         "dynamic_radius_m": radius,
         "idle_speed_rpm": idle.hot_idle_rpm,

@@ -28,7 +28,7 @@ import simcore.calibrate.co2 as co2_calibration
 from simcore import cycles
 from simcore.calibrate.vehicle import calibrate_vehicle, idle_load_power_kw
 from simcore.clutch_tc import SlipModel
-from simcore.co2 import CO2Parameters, fuel_rate_g_s, initial_co2_parameters
+from simcore.co2 import SHAPE_FAMILY_WEIGHTS, CO2Parameters, fuel_rate_g_s, initial_co2_parameters
 from simcore.correlate import nedc_conditions as nedc_conditions_for
 from simcore.correlate import with_uncertainty
 from simcore.engine import full_load_power_kw
@@ -387,3 +387,28 @@ def test_the_idle_continuity_fits_the_maps_curvature(diesel_model, wltc_conditio
     held, _ = calibrate_vehicle(known.spec, measured, "wltp_h")
     held_error = abs(_nedc(held, nedc_conditions.road_load).co2_g_km / truth - 1.0) * 100.0
     assert fitted_error < 0.15 and held_error > 2.5 * fitted_error
+
+
+
+@pytest.mark.parametrize("shape", list(SHAPES))
+def test_without_the_engine_load_the_familys_bags_choose_the_maps_shape(shape, diesel_model, wltc_conditions, nedc_conditions):
+    """Vehicles H and L of one engine tested without the load signal: their bags together choose the official
+    tool's shape for an engine of its maps and keep the blend for the others, and the NEDC of the shape chosen
+    is the nearer one."""
+    known = _vehicle(diesel_model, shape, "manual")
+    road_load_h = wltc_conditions.road_load
+    road_load_l = replace(road_load_h, test_mass_kg=0.9 * road_load_h.test_mass_kg, f0_n=0.85 * road_load_h.f0_n,
+                          f2_n_per_kmh2=0.9 * road_load_h.f2_n_per_kmh2)
+    measured = {name: _measured_wltp(known, road_load, with_load_signal=False)
+                for name, road_load in (("wltp_h", road_load_h), ("wltp_l", road_load_l))}
+    reports = [calibrate_vehicle(known.spec, test, name)[1] for name, test in measured.items()]
+    family = co2_calibration.choose_shape_family([report.parameters["co2_shape_evidence"] for report in reports])
+    assert family == ("official" if shape.startswith("official") else "blended")
+    truth = _nedc(known, nedc_conditions.road_load).co2_g_km
+    errors = {
+        name: abs(_nedc(calibrate_vehicle(known.spec, measured["wltp_h"], "wltp_h", name)[0], nedc_conditions.road_load).co2_g_km
+                  / truth - 1.0) * 100.0
+        for name in SHAPE_FAMILY_WEIGHTS
+    }
+    assert errors[family] == min(errors.values())
+    assert errors[family] < NEDC_TOLERANCE_PCT
