@@ -76,8 +76,8 @@ _OFFICIAL_SHAPE = {
 # The weight of the official shape in the prior, against an indicated-efficiency map's.
 OFFICIAL_SHAPE_WEIGHT = 0.2
 # The map shapes a calibration without an engine load weighs (``simcore.calibrate.co2.choose_shape_family``):
-# the blend of the two map families, and the official tool's maps themselves (the weight of the official shape).
-SHAPE_FAMILY_WEIGHTS = {"blended": OFFICIAL_SHAPE_WEIGHT, "official": 1.0}
+# the blend of the two map families (``OFFICIAL_SHAPE_WEIGHT``), and the official tool's maps themselves.
+SHAPE_FAMILIES = ("blended", "official")
 
 
 def initial_co2_parameters(
@@ -85,7 +85,7 @@ def initial_co2_parameters(
 ) -> CO2Parameters:
     """The prior of the fuel map per engine type: the levels a, a2, l are the official tool's defaults
     (notes §2.3); the speed shape blends the two map families of the development sets (``shape_family``
-    "blended"), or is the official tool's ("official"; ``SHAPE_FAMILY_WEIGHTS``).
+    "blended"), or is the official tool's ("official"; ``SHAPE_FAMILIES``).
 
     An indicated-efficiency map holds the efficiency flat in piston speed (b = c = 0) and lets friction rise
     with it after the classic correlation fmep [bar] = 0.97 + 0.15·N + 0.05·N² (N in 1000 rpm; Heywood 1988,
@@ -102,7 +102,9 @@ def initial_co2_parameters(
     """
     key = "compression" if ignition_type == "compression" else ("positive turbo" if is_turbo else "positive")
     official = _OFFICIAL_SHAPE[key]
-    w = SHAPE_FAMILY_WEIGHTS[shape_family]
+    if shape_family not in SHAPE_FAMILIES:
+        raise ValueError(f"shape_family {shape_family!r}: one of {', '.join(SHAPE_FAMILIES)}")
+    w = OFFICIAL_SHAPE_WEIGHT if shape_family == "blended" else 1.0
     l1 = (1.0 - w) * -4.5 / stroke_mm
     l2 = (1.0 - w) * -45.0 / stroke_mm**2 + w * official["l2"]
     b, c = w * official["b"], w * official["c"]

@@ -197,7 +197,7 @@ class CO2Fit:
     load_signal_form: str | None  # the reading used; None: the bags alone
     idle_continuity_used: bool
     identified_co2_g_s: np.ndarray
-    shape_family: str = "blended"  # the prior's map shape (``simcore.co2.SHAPE_FAMILY_WEIGHTS``)
+    shape_family: str = "blended"  # the prior's map shape (``simcore.co2.SHAPE_FAMILIES``)
     # How much better the official shape fits the bags than the blend (``shape_evidence``); None where the load
     # signal shaped the map.
     shape_evidence: float | None = None
@@ -294,7 +294,7 @@ def calibrate_co2(
 ) -> CO2Fit:
     """Willans parameters reproducing the measured bags (see the module docstring for the estimate).
 
-    ``initial_by_shape`` holds the prior of each map shape family (``simcore.co2.SHAPE_FAMILY_WEIGHTS``); where
+    ``initial_by_shape`` holds the prior of each map shape family (``simcore.co2.SHAPE_FAMILIES``); where
     the bags alone decide, ``shape_family`` imposes one (the family's choice, ``choose_shape_family``), None lets
     this test's own bags choose.
     """

@@ -31,7 +31,7 @@ from simcore.calibrate.shifting import calibrate_shifting
 from simcore.calibrate.start_stop import calibrate_start_stop
 from simcore.calibrate.thermal import calibrate_thermal
 from simcore.clutch_tc import coupling_power_in_kw
-from simcore.co2 import SHAPE_FAMILY_WEIGHTS, EngineMapContext, fuel_rate_g_s, initial_co2_parameters
+from simcore.co2 import SHAPE_FAMILIES, EngineMapContext, fuel_rate_g_s, initial_co2_parameters
 from simcore.cycles import WLTC_PHASE_BOUNDS_S, phase_distances_km
 from simcore.electrics import WLTP_INITIAL_SOC_PCT, ElectricsModel, alternator_power_kw
 from simcore.engine import (
@@ -232,7 +232,7 @@ def calibrate_vehicle(
     initial_by_shape = {
         family: initial_co2_parameters(spec.engine.ignition_type, spec.engine.is_turbo, spec.engine.stroke_mm,
                                        thermostat, family)
-        for family in SHAPE_FAMILY_WEIGHTS
+        for family in SHAPE_FAMILIES
     }
     idling = disengaged & engine_on
     series = OperatingSeries(times, velocity, running_speed, engine_power, coolant, idling)

@@ -28,7 +28,7 @@ import simcore.calibrate.co2 as co2_calibration
 from simcore import cycles
 from simcore.calibrate.vehicle import calibrate_vehicle, idle_load_power_kw
 from simcore.clutch_tc import SlipModel
-from simcore.co2 import SHAPE_FAMILY_WEIGHTS, CO2Parameters, fuel_rate_g_s, initial_co2_parameters
+from simcore.co2 import SHAPE_FAMILIES, CO2Parameters, fuel_rate_g_s, initial_co2_parameters
 from simcore.correlate import nedc_conditions as nedc_conditions_for
 from simcore.correlate import with_uncertainty
 from simcore.engine import full_load_power_kw
@@ -408,7 +408,7 @@ def test_without_the_engine_load_the_familys_bags_choose_the_maps_shape(shape, d
     errors = {
         name: abs(_nedc(calibrate_vehicle(known.spec, measured["wltp_h"], "wltp_h", name)[0], nedc_conditions.road_load).co2_g_km
                   / truth - 1.0) * 100.0
-        for name in SHAPE_FAMILY_WEIGHTS
+        for name in SHAPE_FAMILIES
     }
     assert errors[family] == min(errors.values())
     assert errors[family] < NEDC_TOLERANCE_PCT
