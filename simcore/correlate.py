@@ -15,7 +15,12 @@ import numpy as np
 
 from simcore import MODEL_VERSION
 from simcore.calibrate.co2 import choose_shape_family
-from simcore.calibrate.vehicle import calibrate_vehicle, measured_combined_g_km
+from simcore.calibrate.vehicle import (
+    PreparedCalibration,
+    finish_calibration,
+    measured_combined_g_km,
+    prepare_calibration,
+)
 from simcore.cycles import (
     WLTC_CLASS3B_MIN_VELOCITY_KMH,
     Cycle,
@@ -184,15 +189,10 @@ def failure_message(cycle: str, quality: FitQuality) -> str:
     return f"{cycle}: {quality.submodel} failed its quality limit ({measured})"
 
 
-def _shape_family_of(report: CalibrationReport) -> str:
-    return "official" if report.parameters.get("co2_official_shape") else "blended"
-
-
-def _family_shape_family(calibrations: dict[str, CalibrationReport]) -> str | None:
+def _family_shape_family(prepared: list[PreparedCalibration]) -> str | None:
     """The fuel map's shape family from the bags of every test calibrated without a load signal: one engine
     in each (``simcore.calibrate.co2.choose_shape_family``). None where no test was."""
-    evidence = [report.parameters["co2_shape_evidence"] for report in calibrations.values()
-                if "co2_shape_evidence" in report.parameters]
+    evidence = [test.shape_evidence for test in prepared if test.shape_evidence is not None]
     return choose_shape_family(evidence) if evidence else None
 
 
@@ -212,18 +212,14 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
         ("wltp_m", case.wltp_m, None, None, None),
     )
     models: dict[str, VehicleModel] = {}
-    for wltp_name, test, *_ in pairs:
-        if test is not None:
-            models[wltp_name], calibrations[wltp_name] = calibrate_vehicle(case.vehicle, test, wltp_name)
-    family_shape = _family_shape_family(calibrations)
+    prepared = {wltp_name: prepare_calibration(case.vehicle, test, wltp_name)
+                for wltp_name, test, *_ in pairs if test is not None}
+    family_shape = _family_shape_family(list(prepared.values()))
     for wltp_name, test, nedc_name, nedc_road_load, declared in pairs:
         if test is None:
             continue
-        report = calibrations[wltp_name]
-        if family_shape is not None and _shape_family_of(report) != family_shape:
-            models[wltp_name], report = calibrate_vehicle(case.vehicle, test, wltp_name, family_shape)
-            calibrations[wltp_name] = report
-        model = models[wltp_name]
+        model, report = finish_calibration(prepared[wltp_name], family_shape)
+        models[wltp_name], calibrations[wltp_name] = model, report
         failures += _failures(report)
         warnings += list(report.warnings)
         conditions, wltc_warnings = theoretical_wltc_conditions(model, test, wltp_name)

@@ -292,12 +292,24 @@ def calibrate_co2(
     engine_load_pct: np.ndarray | None = None,
     shape_family: str | None = None,
 ) -> CO2Fit:
-    """Willans parameters reproducing the measured bags (see the module docstring for the estimate).
+    """Willans parameters reproducing the measured bags (see the module docstring for the estimate): the fit of
+    ``co2_fits`` under ``shape_family``, or under this test's own choice where None (``fit_of_shape_family``)."""
+    fits = co2_fits(series, bag_co2_g_km, phase_bounds_s, ctx, initial_by_shape, has_cold_start, engine_load_pct)
+    return fit_of_shape_family(fits, shape_family)
 
-    ``initial_by_shape`` holds the prior of each map shape family (``simcore.co2.SHAPE_FAMILIES``); where
-    the bags alone decide, ``shape_family`` imposes one (the family's choice, ``choose_shape_family``), None lets
-    this test's own bags choose.
-    """
+
+def co2_fits(
+    series: OperatingSeries,
+    bag_co2_g_km: np.ndarray,
+    phase_bounds_s: tuple[float, ...],
+    ctx: EngineMapContext,
+    initial_by_shape: dict[str, CO2Parameters],
+    has_cold_start: bool,
+    engine_load_pct: np.ndarray | None = None,
+) -> dict[str, CO2Fit]:
+    """The fit under each map shape family the bags weigh, by family: one, the load signal's, where a reading of
+    the engine load shaped the map; one per family of ``initial_by_shape`` (the priors of each,
+    ``simcore.co2.SHAPE_FAMILIES``) where the bags alone decide, each carrying the evidence between them."""
     initial = initial_by_shape["blended"]
     distances = phase_distances_km(series.times_s, series.velocity_kmh, phase_bounds_s)
     bag_g = np.asarray(bag_co2_g_km, dtype=float) * distances
@@ -314,27 +326,43 @@ def calibrate_co2(
             reading = LoadSignalReading(form, r2, _warm_idle_ratio(series, rebuilt, ctx, initial.trg_c))
             readings.append(reading)
             if reading.agrees and (chosen is None or r2 > chosen[0].explained_share):
-                chosen = (reading, fit, rebuilt)
-    idle_continuity = False
-    family, evidence = "blended", None
-    if chosen is None:  # no signal, or none that reads as the fuel flow: the bags alone decide
-        fits = {name: _bags_only_fit(series, bag_g, phase_bounds_s, ctx, start, has_cold_start)
-                for name, start in initial_by_shape.items()}
-        evidence = shape_evidence({name: found[0] for name, found in fits.items()})
-        family = shape_family or choose_shape_family([evidence])
-        fit, priors, idle_continuity = fits[family]
-    else:
-        fit = chosen[1]
+                chosen = (reading, fit, priors, rebuilt)
+    if chosen is not None:
+        reading, fit, priors, rebuilt = chosen
+        return {"blended": _co2_fit(series, bag_g, phase_bounds_s, ctx, fit, priors, tuple(readings), reading.form,
+                                    False, rebuilt, "blended", None)}
+    # no signal, or none that reads as the fuel flow: the bags alone decide
+    fits = {name: _bags_only_fit(series, bag_g, phase_bounds_s, ctx, start, has_cold_start)
+            for name, start in initial_by_shape.items()}
+    evidence = shape_evidence({name: found[0] for name, found in fits.items()})
+    return {
+        name: _co2_fit(series, bag_g, phase_bounds_s, ctx, fit, priors, tuple(readings), None, continuity, None,
+                       name, evidence)
+        for name, (fit, priors, continuity) in fits.items()
+    }
+
+
+def fit_of_shape_family(fits: dict[str, CO2Fit], shape_family: str | None) -> CO2Fit:
+    """Of ``co2_fits``: the load signal's where it shaped the map; else the fit under ``shape_family`` (a family's
+    choice, ``choose_shape_family``), or under this test's own choice where None."""
+    if len(fits) == 1:
+        return next(iter(fits.values()))
+    evidence = next(iter(fits.values())).shape_evidence
+    return fits[shape_family or choose_shape_family([evidence])]
+
+
+def _co2_fit(series, bag_g, bounds, ctx, fit, priors, readings, form, idle_continuity, rebuilt, family, evidence) -> CO2Fit:
+    """The ``CO2Fit`` of one ``_map_fit`` result."""
     params, names, covariance, data_chi2, data_count, _ = fit
     # The bags (and load blocks) scattering more than their stated uncertainty widen the covariance.
     covariance = covariance * max(1.0, data_chi2 / max(data_count - len(names), 1))
     co2 = _co2_g_s(series, params, ctx)
-    simulated = phase_integrals(series.times_s, co2, phase_bounds_s)
-    if chosen is not None:
-        identified = chosen[2]
+    simulated = phase_integrals(series.times_s, co2, bounds)
+    if rebuilt is not None:
+        identified = rebuilt
     else:
         scale = np.divide(bag_g, simulated, out=np.ones_like(bag_g), where=simulated > 0.0)
-        identified = co2 * scale[_phase_index(series.times_s, phase_bounds_s)]
+        identified = co2 * scale[_phase_index(series.times_s, bounds)]
     sigma = np.sqrt(np.diag(covariance))
     return CO2Fit(
         parameters=params,
@@ -346,8 +374,8 @@ def calibrate_co2(
             name for name in names
             if any(bound != 0.0 and np.isclose(getattr(params, name), bound) for bound in BOUNDS[name])
         ),
-        load_signal_readings=tuple(readings),
-        load_signal_form=None if chosen is None else chosen[0].form,
+        load_signal_readings=readings,
+        load_signal_form=form,
         idle_continuity_used=idle_continuity,
         identified_co2_g_s=identified,
         shape_family=family,

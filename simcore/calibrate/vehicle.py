@@ -7,11 +7,17 @@ with the complete model, which gives each submodel's fit quality against its sta
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from simcore.calibrate.co2 import OperatingSeries, calibrate_co2, left_out_load_signal_note
+from simcore.calibrate.co2 import (
+    CO2Fit,
+    OperatingSeries,
+    co2_fits,
+    fit_of_shape_family,
+    left_out_load_signal_note,
+)
 from simcore.calibrate.electrics import calibrate_electrics
 from simcore.calibrate.engine_speed import (
     ENGINE_RUNNING_MIN_RPM,
@@ -30,11 +36,12 @@ from simcore.calibrate.gears import (
 from simcore.calibrate.shifting import calibrate_shifting
 from simcore.calibrate.start_stop import calibrate_start_stop
 from simcore.calibrate.thermal import calibrate_thermal
-from simcore.clutch_tc import coupling_power_in_kw
+from simcore.clutch_tc import SlipModel, coupling_power_in_kw
 from simcore.co2 import SHAPE_FAMILIES, EngineMapContext, fuel_rate_g_s, initial_co2_parameters
 from simcore.cycles import WLTC_PHASE_BOUNDS_S, phase_distances_km
 from simcore.electrics import WLTP_INITIAL_SOC_PCT, ElectricsModel, alternator_power_kw
 from simcore.engine import (
+    IdleModel,
     auxiliary_power_kw,
     brake_mean_effective_pressure_bar,
     engine_inertia_power_kw,
@@ -48,7 +55,8 @@ from simcore.gearbox import (
     gearbox_temperature_c,
     speed_velocity_ratios_rpm_per_kmh,
 )
-from simcore.gearshift.cvt import fit_cvt
+from simcore.gearshift.automatic import ShiftLimits
+from simcore.gearshift.cvt import CVTModel, fit_cvt
 from simcore.simulate import MIN_DRIVING_SPEED_IDLE_RATIO, VehicleModel, simulate
 from simcore.types import (
     WLTP_PHASES,
@@ -152,10 +160,53 @@ def _gears(spec: VehicleSpec, test: WltpMeasurement, velocity, engine_speed, acc
     return radius, gear_ratios, svr, gears, gears_consistency(gears, velocity, engine_speed, svr, coupled)
 
 
+@dataclass(frozen=True)
+class PreparedCalibration:
+    """One test calibrated up to its fuel map: every submodel the map does not shape, what the engine drives
+    second by second, and the map's candidate fits (``simcore.calibrate.co2.co2_fits``), whose shape family a
+    family of tests settles together before the map's dependants are calibrated (``finish_calibration``)."""
+
+    spec: VehicleSpec
+    test: WltpMeasurement
+    name: str
+    warnings: tuple[str, ...]
+    thermostat_c: float
+    idle: IdleModel
+    full_load: tuple[np.ndarray, np.ndarray]
+    dynamic_radius_m: float
+    gear_ratios: tuple[float, ...]
+    speed_velocity_ratios: np.ndarray
+    gears: np.ndarray
+    kinematics_quality: FitQuality
+    slip: SlipModel
+    shifting: ShiftLimits | None
+    shifting_scores: dict[str, float]
+    shift_offset_kmh: float | None
+    cvt: CVTModel | None
+    electrics: ElectricsModel
+    engine_power_kw: np.ndarray
+    running_speed_rpm: np.ndarray
+    idling: np.ndarray
+    engine_map: EngineMapContext
+    co2_fits: dict[str, CO2Fit]
+
+    @property
+    def shape_evidence(self) -> float | None:
+        """How much better the official map shape fits this test's bags (``simcore.calibrate.co2.shape_evidence``);
+        None where the load signal shaped the map."""
+        return next(iter(self.co2_fits.values())).shape_evidence
+
+
 def calibrate_vehicle(
     spec: VehicleSpec, test: WltpMeasurement, name: str, shape_family: str | None = None
 ) -> tuple[VehicleModel, CalibrationReport]:
-    """All submodels calibrated on one WLTP test, and the report of their fit quality."""
+    """All submodels calibrated on one WLTP test, and the report of their fit quality; the fuel map's shape
+    family ``shape_family``, or this test's own choice where None."""
+    return finish_calibration(prepare_calibration(spec, test, name), shape_family)
+
+
+def prepare_calibration(spec: VehicleSpec, test: WltpMeasurement, name: str) -> PreparedCalibration:
+    """The calibration of one WLTP test up to its fuel map (``PreparedCalibration``)."""
     warnings: list[str] = []
     times = np.asarray(test.times_s, dtype=float)
     velocity = np.asarray(test.velocity_kmh, dtype=float)
@@ -238,13 +289,39 @@ def calibrate_vehicle(
     series = OperatingSeries(times, velocity, running_speed, engine_power, coolant, idling)
     bags = np.array([test.bag_co2_g_km[p] for p in WLTP_PHASES])
     has_cold_start = bool(np.any(coolant[engine_on] < thermostat - HOT_START_MARGIN_K))
-    co2_fit = calibrate_co2(series, bags, WLTC_PHASE_BOUNDS_S, ctx, initial_by_shape, has_cold_start,
-                            test.engine_load_pct, shape_family)
+    fits = co2_fits(series, bags, WLTC_PHASE_BOUNDS_S, ctx, initial_by_shape, has_cold_start, test.engine_load_pct)
+    return PreparedCalibration(
+        spec=spec, test=test, name=name, warnings=tuple(warnings), thermostat_c=thermostat, idle=idle,
+        full_load=full_load, dynamic_radius_m=radius, gear_ratios=gear_ratios, speed_velocity_ratios=svr, gears=gears,
+        kinematics_quality=kinematics_quality, slip=slip, shifting=shifting, shifting_scores=shifting_scores,
+        shift_offset_kmh=shift_offset, cvt=cvt, electrics=electrics, engine_power_kw=engine_power,
+        running_speed_rpm=running_speed, idling=idling, engine_map=ctx, co2_fits=fits,
+    )
+
+
+def finish_calibration(
+    prepared: PreparedCalibration, shape_family: str | None = None
+) -> tuple[VehicleModel, CalibrationReport]:
+    """The fuel map under ``shape_family`` (``simcore.calibrate.co2.fit_of_shape_family``), the submodels it
+    shapes, the re-simulation of the measured test and the report of every submodel's fit quality."""
+    spec, test, name = prepared.spec, prepared.test, prepared.name
+    warnings = list(prepared.warnings)
+    times = np.asarray(test.times_s, dtype=float)
+    velocity = np.asarray(test.velocity_kmh, dtype=float)
+    engine_speed = np.asarray(test.engine_speed_rpm, dtype=float)
+    coolant = np.asarray(test.coolant_temperature_c, dtype=float)
+    engine_on = engine_speed > ENGINE_RUNNING_MIN_RPM
+    thermostat, idle, full_load, ctx = prepared.thermostat_c, prepared.idle, prepared.full_load, prepared.engine_map
+    radius, gear_ratios, svr, gears = (prepared.dynamic_radius_m, prepared.gear_ratios,
+                                       prepared.speed_velocity_ratios, prepared.gears)
+    slip, shifting, electrics, cvt = prepared.slip, prepared.shifting, prepared.electrics, prepared.cvt
+    engine_power, running_speed = prepared.engine_power_kw, prepared.running_speed_rpm
+    co2_fit = fit_of_shape_family(prepared.co2_fits, shape_family)
     load_signal_note = ""
     if co2_fit.load_signal_readings and not co2_fit.load_signal_used:
         load_signal_note = left_out_load_signal_note(co2_fit.load_signal_readings)
         warnings.append(f"{name}: {load_signal_note}")
-    fuel = fuel_rate_g_s(engine_power, running_speed, coolant, co2_fit.parameters, ctx, idling)
+    fuel = fuel_rate_g_s(engine_power, running_speed, coolant, co2_fit.parameters, ctx, prepared.idling)
     thermal = calibrate_thermal(
         fuel * spec.fuel.lower_heating_value_kj_kg / 1000.0, engine_power, co2_fit.parameters.a,
         coolant, test.initial_temperature_c, thermostat,
@@ -313,7 +390,7 @@ def calibrate_vehicle(
                    f"the full-load curve over {spec.engine.capacity_cc:.0f} cm³ needs {ctx.max_bmep_bar:.1f} bar, beyond "
                    f"what a {'turbocharged' if spec.engine.is_turbo else 'naturally aspirated'} engine reaches"
                    if ctx.max_bmep_bar > max_bmep_limit else ""),
-        kinematics_quality,
+        prepared.kinematics_quality,
         FitQuality("co2_params", "max |phase error| [%]", co2_phase_error_pct, CO2_PHASE_ERROR_LIMIT_PCT,
                    co2_phase_error_pct <= CO2_PHASE_ERROR_LIMIT_PCT and not co2_fit.at_bounds,
                    f"parameters at their fitting bounds: {', '.join(co2_fit.at_bounds)}" if co2_fit.at_bounds else ""),
@@ -352,8 +429,8 @@ def calibrate_vehicle(
         "start_stop_delay_s": start_stop.stop_delay_s,
         "start_stop_min_coolant_c": start_stop.min_coolant_c,
         **{f"gear_ratio_{i + 1}": r for i, r in enumerate(gear_ratios)},
-        **{f"shifting_mae_{k}_rpm": v for k, v in shifting_scores.items()},
-        **({} if shift_offset is None else {"shifting_limit_offset_kmh": shift_offset}),
+        **{f"shifting_mae_{k}_rpm": v for k, v in prepared.shifting_scores.items()},
+        **({} if prepared.shift_offset_kmh is None else {"shifting_limit_offset_kmh": prepared.shift_offset_kmh}),
         **({} if shifting is None else {"shifting_min_time_in_gear_s": float(shifting.min_time_in_gear_s)}),
         **({} if slip.kind != "torque_converter" else {
             "torque_converter_slip_rpm": slip.c0_rpm,
