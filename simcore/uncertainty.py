@@ -45,16 +45,16 @@ GEARBOX_WITHOUT_TRUTH = "gearbox_without_truth"
 # (``app.validation.structural_estimate``; ``tests/app/test_structural_constants.py`` fails when they drift
 # from it). A term a phase lacks had too few values to be estimated: its values were pooled into the others'.
 # No CVT has a known NEDC: a gearbox type without a term takes the largest gearbox term of the phase.
-# Estimated on 2026-12-25 with the model of simcore-0.4.5 (the alternator's state-of-charge strategy, the shift
+# Estimated on 2026-12-25 with the model of simcore-0.4.6 (the alternator's state-of-charge strategy, the shift
 # limits' slopes among equals, the idle continuity at the idle's own loads with the map's curvature fitted, the
 # box's minimum time in gear, the converter locked from the gear the WLTP shows it locked, the map's shape family
-# chosen by the family's bags). Shape terms at their
+# chosen by the family's bags, the shift limits fitted for the NEDC's operating classes). Shape terms at their
 # priors now has a term of its own (0: the values with a shape term informed, by the load signal or the idle, err
 # as much); 3 values have a load signal left out (the torque set), too few for a term, and none a failed check.
 STRUCTURAL_ERROR_PCT: dict[str, dict[str, float]] = {
-    COMBINED: {"manual": 1.17, "automatic": 0.90, "shape_terms_at_priors": 0.00},
-    "udc": {"manual": 1.91, "automatic": 1.61, "shape_terms_at_priors": 0.00},
-    "eudc": {"manual": 0.78, "automatic": 2.38, "shape_terms_at_priors": 0.00},
+    COMBINED: {"manual": 1.17, "automatic": 0.00, "shape_terms_at_priors": 0.00},
+    "udc": {"manual": 1.91, "automatic": 1.62, "shape_terms_at_priors": 0.00},
+    "eudc": {"manual": 0.78, "automatic": 1.52, "shape_terms_at_priors": 0.00},
 }
 # On the WLTP self-check the other sources explain the whole error (it is judged against the bags the model
 # was fitted on).

@@ -38,7 +38,7 @@ from simcore.calibrate.start_stop import calibrate_start_stop
 from simcore.calibrate.thermal import calibrate_thermal
 from simcore.clutch_tc import SlipModel, coupling_power_in_kw
 from simcore.co2 import SHAPE_FAMILIES, EngineMapContext, fuel_rate_g_s, initial_co2_parameters
-from simcore.cycles import WLTC_PHASE_BOUNDS_S, phase_distances_km
+from simcore.cycles import WLTC_PHASE_BOUNDS_S, nedc, phase_distances_km
 from simcore.electrics import WLTP_INITIAL_SOC_PCT, ElectricsModel, alternator_power_kw
 from simcore.engine import (
     IdleModel,
@@ -257,9 +257,10 @@ def prepare_calibration(spec: VehicleSpec, test: WltpMeasurement, name: str) -> 
         slip_kind, velocity, acceleration, engine_speed, gearbox_speed, gearbox_in, gears, idle.idle_speed_rpm(coolant)
     )
     if spec.drivetrain.gearbox_type == "automatic":
+        # The limits are fitted for the cycle the correlation predicts (``simcore.calibrate.shifting``).
         shifting, shifting_scores, shift_offset = calibrate_shifting(
             gears, velocity, wheel_power, gearbox_out, engine_speed, svr,
-            MIN_DRIVING_SPEED_IDLE_RATIO * idle.hot_idle_rpm, full_load,
+            MIN_DRIVING_SPEED_IDLE_RATIO * idle.hot_idle_rpm, full_load, nedc("automatic").velocity_kmh,
         )
     braking = (wheel_power < 0.0) & (velocity > 0.0)
     electrics, electric_warnings = calibrate_electrics(

@@ -189,9 +189,11 @@ def _discriminant_slope(velocity: np.ndarray, power: np.ndarray, exceeds: np.nda
 SLOPE_GRID_KMH_PER_KW = np.linspace(0.0, 1.5, 31)
 
 
-def _gspv_boundaries(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """(v0, s) of every boundary v = v0 + s·P with the fewest misclassified seconds: several where the
-    seconds do not tell the slopes apart (``fit_limits`` chooses among them).
+def _gspv_boundaries(
+    velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarray, weights: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """(v0, s) of every boundary v = v0 + s·P with the fewest misclassified seconds (each counted with its
+    weight): several where the seconds do not tell the slopes apart (``fit_limits`` chooses among them).
 
     A fixed grid of slopes and a finer one around the discriminant's slope are tried, each with its best
     intercept (a stump on v − s·P): the discriminant alone is imprecise where the data are separable.
@@ -200,8 +202,8 @@ def _gspv_boundaries(velocity: np.ndarray, power: np.ndarray, exceeds: np.ndarra
     if slope is None:
         return None
     candidates = np.unique(np.concatenate((SLOPE_GRID_KMH_PER_KW, slope * np.linspace(0.5, 1.5, 21))))
-    thresholds, misclassified = best_thresholds(velocity[None, :] - candidates[:, None] * power[None, :], exceeds)
-    best = misclassified == misclassified.min()
+    thresholds, misclassified = best_thresholds(velocity[None, :] - candidates[:, None] * power[None, :], exceeds, weights)
+    best = np.isclose(misclassified, misclassified.min(), rtol=1e-9, atol=0.0)
     return thresholds[best], candidates[best]
 
 
@@ -229,6 +231,7 @@ def fit_limits(
     kind: str,
     feasible: np.ndarray | None = None,
     min_time_in_gear_s: int = 1,
+    weights: np.ndarray | None = None,
 ) -> ShiftLimits:
     """Limits that reproduce the gears observed on a WLTP test second by second.
 
@@ -239,7 +242,9 @@ def fit_limits(
     per-gear intercept and power slope, with the fewest misclassified seconds. Gears never left upwards get a limit
     proportional to their position. A second the box held its gear because it had just engaged it
     (``min_time_in_gear_s``) says nothing of the limits and is left out: beyond them the box would otherwise seem
-    to hold each gear a few km/h longer than it does.
+    to hold each gear a few km/h longer than it does. ``weights`` counts each second of the trace with its weight
+    among the misclassified (``simcore.calibrate.shifting.operating_weights``); a limit whose seconds all weigh
+    nothing, or None, counts every second once.
     """
     g = np.asarray(gears, dtype=int)
     velocity = np.asarray(velocity_kmh, dtype=float)
@@ -263,11 +268,14 @@ def fit_limits(
             (in_gear & (gear > 1) & (current <= gear) & feasible[rows, gear], current == gear, down, down_slope),
         )
         for found, (mask, exceeds, limits, slopes) in zip(boundaries_by_direction, cases, strict=True):
-            boundaries = _gspv_boundaries(v_now[mask], p_now[mask], exceeds[mask]) if kind.startswith("GSPV") else None
+            w_now = None if weights is None else np.asarray(weights, dtype=float)[1:][mask]
+            if w_now is not None and not w_now.sum() > 0.0:
+                w_now = None
+            boundaries = _gspv_boundaries(v_now[mask], p_now[mask], exceeds[mask], w_now) if kind.startswith("GSPV") else None
             if boundaries is not None:
                 found.append((gear, *boundaries, limits, slopes))
             else:
-                threshold = best_threshold(v_now[mask], exceeds[mask])
+                threshold = best_threshold(v_now[mask], exceeds[mask], w_now)
                 limits[gear - 1] = threshold if threshold is not None else np.nan
     for found in boundaries_by_direction:
         _choose_among_equals(found)

@@ -193,7 +193,8 @@ def test_shifted_limits_move_together_and_the_calibration_keeps_the_offset_with_
                         (0.4, 0.6, 0.6, 0.8, 0.8, 0.0), (0.0, 0.1, 0.2, 0.3, 0.3, 0.3))
     gears = predict_gears(truth, velocity, power, feasible)
     full_load = (np.array([0.0, 9000.0]), np.array([500.0, 500.0]))
-    chosen, scores, offset = calibrate_shifting(gears, velocity, power, power, velocity * svr[gears], svr, 0.0, full_load)
+    chosen, scores, offset = calibrate_shifting(gears, velocity, power, power, velocity * svr[gears], svr, 0.0, full_load,
+                                                velocity)
     moving = velocity > 0.0
     predicted = predict_gears(chosen, velocity, power, feasible)
     error = float(np.mean(np.abs(velocity[moving] * (svr[predicted[moving]] - svr[gears[moving]]))))
@@ -244,5 +245,82 @@ def test_the_calibration_finds_the_minimum_time_in_gear_by_the_engine_speed_it_r
                             (0.0, 7.0, 12.0, 18.0, 24.0, 31.0, 40.0, 50.0), min_time_in_gear_s=min_time_s)
         gears = predict_gears(truth, velocity, power, all_feasible(velocity.size, 8))
         speed = velocity * svr[gears]
-        limits, _, _ = calibrate_shifting(gears, velocity, power, power, speed, svr, 0.0, full_load)
+        limits, _, _ = calibrate_shifting(gears, velocity, power, power, speed, svr, 0.0, full_load,
+                                          cycles.nedc("automatic").velocity_kmh)
         assert limits.min_time_in_gear_s == min_time_s
+
+
+def _throttle_map_gears(velocity_kmh: np.ndarray, power_kw: np.ndarray, lift) -> np.ndarray:
+    """The gears of an 8-speed box whose limits are not lines in the load: each up-shift speed is a light-load
+    speed times ``lift(power)``, each down-shift speed 0.8 of the up-shift speed below."""
+    light_load_up_kmh = (12.0, 22.0, 33.0, 45.0, 58.0, 72.0, 88.0)
+    gear, gears = 1, []
+    for v, p in zip(velocity_kmh, np.maximum(power_kw, 0.0), strict=True):
+        factor = lift(p)
+        if v <= 0.0:
+            gear = 1
+        while v > 0.0 and gear < 8 and v > light_load_up_kmh[gear - 1] * factor:
+            gear += 1
+        while gear > 1 and v < 0.8 * light_load_up_kmh[gear - 2] * factor:
+            gear -= 1
+        gears.append(gear)
+    return np.array(gears)
+
+
+@pytest.mark.parametrize("lift, linear", [(lambda p: 1.0 + 0.3 * (1.0 - math.exp(-p / 5.0)), False),
+                                          (lambda p: 1.0 + 0.02 * p, True)])
+def test_limits_fitted_for_the_nedc_predict_its_gears_where_the_wltp_seconds_alone_extrapolate(lift, linear):
+    """A shift map that saturates with the load, as a throttle map does: fitted on the WLTC's seconds alike,
+    the lines extrapolate its accelerations to the NEDC's light cruises and put the box in the wrong gear there;
+    the seconds weighted to the NEDC's operating classes predict its gears. A map linear in the load is fitted
+    either way."""
+    from simcore.calibrate.shifting import operating_weights
+
+    wltc_velocity, wltc_power = wltc_with_wheel_power()
+    nedc_velocity = np.asarray(cycles.nedc("automatic").velocity_kmh, dtype=float)
+    nedc_power = (1500.0 * np.gradient(nedc_velocity / 3.6) + 150.0 + 0.04 * nedc_velocity**2) * nedc_velocity / 3600.0
+    truth_wltc = _throttle_map_gears(wltc_velocity, wltc_power, lift)
+    truth_nedc = _throttle_map_gears(nedc_velocity, nedc_power, lift)
+    svr = np.array([0.0, 150.0, 100.0, 75.0, 58.0, 47.0, 38.0, 31.0, 25.0])
+    moving = nedc_velocity > 0.0
+
+    def nedc_speed_error_rpm(weights):
+        limits = fit_limits(truth_wltc, wltc_velocity, wltc_power, 8, "GSPV", all_feasible(wltc_velocity.size, 8),
+                            1, weights)
+        predicted = predict_gears(limits, nedc_velocity, nedc_power, all_feasible(nedc_velocity.size, 8))
+        return float(np.mean(np.abs(nedc_velocity[moving] * (svr[predicted[moving]] - svr[truth_nedc[moving]]))))
+
+    plain, weighted = nedc_speed_error_rpm(None), nedc_speed_error_rpm(operating_weights(wltc_velocity, nedc_velocity))
+    if linear:
+        assert plain < 5.0 and weighted < 5.0
+    else:
+        assert plain > 100.0
+        assert weighted < 0.3 * plain
+
+
+def test_operating_weights_carry_a_trace_to_the_targets_operating_classes():
+    from simcore.calibrate.shifting import operating_class, operating_weights
+
+    velocity = np.asarray(cycles.wltc("3b").velocity_kmh, dtype=float)
+    own = operating_weights(velocity, velocity)
+    assert np.allclose(own[velocity > 0.0], 1.0) and np.all(own[velocity <= 0.0] == 0.0)
+    # A target cruising at 50 km/h: only the trace's steady seconds in the 40-60 km/h band count, and their
+    # weights sum to the trace's moving seconds (the target's shares over the trace's).
+    target = np.full(100, 50.0)
+    weights = operating_weights(velocity, target)
+    cruise_class = operating_class(target)[0]
+    in_class = (operating_class(velocity) == cruise_class) & (velocity > 0.0)
+    assert np.all(weights[~in_class] == 0.0)
+    assert weights.sum() == pytest.approx(np.count_nonzero(velocity > 0.0))
+
+
+def test_a_weighted_stump_counts_each_misclassified_sample_with_its_weight():
+    from simcore.calibrate.stumps import best_threshold, best_thresholds
+
+    values = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    exceeds = np.array([False, False, True, False, True, True])
+    assert best_threshold(values, exceeds) == 2.5  # one sample misclassified either at 2.5 or at 4.5
+    weights = np.array([1.0, 1.0, 1.0, 5.0, 1.0, 1.0])
+    assert best_threshold(values, exceeds, weights) == 4.5
+    thresholds, misclassified = best_thresholds(values[None, :], exceeds, weights)
+    assert thresholds[0] == 4.5 and misclassified[0] == 1.0
