@@ -31,7 +31,7 @@ import simcore.co2 as co2_map
 from app.inputs import load_input_path
 from app.validation import CYCLES, case_folders
 from simcore.calibrate.engine_speed import LOCKED_SLIP_SHARE
-from simcore.calibrate.shifting import MIN_TIMES_IN_GEAR_S
+from simcore.calibrate.shifting import ACCELERATION_BANDS_MS2, MIN_TIMES_IN_GEAR_S, VELOCITY_BANDS_KMH
 from simcore.calibrate.vehicle import CO2_PHASE_ERROR_LIMIT_PCT
 from simcore.correlate import correlate
 from simcore.uncertainty import STRUCTURAL_ERROR_PCT
@@ -75,6 +75,11 @@ FITTED_CONSTANTS = (
      "physics, not a fit: between the two; the physics sets show no slip in any gear"),
     ("simcore.calibrate.shifting.MIN_TIMES_IN_GEAR_S", lambda: MIN_TIMES_IN_GEAR_S,
      "none: the range tried", "each vehicle's minimum time in gear chosen on its own WLTP by the engine speed it reproduces"),
+    ("simcore.calibrate.shifting operating classes",
+     lambda: (VELOCITY_BANDS_KMH, ACCELERATION_BANDS_MS2),
+     "none: set before the first fit (20 km/h bands; braking, steady, accelerating at ±0.1 m/s²), not tried against others",
+     "the operating classes an automatic's WLTP seconds are weighted in towards the NEDC's; narrower classes "
+     "(10 km/h, or five acceleration classes) gave the dev automatics a UDC σ of 3.17 and 2.64 % against 2.49 %"),
     ("simcore.uncertainty.STRUCTURAL_ERROR_PCT", lambda: STRUCTURAL_ERROR_PCT,
      "every shared set (joint maximum likelihood beside the other sources)",
      "co2ta validate prints it and each set left out; tests/app/test_structural_constants.py holds it to that"),

@@ -5,10 +5,14 @@ The limits are fitted for the cycle they predict. A WLTP test is mostly transien
 decide little of a limit fitted to count every second alike; the NEDC is one third steady cruises, where a limit
 extrapolated from the WLTP's accelerations to a cruise's light load puts the box in its higher gear: on the dev
 generator's automatics the predicted gear at the WLTP's own steady 60-80 km/h ran 0.1-0.3 gears above the
-measured one (40-150 rpm low), and the NEDC's EUDC came out 2.5 % low on average (its WLTP phases within 0.7 %).
+measured one on 6 of 10 vehicles (40-150 rpm low; below on none), and the NEDC's EUDC came out 2.5 % low on average (its WLTP phases within 0.7 %).
 Each second therefore counts in the limits' fit with the weight that makes the test's seconds, by operating
 class (velocity band and steady, accelerating or braking: ``operating_class``), distributed as the NEDC's
 (``operating_weights``; importance weights, the correction of a covariate shift between training and prediction).
+So weighted, the dev automatics' EUDC came out −0.96 % on average (UDC −0.42 %, σ 2.49 % against 2.86 %), their
+WLTP self-checks 0.5 % higher (high phase +1.45 % against +0.73 %: the limits now suit the NEDC's driving, not the
+WLTP's); on a synthetic box whose limits saturate with the load the NEDC's engine-speed error fell from 126 to
+24 rpm (``tests/simcore/test_gearshift.py``).
 """
 
 from __future__ import annotations
