@@ -221,7 +221,7 @@ def co2_priors(initial: CO2Parameters, has_cold_start: bool, has_load_signal: bo
     load: four bags cannot tell a speed effect from a load effect (along the WLTP both rise from phase to
     phase), so without it a free shape term fits the bags' noise and extrapolates it to the NEDC (on the
     development set without load signals, free shape terms doubled the spread of the NEDC error). The one
-    exception is the curvature a2 where the declared idle consumption joins the bags (``calibrate_co2``:
+    exception is the curvature a2 where the declared idle consumption joins the bags (``co2_fits``:
     ``CONTINUITY_CURVATURE_SIGMA``). Without a cold part in the test the cold exponent has nothing to be fitted
     on and keeps its value.
     """
@@ -269,7 +269,7 @@ def shape_evidence(fits: dict[str, tuple]) -> float:
     """How much better the official shape fits one test's bags than the blend: the fall of the whole objective
     (``_map_fit``), over the dispersion of the better fit's data where they scatter beyond their stated
     uncertainty (a quasi-likelihood: a bag off by more than its noise then decides nothing, as it widens the
-    covariance in ``calibrate_co2``)."""
+    covariance in ``_co2_fit``)."""
     better = min(fits.values(), key=lambda fit: fit[5])
     _, names, _, data_chi2, data_count, _ = better
     dispersion = max(1.0, data_chi2 / max(data_count - len(names), 1))
@@ -282,22 +282,6 @@ def choose_shape_family(evidence: list[float]) -> str:
     return "official" if sum(evidence) > SHAPE_FAMILY_CHI2_95 else "blended"
 
 
-def calibrate_co2(
-    series: OperatingSeries,
-    bag_co2_g_km: np.ndarray,
-    phase_bounds_s: tuple[float, ...],
-    ctx: EngineMapContext,
-    initial_by_shape: dict[str, CO2Parameters],
-    has_cold_start: bool,
-    engine_load_pct: np.ndarray | None = None,
-    shape_family: str | None = None,
-) -> CO2Fit:
-    """Willans parameters reproducing the measured bags (see the module docstring for the estimate): the fit of
-    ``co2_fits`` under ``shape_family``, or under this test's own choice where None (``fit_of_shape_family``)."""
-    fits = co2_fits(series, bag_co2_g_km, phase_bounds_s, ctx, initial_by_shape, has_cold_start, engine_load_pct)
-    return fit_of_shape_family(fits, shape_family)
-
-
 def co2_fits(
     series: OperatingSeries,
     bag_co2_g_km: np.ndarray,
@@ -307,8 +291,9 @@ def co2_fits(
     has_cold_start: bool,
     engine_load_pct: np.ndarray | None = None,
 ) -> dict[str, CO2Fit]:
-    """The fit under each map shape family the bags weigh, by family: one, the load signal's, where a reading of
-    the engine load shaped the map; one per family of ``initial_by_shape`` (the priors of each,
+    """Willans parameters reproducing the measured bags (see the module docstring for the estimate): the fit
+    under each map shape family the bags weigh, by family: one, the load signal's, where a reading of the engine
+    load shaped the map; one per family of ``initial_by_shape`` (the priors of each,
     ``simcore.co2.SHAPE_FAMILIES``) where the bags alone decide, each carrying the evidence between them."""
     initial = initial_by_shape["blended"]
     distances = phase_distances_km(series.times_s, series.velocity_kmh, phase_bounds_s)
