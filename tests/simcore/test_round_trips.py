@@ -323,6 +323,43 @@ def test_a_percent_torque_column_is_left_out_and_named(shape, diesel_model, wltc
     assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
 
 
+def _degraded(column: np.ndarray, degradation: str) -> np.ndarray:
+    """A fuel-rate column as a real logger may spoil it: an offset (an affine signal, not zero at zero fuel), two
+    seconds of lag against the dyno, 5 % or 30 % noise on every second."""
+    if degradation == "offset":
+        return column + 0.3 * column.mean()
+    if degradation == "lag":
+        return np.concatenate((column[:2], column[:-2]))
+    noise = np.random.default_rng(11).standard_normal(column.size)
+    return np.maximum(column * (1.0 + {"light noise": 0.05, "noise": 0.3}[degradation] * noise), 0.0)
+
+
+@pytest.mark.parametrize("degradation", ["offset", "lag", "light noise", "noise"])
+@pytest.mark.parametrize("shape", ["official_diesel", "indicated"])
+def test_a_spoiled_fuel_column_is_kept_only_where_it_does_not_worsen_the_nedc(shape, degradation, diesel_model,
+                                                                             wltc_conditions, nedc_conditions):
+    """An offset, a lag or noise on the fuel-rate column: the calibration either still reads it as the fuel flow,
+    and then predicts the NEDC no worse than without it, or leaves it out, says so in a warning and predicts
+    exactly what it predicts without the column. Never used silently for the worse."""
+    known = _vehicle(diesel_model, shape, "manual")
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=True)
+    spoiled = replace(measured, engine_load_pct=_degraded(measured.engine_load_pct, degradation))
+    recovered, report = calibrate_vehicle(known.spec, spoiled, "wltp_h")
+    without, _ = calibrate_vehicle(known.spec, replace(measured, engine_load_pct=None), "wltp_h")
+    truth = _nedc(known, nedc_conditions.road_load).co2_g_km
+
+    def error_pct(model: VehicleModel) -> float:
+        return abs(_nedc(model, nedc_conditions.road_load).co2_g_km / truth - 1.0) * 100.0
+
+    if report.load_signal_used:
+        assert error_pct(recovered) <= max(error_pct(without), NEDC_TOLERANCE_PCT)
+    else:
+        assert "the engine-load column was left out" in report.load_signal_note
+        assert any(report.load_signal_note in warning for warning in report.warnings)
+        assert recovered.co2 == without.co2
+    assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
+
+
 def _with_declared_idle(model: VehicleModel, share_of_map: float) -> VehicleModel:
     """``model`` idling on ``share_of_map`` of its warm map's fuel at idle speed and the idle's own loads, with that
     consumption declared."""
