@@ -48,7 +48,8 @@ GEARBOX_WITHOUT_TRUTH = "gearbox_without_truth"
 # Estimated on 2026-12-25 with the model of simcore-0.4.6 (the alternator's state-of-charge strategy, the shift
 # limits' slopes among equals, the idle continuity at the idle's own loads with the map's curvature fitted, the
 # box's minimum time in gear, the converter locked from the gear the WLTP shows it locked, the map's shape family
-# chosen by the family's bags, the shift limits fitted for the NEDC's operating classes). Shape terms at their
+# chosen by the family's bags, the shift limits fitted for the NEDC's operating classes; simcore-0.4.7, which aligns
+# a late load column, gives every shared case the same values). Shape terms at their
 # priors now has a term of its own (0: the values with a shape term informed, by the load signal or the idle, err
 # as much); 3 values have a load signal left out (the torque set), too few for a term, and none a failed check.
 STRUCTURAL_ERROR_PCT: dict[str, dict[str, float]] = {

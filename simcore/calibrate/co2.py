@@ -15,7 +15,9 @@ The fit is a maximum a posteriori estimate: one weighted least-squares problem o
 What an engine-load column means depends on the car: the official demo files carry a column proportional to
 the fuel rate; an OBD *calculated load* (SAE J1979 PID 0x04) is the air or fuel per stroke over its maximum,
 so the fuel rate is that load times the engine speed; a percent-torque signal is the brake torque over the
-full-load torque, which says nothing about fuel the power model does not already know. The column is read
+full-load torque, which says nothing about fuel the power model does not already know. A logger's column may
+run a second or two late against the dyno's series: each reading is first aligned on its best-correlating lag
+(``MAX_LOAD_SIGNAL_LAG_S``, ``load_signal_lag_s``). The column is read
 in each fuel form (``LOAD_SIGNAL_FORMS``) and kept in the form the evidence supports: the fitted map must
 explain the rebuilt CO2 block by block (``MIN_LOAD_SIGNAL_R2``), and the rebuilt CO2 at warm idle must agree
 with the declared hot idle consumption (``IDLE_AGREEMENT_RATIO``), the one operating point measured apart.
@@ -80,6 +82,12 @@ BAG_SIGMA_RELATIVE = 0.003
 # dyno velocity (from which the model's power follows) each carry a second or two of lag and jitter, which
 # would otherwise be fitted; the map's speed and load shape varies over tens of seconds.
 LOAD_BLOCK_S = 5.0
+# A logger's engine-load column may run a few seconds late against the dyno's series (its own sampling and
+# transport delay); it is aligned on the whole-second lag, within this many seconds, that correlates its fuel flow
+# best with the prior map's fuel flow along the test's power and speed, before it is read. Two seconds of lag
+# otherwise take a right reading below ``MIN_LOAD_SIGNAL_R2`` (on the shared official vehicles), and the
+# calibration does without the column.
+MAX_LOAD_SIGNAL_LAG_S = 5
 # The rebuilt CO2 of one block against the model (1 σ, relative to the phase's mean per block): the load
 # signal is a proxy of the fuel flow, not a measurement of it.
 BLOCK_SIGMA_RELATIVE = 0.15
@@ -157,6 +165,7 @@ class LoadSignalReading:
     form: str
     explained_share: float
     idle_ratio: float | None
+    lag_s: int = 0  # how late the column ran against the dyno's series, aligned before it was read
 
     @property
     def agrees(self) -> bool:
@@ -165,7 +174,8 @@ class LoadSignalReading:
 
     def describe(self) -> str:
         idle = "" if self.idle_ratio is None else f", warm idle at {self.idle_ratio:.2f} × the declared idle consumption"
-        return f"as {self.form.replace('_', ' ')} it explains {100 * self.explained_share:.1f} % of the block-to-block CO2{idle}"
+        lag = f" (aligned {self.lag_s:+d} s)" if self.lag_s else ""
+        return f"as {self.form.replace('_', ' ')}{lag} it explains {100 * self.explained_share:.1f} % of the block-to-block CO2{idle}"
 
 
 def left_out_load_signal_note(readings: tuple[LoadSignalReading, ...]) -> str:
@@ -244,6 +254,27 @@ def fuel_flow_proxy(form: str, engine_load_pct: np.ndarray, engine_speed_rpm: np
     raise ValueError(f"unknown load-signal form {form!r}")
 
 
+def load_signal_lag_s(fuel_flow: np.ndarray, reference_g_s: np.ndarray) -> int:
+    """The whole seconds (within ``MAX_LOAD_SIGNAL_LAG_S``) a fuel-flow proxy runs late against a reference fuel or
+    CO2 flow of the same test: the lag of their best correlation (negative: early)."""
+    fuel_flow, reference = np.asarray(fuel_flow, dtype=float), np.asarray(reference_g_s, dtype=float)
+    n = fuel_flow.size
+    lags = np.arange(-MAX_LOAD_SIGNAL_LAG_S, MAX_LOAD_SIGNAL_LAG_S + 1)
+    correlations = [np.corrcoef(fuel_flow[max(lag, 0):n + min(lag, 0)], reference[max(-lag, 0):n + min(-lag, 0)])[0, 1]
+                    for lag in lags]
+    return int(lags[int(np.nanargmax(correlations))]) if np.isfinite(correlations).any() else 0
+
+
+def shifted_earlier(values: np.ndarray, lag_s: int) -> np.ndarray:
+    """``values`` (1 Hz) moved ``lag_s`` seconds earlier (later where negative), the end value held at the edge."""
+    values = np.asarray(values, dtype=float)
+    if lag_s > 0:
+        return np.concatenate((values[lag_s:], np.full(lag_s, values[-1])))
+    if lag_s < 0:
+        return np.concatenate((np.full(-lag_s, values[0]), values[:lag_s]))
+    return values
+
+
 def rebuilt_instantaneous_co2_g_s(
     times_s: np.ndarray, fuel_flow_proxy: np.ndarray, phase_bounds_s: tuple[float, ...], bag_g: np.ndarray
 ) -> np.ndarray:
@@ -303,12 +334,14 @@ def co2_fits(
     if engine_load_pct is not None:
         priors = co2_priors(initial, has_cold_start, has_load_signal=True)
         blocks = _blocks(series.times_s, phase_bounds_s)
+        prior_co2 = _co2_g_s(series, initial, ctx)
         for form in LOAD_SIGNAL_FORMS:
-            proxy = fuel_flow_proxy(form, engine_load_pct, series.engine_speed_rpm)
+            lag = load_signal_lag_s(fuel_flow_proxy(form, engine_load_pct, series.engine_speed_rpm), prior_co2)
+            proxy = fuel_flow_proxy(form, shifted_earlier(engine_load_pct, lag), series.engine_speed_rpm)
             rebuilt = rebuilt_instantaneous_co2_g_s(series.times_s, proxy, phase_bounds_s, bag_g)
             fit = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, rebuilt, idle_continuity=False)
             r2 = _explained_share(_block_sums(_co2_g_s(series, fit[0], ctx), blocks), _block_sums(rebuilt, blocks))
-            reading = LoadSignalReading(form, r2, _warm_idle_ratio(series, rebuilt, ctx, initial.trg_c))
+            reading = LoadSignalReading(form, r2, _warm_idle_ratio(series, rebuilt, ctx, initial.trg_c), lag)
             readings.append(reading)
             if reading.agrees and (chosen is None or r2 > chosen[0].explained_share):
                 chosen = (reading, fit, priors, rebuilt)

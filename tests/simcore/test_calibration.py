@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from simcore import cycles
+from simcore.calibrate.co2 import load_signal_lag_s, shifted_earlier
 from simcore.calibrate.engine_speed import identify_slip
 from simcore.calibrate.vehicle import calibrate_vehicle
 from simcore.clutch_tc import SlipModel, slip_speed_rpm
@@ -362,3 +363,14 @@ def test_bags_no_engine_can_produce_fail_the_co2_check(known_vehicle, road_loads
     _, report = calibrate_vehicle(known_vehicle().spec, swapped, "wltp_h")
     co2_quality = next(q for q in report.quality if q.submodel == "co2_params")
     assert not co2_quality.passed and co2_quality.value > 2.0
+
+
+def test_a_late_load_column_is_found_late_by_its_lag_and_moved_back():
+    """A fuel flow two seconds late against its reference is found 2 s late, and moved back onto it."""
+    rng = np.random.default_rng(3)
+    reference = np.convolve(rng.gamma(2.0, 1.0, 600), np.ones(4) / 4, mode="same")
+    late = np.concatenate((reference[:2], reference[:-2]))
+    assert load_signal_lag_s(late, reference) == 2
+    assert load_signal_lag_s(reference, reference) == 0
+    np.testing.assert_array_equal(shifted_earlier(late, 2)[:-2], reference[:-2])
+    assert load_signal_lag_s(shifted_earlier(reference, 3), reference) == -3

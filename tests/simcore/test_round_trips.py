@@ -340,7 +340,7 @@ def test_a_spoiled_fuel_column_is_kept_only_where_it_does_not_worsen_the_nedc(sh
                                                                              wltc_conditions, nedc_conditions):
     """An offset, a lag or noise on the fuel-rate column: the calibration either still reads it as the fuel flow,
     and then predicts the NEDC no worse than without it, or leaves it out, says so in a warning and predicts
-    exactly what it predicts without the column. Never used silently for the worse."""
+    exactly what it predicts without the column. Never used silently for the worse. A lag is found and undone."""
     known = _vehicle(diesel_model, shape, "manual")
     measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=True)
     spoiled = replace(measured, engine_load_pct=_degraded(measured.engine_load_pct, degradation))
@@ -351,6 +351,8 @@ def test_a_spoiled_fuel_column_is_kept_only_where_it_does_not_worsen_the_nedc(sh
     def error_pct(model: VehicleModel) -> float:
         return abs(_nedc(model, nedc_conditions.road_load).co2_g_km / truth - 1.0) * 100.0
 
+    if degradation == "lag":
+        assert report.load_signal_used and report.parameters["co2_load_signal_lag_s_fuel_rate"] == 2.0
     if report.load_signal_used:
         assert error_pct(recovered) <= max(error_pct(without), NEDC_TOLERANCE_PCT)
     else:
