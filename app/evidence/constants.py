@@ -68,6 +68,9 @@ FITTED_CONSTANTS = (
      "physics, per-revolution and torque sets", "midpoint rule with one set left out: the table below"),
     ("simcore.calibrate.co2.IDLE_AGREEMENT_RATIO", lambda: co2_calibration.IDLE_AGREEMENT_RATIO,
      "physics, per-revolution and torque sets", "midpoint rule (in log) with one set left out: the table below"),
+    ("simcore.calibrate.co2.MAX_LOAD_SIGNAL_LAG_S", lambda: co2_calibration.MAX_LOAD_SIGNAL_LAG_S,
+     "none: a logger's delay against the dyno (a second or two)", "not fitted: the range searched; every shared "
+     "column is found at 0 s, a column made 2 s late at 2 s (the lag found is in each report)"),
     ("simcore.calibrate.vehicle.CO2_PHASE_ERROR_LIMIT_PCT", lambda: CO2_PHASE_ERROR_LIMIT_PCT,
      "the bags' measurement uncertainty (±0.5-1 %)", "not fitted; co2ta checks gives its false alarms and detection"),
     ("simcore.calibrate.engine_speed.LOCKED_SLIP_SHARE", lambda: LOCKED_SLIP_SHARE,
