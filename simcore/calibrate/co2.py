@@ -260,9 +260,17 @@ def load_signal_lag_s(fuel_flow: np.ndarray, reference_g_s: np.ndarray) -> int:
     fuel_flow, reference = np.asarray(fuel_flow, dtype=float), np.asarray(reference_g_s, dtype=float)
     n = fuel_flow.size
     lags = np.arange(-MAX_LOAD_SIGNAL_LAG_S, MAX_LOAD_SIGNAL_LAG_S + 1)
-    correlations = [np.corrcoef(fuel_flow[max(lag, 0):n + min(lag, 0)], reference[max(-lag, 0):n + min(-lag, 0)])[0, 1]
+    correlations = [_correlation(fuel_flow[max(lag, 0):n + min(lag, 0)], reference[max(-lag, 0):n + min(-lag, 0)])
                     for lag in lags]
-    return int(lags[int(np.nanargmax(correlations))]) if np.isfinite(correlations).any() else 0
+    # a flat column (or reference) correlates at no lag: it stays where it is
+    return int(lags[int(np.argmax(correlations))]) if max(correlations) > 0.0 else 0
+
+
+def _correlation(x: np.ndarray, y: np.ndarray) -> float:
+    """Pearson's correlation of ``x`` and ``y``; 0 where either is flat."""
+    x, y = x - x.mean(), y - y.mean()
+    scale = float(np.sqrt((x @ x) * (y @ y)))
+    return float(x @ y) / scale if scale > 0.0 else 0.0
 
 
 def shifted_earlier(values: np.ndarray, lag_s: int) -> np.ndarray:

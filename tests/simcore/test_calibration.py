@@ -374,3 +374,4 @@ def test_a_late_load_column_is_found_late_by_its_lag_and_moved_back():
     assert load_signal_lag_s(reference, reference) == 0
     np.testing.assert_array_equal(shifted_earlier(late, 2)[:-2], reference[:-2])
     assert load_signal_lag_s(shifted_earlier(reference, 3), reference) == -3
+    assert load_signal_lag_s(np.zeros_like(reference), reference) == 0  # a flat column: no lag, no warning
