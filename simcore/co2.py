@@ -115,10 +115,14 @@ def initial_co2_parameters(
     return CO2Parameters(0.4851, b, c, -0.00385, -2.39882, l2, 2.5, trg_c, l1=l1)
 
 
+def temperature_ratio(coolant_temperature_c: np.ndarray, trg_c: float) -> np.ndarray:
+    """θ = (T + 273)/(T_trg + 273), capped at 1 (the warm engine)."""
+    return np.minimum((np.asarray(coolant_temperature_c, dtype=float) + 273.0) / (trg_c + 273.0), 1.0)
+
+
 def temperature_factor(coolant_temperature_c: np.ndarray, params: CO2Parameters) -> np.ndarray:
-    """θ^(−t) with θ = (T + 273)/(T_trg + 273) capped at 1: > 1 while the engine is cold."""
-    theta = np.minimum((np.asarray(coolant_temperature_c, dtype=float) + 273.0) / (params.trg_c + 273.0), 1.0)
-    return theta ** (-params.t)
+    """θ^(−t) (``temperature_ratio``): > 1 while the engine is cold."""
+    return temperature_ratio(coolant_temperature_c, params.trg_c) ** (-params.t)
 
 
 def fuel_mean_effective_pressure_bar(
@@ -218,15 +222,41 @@ def fuel_rate_at_friction_g_s(
     idling: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fuel flow [g/s] for a given friction factor θ^(−t) (1 = warm engine)."""
+    return fuel_rate_at_points_g_s(operating_points(engine_power_kw, engine_speed_rpm, ctx, idling), friction_factor,
+                                   params, ctx)
+
+
+@dataclass(frozen=True)
+class OperatingPoints:
+    """Where the map is evaluated, second by second: what does not depend on its parameters (a calibration
+    evaluates the map on the same points hundreds of times)."""
+
+    engine_speed_rpm: np.ndarray
+    bmep_bar: np.ndarray
+    piston_speed_ms: np.ndarray
+    idling: np.ndarray | None = None  # running and disengaged from the wheels (the idle branch)
+
+
+def operating_points(
+    engine_power_kw: np.ndarray, engine_speed_rpm: np.ndarray, ctx: EngineMapContext, idling: np.ndarray | None = None
+) -> OperatingPoints:
+    """The engine's operating points for power [kW] and speed [rpm] series."""
     speed = np.asarray(engine_speed_rpm, dtype=float)
     power = np.asarray(engine_power_kw, dtype=float)
-    bmep = brake_mean_effective_pressure_bar(power, speed, ctx.capacity_cc)
-    piston = mean_piston_speed_ms(speed, ctx.stroke_mm)
+    return OperatingPoints(speed, brake_mean_effective_pressure_bar(power, speed, ctx.capacity_cc),
+                           mean_piston_speed_ms(speed, ctx.stroke_mm), idling)
+
+
+def fuel_rate_at_points_g_s(
+    points: OperatingPoints, friction_factor: np.ndarray | float, params: CO2Parameters, ctx: EngineMapContext
+) -> np.ndarray:
+    """Fuel flow [g/s] at ``points`` for a given friction factor θ^(−t) (1 = warm engine)."""
+    speed = points.engine_speed_rpm
     factor = np.broadcast_to(np.asarray(friction_factor, dtype=float), speed.shape)
-    fmep = fmep_with_technologies_bar(bmep, piston, factor, params, ctx)
+    fmep = fmep_with_technologies_bar(points.bmep_bar, points.piston_speed_ms, factor, params, ctx)
     fuel = fmep * speed * ctx.capacity_cc / (1200.0 * ctx.lower_heating_value_kj_kg)
-    if idling is not None and ctx.idle_fuel_g_s is not None:
-        fuel = np.where(idling, ctx.idle_fuel_g_s * factor * speed / ctx.idle_speed_rpm, fuel)
+    if points.idling is not None and ctx.idle_fuel_g_s is not None:
+        fuel = np.where(points.idling, ctx.idle_fuel_g_s * factor * speed / ctx.idle_speed_rpm, fuel)
     return np.where(speed > 0.0, np.maximum(fuel, 0.0), 0.0)
 
 

@@ -234,6 +234,22 @@ def downscaled(cycle: Cycle, wltc_class: str, factor: float) -> Cycle:
     )
 
 
+def phase_integral_weights(times_s: np.ndarray, phase_bounds_s: tuple[float, ...]) -> np.ndarray:
+    """The matrix W [s] (phases × samples) with W @ rate = ``phase_integrals(times_s, rate, phase_bounds_s)``: the
+    same trapezoids, as one product for the many series a calibration integrates over the same phases."""
+    times = np.asarray(times_s, dtype=float)
+    phase_integrals(times, np.zeros_like(times), phase_bounds_s)  # the same checks of lengths and bounds
+    steps = np.diff(times)
+    running = np.zeros((len(phase_bounds_s), times.size))
+    for row, bound in zip(running, phase_bounds_s, strict=True):
+        k = min(int(np.searchsorted(times, bound, side="right")) - 1, times.size - 2)
+        fraction = (bound - times[k]) / steps[k]
+        row[:k] += 0.5 * steps[:k]
+        row[1:k + 1] += 0.5 * steps[:k]
+        row[k:k + 2] += 0.5 * fraction * steps[k]
+    return np.diff(running, axis=0)
+
+
 def phase_integrals(times_s: np.ndarray, rate: np.ndarray, phase_bounds_s: tuple[float, ...]) -> np.ndarray:
     """Trapezoidal integral of ``rate`` (a quantity per second) over each phase, e.g. g/s → g.
 

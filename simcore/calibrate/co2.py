@@ -59,8 +59,16 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from simcore.calibrate.solvers import bounded_least_squares
-from simcore.co2 import CO2Parameters, EngineMapContext, co2_rate_g_s, fuel_rate_g_s
-from simcore.cycles import phase_distances_km, phase_integrals
+from simcore.co2 import (
+    CO2Parameters,
+    EngineMapContext,
+    co2_rate_g_s,
+    fuel_rate_at_points_g_s,
+    fuel_rate_g_s,
+    operating_points,
+    temperature_ratio,
+)
+from simcore.cycles import phase_distances_km, phase_integral_weights, phase_integrals
 
 # Bounds of the parameters. A bound of 0 is the physical sign of a term (friction is a loss, the efficiency
 # does not rise with load, a cold engine does not burn less): a fit may rest there. At any other bound the
@@ -476,16 +484,22 @@ def _map_fit(series, bag_g, bounds, ctx, priors, start: CO2Parameters, rebuilt, 
         blocks_per_phase = np.bincount(block_phase.astype(int), minlength=len(bag_g))
         block_sigma = BLOCK_SIGMA_RELATIVE * (bag_g / blocks_per_phase)[block_phase.astype(int)]
 
+    # The operating points, coolant ratio and phase trapezoids of the test, once for every evaluation of the map.
+    points = operating_points(series.engine_power_kw, series.engine_speed_rpm, ctx, series.idling)
+    theta = temperature_ratio(series.coolant_temperature_c, base.trg_c)
+    integrals = phase_integral_weights(series.times_s, bounds)
+
     def parameters_of(x) -> CO2Parameters:
         return replace(base, **dict(zip(names, map(float, x), strict=True)))
 
     def data_residuals(x):
-        co2 = _co2_g_s(series, parameters_of(x), ctx)
-        parts = [(phase_integrals(series.times_s, co2, bounds) / bag_g - 1.0) / BAG_SIGMA_RELATIVE]
+        params = parameters_of(x)
+        co2 = co2_rate_g_s(fuel_rate_at_points_g_s(points, theta ** -params.t, params, ctx), ctx)
+        parts = [(integrals @ co2 / bag_g - 1.0) / BAG_SIGMA_RELATIVE]
         if rebuilt is not None:
             parts.append((_block_sums(co2, blocks) - observed) / block_sigma)
         elif idle_continuity:
-            parts.append([(_map_idle_fuel_g_s(parameters_of(x), ctx) / ctx.idle_fuel_g_s - 1.0) / IDLE_CONTINUITY_SIGMA_RELATIVE])
+            parts.append([(_map_idle_fuel_g_s(params, ctx) / ctx.idle_fuel_g_s - 1.0) / IDLE_CONTINUITY_SIGMA_RELATIVE])
         return np.concatenate(parts)
 
     def residuals(x):

@@ -228,6 +228,22 @@ def test_phase_integrals_of_a_linear_rate():
     np.testing.assert_allclose(cycles.phase_integrals(times, times, (0, 10, 20)), [50.0, 150.0])
 
 
+@pytest.mark.parametrize("bounds", [(0, 589, 1022, 1477, 1800), (0.0, 589.5, 1022.25, 1800.0), (3.2, 780.0, 1180.0)])
+def test_the_phase_integral_weights_integrate_as_the_trapezoids_do(bounds):
+    """One product with the weights gives each phase's integral, bounds between samples and uneven steps included."""
+    rng = np.random.default_rng(5)
+    for times in (np.arange(0.0, 1801.0), np.concatenate(([0.0], np.cumsum(rng.uniform(0.5, 1.5, 2400))))):
+        rates = rng.random((3, times.size))
+        weights = cycles.phase_integral_weights(times, bounds)
+        for rate in rates:
+            np.testing.assert_allclose(weights @ rate, cycles.phase_integrals(times, rate, bounds), rtol=1e-12)
+
+
+def test_the_phase_integral_weights_refuse_what_the_integrals_refuse():
+    with pytest.raises(ValueError, match="within"):
+        cycles.phase_integral_weights(np.arange(11.0), (0, 11))
+
+
 @pytest.mark.parametrize(
     ("rate_length", "bounds", "message"),
     [(10, (0, 5), "shape"), (11, (0, 11), "within"), (11, (5, 5), "increasing"), (11, (3,), "increasing")],
