@@ -134,15 +134,20 @@ def fuel_mean_effective_pressure_bar(
 ) -> np.ndarray:
     """fmep [bar] solving eq. 22–24, in the form stable for a2 → 0: fmep = −2C / (B + √(B² − 4AC))."""
     n = np.asarray(piston_speed_ms, dtype=float)
+    bmep = np.asarray(bmep_bar, dtype=float)
     acr = active_cylinder_ratio
-    quad = (params.a2 + params.b2 * n) / acr**2
-    lin = (params.a + (params.b + params.c * n) * n) / acr
-    const = (params.l + (params.l1 + params.l2 * n) * n) * friction_factor - np.asarray(bmep_bar, dtype=float) / acr
+    # All cylinders active and no speed term in the curvature (the usual case, on the hot path of every fit and
+    # simulation): the same arithmetic without the array operations that would multiply or divide by one.
+    quad = params.a2 if params.b2 == 0.0 else params.a2 + params.b2 * n
+    lin = params.a + (params.b + params.c * n) * n
+    if acr != 1.0:
+        quad, lin, bmep = quad / acr**2, lin / acr, bmep / acr
+    const = (params.l + (params.l1 + params.l2 * n) * n) * friction_factor - bmep
     root = np.sqrt(np.abs(lin * lin - 4.0 * quad * const))
     denominator = lin + root
     # A zero denominator only occurs with the engine stopped (n = 0 and a = 0 cannot both hold otherwise).
-    safe = np.where(denominator != 0.0, denominator, 1.0)
-    return np.where(denominator != 0.0, -2.0 * const / safe, 0.0)
+    return np.divide(-2.0 * const, denominator, out=np.zeros(np.broadcast(const, denominator).shape),
+                     where=denominator != 0.0)
 
 
 @dataclass(frozen=True)
