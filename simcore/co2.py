@@ -146,8 +146,7 @@ def fuel_mean_effective_pressure_bar(
     root = np.sqrt(np.abs(lin * lin - 4.0 * quad * const))
     denominator = lin + root
     # A zero denominator only occurs with the engine stopped (n = 0 and a = 0 cannot both hold otherwise).
-    return np.divide(-2.0 * const, denominator, out=np.zeros(np.broadcast(const, denominator).shape),
-                     where=denominator != 0.0)
+    return np.divide(-2.0 * const, denominator, out=np.zeros_like(const), where=denominator != 0.0)
 
 
 @dataclass(frozen=True)

@@ -238,7 +238,7 @@ def phase_integral_weights(times_s: np.ndarray, phase_bounds_s: tuple[float, ...
     """The matrix W [s] (phases × samples) with W @ rate = ``phase_integrals(times_s, rate, phase_bounds_s)``: the
     same trapezoids, as one product for the many series a calibration integrates over the same phases."""
     times = np.asarray(times_s, dtype=float)
-    phase_integrals(times, np.zeros_like(times), phase_bounds_s)  # the same checks of lengths and bounds
+    _check_phase_trace(times, times, phase_bounds_s)
     steps = np.diff(times)
     running = np.zeros((len(phase_bounds_s), times.size))
     for row, bound in zip(running, phase_bounds_s, strict=True):
@@ -259,6 +259,15 @@ def phase_integrals(times_s: np.ndarray, rate: np.ndarray, phase_bounds_s: tuple
     """
     times = np.asarray(times_s, dtype=float)
     values = np.asarray(rate, dtype=float)
+    bounds = _check_phase_trace(times, values, phase_bounds_s)
+    step_integrals = 0.5 * (values[1:] + values[:-1]) * np.diff(times)
+    running_integral = np.concatenate(([0.0], np.cumsum(step_integrals)))
+    return np.diff(np.interp(bounds, times, running_integral))
+
+
+def _check_phase_trace(times: np.ndarray, values: np.ndarray, phase_bounds_s: tuple[float, ...]) -> np.ndarray:
+    """The bounds as an array, once a 1-D trace, a series of its shape and the bounds are checked: mismatched
+    lengths, non-increasing bounds or bounds outside the trace raise ``ValueError``."""
     bounds = np.asarray(phase_bounds_s, dtype=float)
     if times.ndim != 1 or values.shape != times.shape:
         raise ValueError(
@@ -271,9 +280,7 @@ def phase_integrals(times_s: np.ndarray, rate: np.ndarray, phase_bounds_s: tuple
             f"phase_bounds_s {tuple(phase_bounds_s)} must lie within the trace "
             f"[{times[0]:g}, {times[-1]:g}] s"
         )
-    step_integrals = 0.5 * (values[1:] + values[:-1]) * np.diff(times)
-    running_integral = np.concatenate(([0.0], np.cumsum(step_integrals)))
-    return np.diff(np.interp(bounds, times, running_integral))
+    return bounds
 
 
 def phase_distances_km(
