@@ -335,7 +335,7 @@ def _interval_lines(shipped: dict, estimate, self_check_pct: float, left_out: di
 def checks(folder: Path, workers: int | None) -> None:
     """The calibration checks' false alarms on every case under FOLDER and their detection of broken copies."""
     import app.process.one_blas_thread  # noqa: F401 - before numpy loads: the processes are the parallelism
-    from app.evidence.broken_inputs import check_corpus, format_rates
+    from app.evidence.broken_inputs import check_corpus, format_quality_term, format_rates
     from app.process.cores import usable_cores
 
     try:
@@ -343,6 +343,7 @@ def checks(folder: Path, workers: int | None) -> None:
     except FileNotFoundError as error:
         raise click.ClickException(str(error)) from None
     click.echo(format_rates(outcomes))
+    click.echo(format_quality_term(outcomes))
 
 
 @main.command()

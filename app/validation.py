@@ -22,7 +22,7 @@ import json
 import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +35,7 @@ from app.process.cores import usable_cores
 from simcore.calibrate.vehicle import measured_combined_g_km
 from simcore.correlate import correlate
 from simcore.types import CalibrationState, CorrelationResult, CycleResult, CycleUncertainty
-from simcore.uncertainty import COMBINED, GEARBOX_TYPES, Z_95, structural_error
+from simcore.uncertainty import COMBINED, GEARBOX_TYPES, STRUCTURAL_ERROR_PCT, Z_95, structural_error
 
 CYCLES = ("nedc_h", "nedc_l")
 PHASES = ("udc", "eudc")
@@ -117,14 +117,21 @@ def case_folders(root: Path) -> list[Path]:
     return sorted(p.parent for p in Path(root).rglob("case.xlsx"))
 
 
-def run_case(folder: Path, case_set: str = "") -> CaseOutcome:
-    """Correlate one case folder; an input or model failure is reported, not raised."""
+def read_truth(folder: Path) -> tuple[dict[str, float | None], dict[str, dict[str, float]]]:
+    """A case folder's NEDC truth [g/km] (``truth.json``; empty where absent): the combined value per cycle,
+    and per cycle each phase it gives."""
     truth_file = folder / "truth.json"
     truth_doc = json.loads(truth_file.read_text()) if truth_file.exists() else {}
     truth = {c: (truth_doc.get(c) or {}).get("combined") for c in CYCLES}
     truth_phases = {
         c: {p: value for p in PHASES if (value := (truth_doc.get(c) or {}).get(p)) is not None} for c in CYCLES
     }
+    return truth, truth_phases
+
+
+def run_case(folder: Path, case_set: str = "") -> CaseOutcome:
+    """Correlate one case folder; an input or model failure is reported, not raised."""
+    truth, truth_phases = read_truth(folder)
     try:
         case = load_input_path(folder / "case.xlsx", mode="declaration").to_simcore()
         result = correlate(case)
@@ -136,11 +143,13 @@ def run_case(folder: Path, case_set: str = "") -> CaseOutcome:
     predicted = {c: r.co2_g_km if r is not None else None for c, r in results.items()}
     predicted_phases = {c: dict(r.phases_g_km) for c, r in results.items() if r is not None}
     return CaseOutcome(folder.name, predicted, truth, None, predicted_phases, truth_phases, case_set,
-                       _interval_checks(case, result, truth, truth_phases))
+                       interval_checks(case, result, truth, truth_phases))
 
 
-def _interval_checks(case, result: CorrelationResult, truth: dict[str, float | None],
-                     truth_phases: dict[str, dict[str, float]]) -> tuple[IntervalCheck, ...]:
+def interval_checks(case, result: CorrelationResult, truth: dict[str, float | None],
+                    truth_phases: dict[str, dict[str, float]]) -> tuple[IntervalCheck, ...]:
+    """Every value of ``result`` with a truth (``read_truth``; a WLTP self-check's is its test's bags) against
+    the interval shipped for it."""
     checks = []
     for cycle in CYCLES:
         predicted = getattr(result, cycle)
@@ -273,6 +282,24 @@ def structural_estimate(checks: list[IntervalCheck]) -> StructuralFit:
         pct[phase] = dict(zip(terms, (float(s) for s in sigmas), strict=True))
         counts[phase] = gearbox_counts | flag_counts
     return StructuralFit(pct, counts)
+
+
+def flag_term_estimate(checks: list[IntervalCheck], flag: str,
+                       table: dict[str, dict[str, float]] = STRUCTURAL_ERROR_PCT) -> dict[str, float]:
+    """Per phase, the maximum-likelihood σ [%] of the term of calibration-state ``flag`` from the NEDC checks
+    among ``checks`` that carry it, beside the other sources and the terms ``table`` gives the rest of their
+    state; a phase with fewer than ``MIN_VALUES_PER_TERM`` such values gets none. For a flag the shared sets
+    carry too seldom for ``structural_estimate``, on a corpus that carries it (``co2ta checks``)."""
+    terms = {}
+    for phase in NEDC_PHASES:
+        rows = [check for check in checks if check.phase == phase and check.state is not None and flag in check.state.flags]
+        if len(rows) < MIN_VALUES_PER_TERM:
+            continue
+        rest = [structural_error(replace(check.state, **{flag: False}), table).pct[phase] for check in rows]
+        others = np.hypot([check.other_sigma_pct for check in rows], rest)
+        errors = np.array([check.error_pct for check in rows])
+        terms[phase] = float(_likelihood_sigmas_pct(errors, others, np.ones((len(rows), 1)))[0])
+    return terms
 
 
 def self_check_structural_pct(checks: list[IntervalCheck]) -> float:

@@ -51,11 +51,15 @@ GEARBOX_WITHOUT_TRUTH = "gearbox_without_truth"
 # chosen by the family's bags, the shift limits fitted for the NEDC's operating classes; simcore-0.4.7, which aligns
 # a late load column, gives every shared case the same values). Shape terms at their
 # priors now has a term of its own (0: the values with a shape term informed, by the load signal or the idle, err
-# as much); 3 values have a load signal left out (the torque set), too few for a term, and none a failed check.
+# as much); 3 values have a load signal left out (the torque set), too few for a term.
+# No shared value comes from a calibration that failed a check: that term (``quality_check_failed``) is estimated
+# on the shared cases broken one way at a time (``co2ta checks ../shared/data``: the 127 NEDC values whose
+# calibration failed a check, of one bag 5 % high, the low and medium bags swapped, the capacity halved), beside
+# the other sources and the rest of each value's state; ``tests/app/evidence/test_check_corpus.py`` holds it.
 STRUCTURAL_ERROR_PCT: dict[str, dict[str, float]] = {
-    COMBINED: {"manual": 1.17, "automatic": 0.00, "shape_terms_at_priors": 0.00},
-    "udc": {"manual": 1.91, "automatic": 1.62, "shape_terms_at_priors": 0.00},
-    "eudc": {"manual": 0.78, "automatic": 1.52, "shape_terms_at_priors": 0.00},
+    COMBINED: {"manual": 1.17, "automatic": 0.00, "shape_terms_at_priors": 0.00, "quality_check_failed": 3.14},
+    "udc": {"manual": 1.91, "automatic": 1.62, "shape_terms_at_priors": 0.00, "quality_check_failed": 4.13},
+    "eudc": {"manual": 0.78, "automatic": 1.52, "shape_terms_at_priors": 0.00, "quality_check_failed": 2.66},
 }
 # On the WLTP self-check the other sources explain the whole error (it is judged against the bags the model
 # was fitted on).

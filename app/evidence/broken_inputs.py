@@ -13,6 +13,11 @@ A case is flagged when the correlation names a failed check of that test. The fa
 of cases as given that are flagged; the detection rate of a fault the share of broken cases flagged. Some
 faults are invisible to any check on the WLTP test alone: every bag scaled alike is a vehicle that emits
 5 % more, and a plausible coolant trace of another car is a car that warms up otherwise.
+
+The broken copies are also the evidence of how far a NEDC predicted from a calibration that failed a check
+misses the vehicle's true NEDC (the case's ``truth.json``): the shared sets as given have no such value, so
+the structural term of that calibration state (``simcore.uncertainty.STRUCTURAL_ERROR_PCT``,
+``quality_check_failed``) is estimated on the flagged copies (``quality_check_term``).
 """
 
 from __future__ import annotations
@@ -25,22 +30,33 @@ from pathlib import Path
 import numpy as np
 
 from app.inputs import load_input_path
-from app.validation import case_folders
+from app.validation import (
+    NEDC_PHASES,
+    IntervalCheck,
+    case_folders,
+    flag_term_estimate,
+    interval_checks,
+    read_truth,
+)
 from simcore.correlate import correlate
 from simcore.types import CorrelationCase, WltpMeasurement
+from simcore.uncertainty import STRUCTURAL_ERROR_PCT
 
 AS_GIVEN = "as_given"
+QUALITY_FLAG = "quality_check_failed"
 
 
 @dataclass(frozen=True)
 class CheckOutcome:
-    """Whether the checks flagged one case in one state, and the first reason."""
+    """Whether the checks flagged one case in one state, and the first reason; ``intervals``: the NEDC values
+    with a truth predicted from a calibration that failed a check, against their shipped intervals."""
 
     case_set: str
     case: str
     fault: str
     flagged: bool
     reason: str
+    intervals: tuple[IntervalCheck, ...] = ()
 
 
 def _first_test(case: CorrelationCase) -> tuple[str, WltpMeasurement]:
@@ -81,11 +97,16 @@ def broken_cases(case: CorrelationCase, other: CorrelationCase) -> Iterator[tupl
 def _check_case(folder: Path, lender: Path, case_set: str) -> list[CheckOutcome]:
     case = load_input_path(folder / "case.xlsx", mode="declaration").to_simcore()
     other = load_input_path(lender / "case.xlsx", mode="declaration").to_simcore()
+    truth, truth_phases = read_truth(folder)
     key, _ = _first_test(case)
     outcomes = []
     for fault, broken in broken_cases(case, other):
-        failures = [failure for failure in correlate(broken).failures if failure.startswith(key)]
-        outcomes.append(CheckOutcome(case_set, folder.name, fault, bool(failures), failures[0] if failures else ""))
+        result = correlate(broken)
+        failures = [failure for failure in result.failures if failure.startswith(key)]
+        flagged_values = tuple(check for check in interval_checks(broken, result, truth, truth_phases)
+                               if check.state is not None and check.state.quality_check_failed)
+        outcomes.append(CheckOutcome(case_set, folder.name, fault, bool(failures), failures[0] if failures else "",
+                                     flagged_values))
     return outcomes
 
 
@@ -111,6 +132,12 @@ def rates(outcomes: list[CheckOutcome]) -> dict[tuple[str, str], tuple[int, int]
     return {key: (flagged, total) for key, (flagged, total) in table.items()}
 
 
+def quality_check_term(outcomes: list[CheckOutcome]) -> dict[str, float]:
+    """Per phase, the structural term [% of the value, 1 σ] of a calibration that failed a check, estimated on
+    the NEDC values of ``outcomes`` predicted from such calibrations (``app.validation.flag_term_estimate``)."""
+    return flag_term_estimate([check for outcome in outcomes for check in outcome.intervals], QUALITY_FLAG)
+
+
 def format_rates(outcomes: list[CheckOutcome]) -> str:
     table = rates(outcomes)
     faults = list(dict.fromkeys(outcome.fault for outcome in outcomes))
@@ -124,4 +151,23 @@ def format_rates(outcomes: list[CheckOutcome]) -> str:
             cells.append(f"{flagged:>3}/{total:<3} {100.0 * flagged / total:5.1f} %".rjust(26))
         lines.append(f"{case_set:<{width}}" + "".join(cells))
     lines.append(f"{AS_GIVEN}: false alarms (flagged cases as given); every other column: detection of that fault")
+    return "\n".join(lines)
+
+
+def format_quality_term(outcomes: list[CheckOutcome]) -> str:
+    """The term of a calibration that failed a check as ``outcomes`` estimate it beside the shipped one, and
+    the coverage of the shipped intervals of those values."""
+    checks = [check for outcome in outcomes for check in outcome.intervals]
+    estimate = quality_check_term(outcomes)
+    lines = [f"structural term of a calibration that failed a check [% of the value, 1 σ], from the NEDC values "
+             f"predicted from one ({QUALITY_FLAG}):"]
+    for phase in NEDC_PHASES:
+        rows = [check for check in checks if check.phase == phase]
+        if not rows:
+            continue
+        estimated = f"{estimate[phase]:.2f}" if phase in estimate else "too few values"
+        lines.append(f"  {phase:<9} n {len(rows):>4}  estimated {estimated}  shipped "
+                     f"{STRUCTURAL_ERROR_PCT[phase].get(QUALITY_FLAG, 0.0):.2f}  shipped intervals cover "
+                     f"{100.0 * np.mean([check.covered for check in rows]):.0f} % at a mean half-width "
+                     f"{np.mean([check.half_width_pct for check in rows]):.1f} %")
     return "\n".join(lines)

@@ -84,8 +84,10 @@ FITTED_CONSTANTS = (
      "the operating classes an automatic's WLTP seconds are weighted in towards the NEDC's; narrower classes "
      "(10 km/h, or five acceleration classes) gave the dev automatics a UDC σ of 3.17 and 2.64 % against 2.49 %"),
     ("simcore.uncertainty.STRUCTURAL_ERROR_PCT", lambda: STRUCTURAL_ERROR_PCT,
-     "every shared set (joint maximum likelihood beside the other sources)",
-     "co2ta validate prints it and each set left out; tests/app/test_structural_constants.py holds it to that"),
+     "every shared set (joint maximum likelihood beside the other sources); quality_check_failed: the shared "
+     "cases broken one way at a time (none as given fails a check)",
+     "co2ta validate prints it and each set left out, co2ta checks the failed-check term; "
+     "tests/app/test_structural_constants.py and tests/app/evidence/test_check_corpus.py hold them to that"),
 )
 
 

@@ -137,6 +137,25 @@ def test_a_state_with_too_few_values_is_pooled_and_a_gearbox_type_without_values
     assert cvt.widened_by == (GEARBOX_WITHOUT_TRUTH,)
 
 
+def test_a_flag_s_term_is_estimated_beside_the_other_sources_and_the_rest_of_each_state():
+    """The term of a flag the shared sets do not carry, from a corpus that does: each value's variance is its
+    other sources', the table's terms for the rest of its state, and the flag's term."""
+    from app.validation import MIN_VALUES_PER_TERM, flag_term_estimate
+    from simcore.types import CalibrationState
+
+    table = {"combined": {"manual": 1.0, "automatic": 2.0, "quality_check_failed": 9.0}}
+    rng = np.random.default_rng(36)
+    checks = []
+    for n in range(4000):
+        state = CalibrationState("manual" if n % 2 else "automatic", quality_check_failed=True)
+        sigma = np.sqrt(0.5**2 + table["combined"][state.gearbox_type] ** 2 + 3.0**2)
+        checks.append(_check(float(rng.normal(0.0, sigma)), 0.5, state))
+    checks += [_check(20.0, 0.5, CalibrationState("manual"))] * 50  # values without the flag do not count
+    assert flag_term_estimate(checks, "quality_check_failed", table) == {"combined": pytest.approx(3.0, abs=0.1)}
+    few = [_check(5.0, 0.5, CalibrationState("manual", quality_check_failed=True))] * (MIN_VALUES_PER_TERM - 1)
+    assert flag_term_estimate(few, "quality_check_failed", table) == {}
+
+
 def test_the_shipped_intervals_are_judged_by_their_own_bounds_per_set_gearbox_type_and_phase():
     from app.validation import CaseOutcome, shipped_coverage
     from simcore.types import CalibrationState

@@ -37,3 +37,16 @@ def test_each_state_with_a_term_widens_the_structural_error_in_variance():
     # a state the table has no term for (too few values) adds nothing; a gearbox type without one takes the largest
     no_signal = structural_error(CalibrationState("cvt", load_signal_left_out=True), table)
     assert no_signal.pct["combined"] == 2.0 and no_signal.widened_by == (GEARBOX_WITHOUT_TRUTH,)
+
+
+def test_a_calibration_that_failed_a_check_is_widened_in_every_phase_by_the_shipped_term():
+    from simcore.uncertainty import STRUCTURAL_ERROR_PCT
+
+    for gearbox in ("manual", "automatic"):
+        clean = structural_error(CalibrationState(gearbox))
+        failed = structural_error(CalibrationState(gearbox, quality_check_failed=True))
+        assert failed.widened_by == ("quality_check_failed",)
+        for phase, pct in failed.pct.items():
+            term = STRUCTURAL_ERROR_PCT[phase]["quality_check_failed"]
+            assert term > 2.0
+            assert pct == pytest.approx(np.hypot(clean.pct[phase], term))
