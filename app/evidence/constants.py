@@ -216,7 +216,7 @@ def format_tables(runs: list[CaseRun]) -> str:
         r2 = f"{row['r2_threshold']:.4f}" if row["r2_threshold"] is not None else "–"
         idle = f"{row['idle_ratio_threshold']:.2f}" if row["idle_ratio_threshold"] is not None else "–"
         lines.append(f"{row['left_out']:<36}{r2:>14}{idle:>10}  {'yes' if row['sorts_left_out_right'] else 'NO'}")
-    lines += ["", "readings of each set's load column (explained share, warm idle over declared), shipped weight:"]
+    lines += ["", "readings of each set's load column (explained share, idle over the declared idle, raised while cold), shipped weight:"]
     for run in runs:
         if run.weight == _shipped_weight() and run.readings:
             cells = "; ".join(f"{form} {r2:.4f}" + (f", idle {idle:.2f}" if idle is not None else "")

@@ -19,8 +19,10 @@ full-load torque, which says nothing about fuel the power model does not already
 run a second or two late against the dyno's series: each reading is first aligned on its best-correlating lag
 (``MAX_LOAD_SIGNAL_LAG_S``, ``load_signal_lag_s``). The column is read
 in each fuel form (``LOAD_SIGNAL_FORMS``) and kept in the form the evidence supports: the fitted map must
-explain the rebuilt CO2 block by block (``MIN_LOAD_SIGNAL_R2``), and the rebuilt CO2 at warm idle must agree
-with the declared hot idle consumption (``IDLE_AGREEMENT_RATIO``), the one operating point measured apart.
+explain the rebuilt CO2 block by block (``MIN_LOAD_SIGNAL_R2``), and the rebuilt CO2 at idle must agree with
+the declared hot idle consumption (``IDLE_AGREEMENT_RATIO``), the one operating point measured apart, raised
+where the engine idles cold as the map fitted on the reading raises it. A start-stop engine idles warm for a
+second or two in a whole test: its idle seconds are the cold ones before the system allows a stop.
 A column that agrees in no form is left out, and the calibration says so (``LoadSignalReading``): a wrong
 reading would shape the map after a signal that is not the fuel flow, and a bags-only fit is accurate.
 
@@ -107,15 +109,16 @@ LOAD_SIGNAL_FORMS = ("fuel_rate", "fuel_per_revolution")
 # 0.962-0.991 (``co2ta constants`` prints them per set); a noisier true signal that falls below is left out
 # and the bags alone decide, which is accurate, while a wrong reading kept shapes the map after the wrong flow.
 MIN_LOAD_SIGNAL_R2 = 0.995
-# The rebuilt CO2 at warm idle over the declared hot idle consumption must lie within this ratio of 1 (either
-# way): a right reading of the shared files gives 1.00, a wrong one 0.15-0.58 (percent torque) or 1.87-1.88
-# (fuel per revolution read as a fuel rate). The declared idle consumption is itself a measurement with its own
-# conditions (balanced battery, hot engine): a 30 % disagreement is beyond what those explain.
+# The rebuilt CO2 at idle over what the declared hot idle consumption gives there (raised while the engine is cold,
+# and with its idle speed, as the map fitted on the reading raises it: ``simcore.co2``) must lie within this ratio
+# of 1 (either way): a right reading of the shared files gives 0.97-1.09, a wrong one 0.08-0.33 (percent torque),
+# 0.49-0.53 (a fuel rate read per revolution) or 1.72-1.77 (fuel per revolution read as a fuel rate). The declared
+# idle consumption is itself a measurement with its own conditions (balanced battery, hot engine): a 30 %
+# disagreement is beyond what those explain. Judged on the warm idle alone, a start-stop engine had too few
+# seconds, and a percent-torque column read per revolution passed on its R² (0.998) alone.
 IDLE_AGREEMENT_RATIO = 1.3
-# Warm idle seconds needed for the idle agreement to be judged (fewer: the R² alone decides).
+# Idle seconds needed for the idle agreement to be judged (fewer: the R² alone decides).
 MIN_IDLE_SAMPLES = 10
-# The coolant within this margin of the thermostat counts as warm for the idle agreement [K].
-WARM_MARGIN_K = 5.0
 # Without the engine load, the warm map at idle speed, driving the idle's own loads (the auxiliaries and the
 # alternator supplying the electric load: the battery is balanced when the idle consumption is declared),
 # continues the declared hot idle consumption (1 σ, relative): a fuel map is continuous, so the idle pins the
@@ -166,8 +169,8 @@ class OperatingSeries:
 class LoadSignalReading:
     """One reading of the engine-load column as a fuel flow, and the evidence for it.
 
-    ``explained_share`` is the block R² of the map fitted on it; ``idle_ratio`` the rebuilt CO2 at warm idle
-    over the declared hot idle consumption's (None where that cannot be judged).
+    ``explained_share`` is the block R² of the map fitted on it; ``idle_ratio`` the rebuilt CO2 at idle over
+    what the declared hot idle consumption gives there (``idle_ratio``; None where that cannot be judged).
     """
 
     form: str
@@ -181,7 +184,7 @@ class LoadSignalReading:
         return self.explained_share >= MIN_LOAD_SIGNAL_R2 and idle_ok
 
     def describe(self) -> str:
-        idle = "" if self.idle_ratio is None else f", warm idle at {self.idle_ratio:.2f} × the declared idle consumption"
+        idle = "" if self.idle_ratio is None else f", its idle at {self.idle_ratio:.2f} × the declared idle consumption"
         lag = f" (aligned {self.lag_s:+d} s)" if self.lag_s else ""
         return f"as {self.form.replace('_', ' ')}{lag} it explains {100 * self.explained_share:.1f} % of the block-to-block CO2{idle}"
 
@@ -191,7 +194,7 @@ def left_out_load_signal_note(readings: tuple[LoadSignalReading, ...]) -> str:
     return (
         "the engine-load column was left out: it cannot be reconciled with the bags and the engine ("
         + "; ".join(reading.describe() for reading in readings)
-        + f"; a reading is kept at {100 * MIN_LOAD_SIGNAL_R2:.1f} % and a warm idle within ×/÷ {IDLE_AGREEMENT_RATIO:g})"
+        + f"; a reading is kept at {100 * MIN_LOAD_SIGNAL_R2:.1f} % and an idle within ×/÷ {IDLE_AGREEMENT_RATIO:g})"
     )
 
 
@@ -357,7 +360,7 @@ def co2_fits(
             rebuilt = rebuilt_instantaneous_co2_g_s(series.times_s, proxy, phase_bounds_s, bag_g)
             fit = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, rebuilt, idle_continuity=False)
             r2 = _explained_share(_block_sums(_co2_g_s(series, fit[0], ctx), blocks), _block_sums(rebuilt, blocks))
-            reading = LoadSignalReading(form, r2, _warm_idle_ratio(series, rebuilt, ctx, initial.trg_c), lag)
+            reading = LoadSignalReading(form, r2, idle_ratio(series, rebuilt, fit[0], ctx), lag)
             readings.append(reading)
             if reading.agrees and (chosen is None or r2 > chosen[0].explained_share):
                 chosen = (reading, fit, priors, rebuilt)
@@ -430,13 +433,16 @@ def _bags_only_fit(series, bag_g, bounds, ctx, initial: CO2Parameters, has_cold_
     return fit, priors, False
 
 
-def _warm_idle_ratio(series: OperatingSeries, rebuilt_co2_g_s: np.ndarray, ctx: EngineMapContext, trg_c: float) -> float | None:
-    """The rebuilt CO2 at warm idle over the declared hot idle consumption's; None without both."""
-    warm_idle = series.idling & (series.engine_speed_rpm > 0.0) & (series.coolant_temperature_c >= trg_c - WARM_MARGIN_K)
-    if ctx.idle_fuel_g_s is None or int(warm_idle.sum()) < MIN_IDLE_SAMPLES:
+def idle_ratio(series: OperatingSeries, rebuilt_co2_g_s: np.ndarray, params: CO2Parameters,
+               ctx: EngineMapContext) -> float | None:
+    """The rebuilt CO2 [g/s] summed over the idle seconds (running, disengaged) over what the declared hot idle
+    consumption gives there, raised while cold and with the idle speed as ``params`` raise it (the model's own
+    idle: ``simcore.co2.fuel_rate_at_points_g_s``); None without a declared idle or ``MIN_IDLE_SAMPLES`` idle
+    seconds."""
+    idle = series.idling & (series.engine_speed_rpm > 0.0)
+    if ctx.idle_fuel_g_s is None or int(idle.sum()) < MIN_IDLE_SAMPLES:
         return None
-    declared = co2_rate_g_s(np.array([ctx.idle_fuel_g_s]), ctx)[0]
-    return float(np.mean(rebuilt_co2_g_s[warm_idle]) / declared)
+    return float(rebuilt_co2_g_s[idle].sum() / _co2_g_s(series, params, ctx)[idle].sum())
 
 
 def _blocks(times_s: np.ndarray, phase_bounds_s: tuple[float, ...]) -> np.ndarray:

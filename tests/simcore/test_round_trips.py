@@ -375,6 +375,32 @@ def _with_declared_idle(model: VehicleModel, share_of_map: float) -> VehicleMode
                    engine_map=replace(model.engine_map, idle_speed_rpm=idle_rpm, idle_fuel_g_s=declared))
 
 
+@pytest.mark.parametrize(("form", "kept"), [("fuel_per_revolution", True), ("percent_torque", False)])
+def test_a_start_stop_engines_cold_idle_judges_the_load_column(form, kept, diesel_model, wltc_conditions,
+                                                                 nedc_conditions, monkeypatch):
+    """A start-stop engine idles warm for a second or two in a whole test: its idle seconds are the cold ones
+    before the system allows a stop. The idle agreement is judged on them, the declared hot idle raised as the
+    map fitted on the reading raises a cold idle: a calculated load agrees, a percent-torque column (near zero at
+    idle) does not, even with the R² limit lowered below its R²."""
+    known = _with_declared_idle(_vehicle(diesel_model, "indicated", "manual"), 1.0)
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=True, load_form=form)
+    idle = (measured.velocity_kmh == 0.0) & (measured.engine_speed_rpm > 0.0)
+    warm = measured.coolant_temperature_c >= known.co2.trg_c - 5.0
+    assert int((idle & warm).sum()) < co2_calibration.MIN_IDLE_SAMPLES <= int(idle.sum())
+    # below the torque column's R² read per revolution (0.989), above its R² read as a fuel rate (0.980)
+    monkeypatch.setattr(co2_calibration, "MIN_LOAD_SIGNAL_R2", 0.985)
+    recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
+    ratio = report.parameters["co2_load_signal_idle_ratio_fuel_per_revolution"]
+    assert report.load_signal_used == kept
+    if kept:
+        assert ratio == pytest.approx(1.0, abs=0.1)
+        truth, predicted = _nedc(known, nedc_conditions.road_load), _nedc(recovered, nedc_conditions.road_load)
+        assert (predicted.co2_g_km / truth.co2_g_km - 1.0) * 100.0 == pytest.approx(0.0, abs=NEDC_TOLERANCE_PCT)
+    else:
+        assert ratio < 1.0 / co2_calibration.IDLE_AGREEMENT_RATIO
+        assert "its idle at" in report.load_signal_note
+
+
 @pytest.mark.parametrize(("share_of_map", "continuity_kept"), [(1.0, True), (0.6, False)])
 def test_the_idle_continuity_is_kept_only_where_the_bags_agree(
     share_of_map, continuity_kept, diesel_model, wltc_conditions, nedc_conditions
