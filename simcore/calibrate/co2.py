@@ -117,7 +117,9 @@ MIN_LOAD_SIGNAL_R2 = 0.995
 # disagreement is beyond what those explain. Judged on the warm idle alone, a start-stop engine had too few
 # seconds, and a percent-torque column read per revolution passed on its R² (0.998) alone.
 IDLE_AGREEMENT_RATIO = 1.3
-# Idle seconds needed for the idle agreement to be judged (fewer: the R² alone decides).
+# Idle seconds needed for the idle agreement to be judged. Where it cannot be judged (fewer, or no declared idle
+# consumption) the column is left out: the R² alone cannot tell a percent-torque column read per revolution
+# (0.998 on an official demo vehicle without its declared idle: the NEDC 3.8 % off) from a calculated load (0.992-0.9995).
 MIN_IDLE_SAMPLES = 10
 # Without the engine load, the warm map at idle speed, driving the idle's own loads (the auxiliaries and the
 # alternator supplying the electric load: the battery is balanced when the idle consumption is declared),
@@ -170,7 +172,8 @@ class LoadSignalReading:
     """One reading of the engine-load column as a fuel flow, and the evidence for it.
 
     ``explained_share`` is the block R² of the map fitted on it; ``idle_ratio`` the rebuilt CO2 at idle over
-    what the declared hot idle consumption gives there (``idle_ratio``; None where that cannot be judged).
+    what the declared hot idle consumption gives there (``idle_ratio``; None where that cannot be judged, and then
+    the reading does not agree).
     """
 
     form: str
@@ -180,11 +183,12 @@ class LoadSignalReading:
 
     @property
     def agrees(self) -> bool:
-        idle_ok = self.idle_ratio is None or 1.0 / IDLE_AGREEMENT_RATIO <= self.idle_ratio <= IDLE_AGREEMENT_RATIO
+        idle_ok = self.idle_ratio is not None and 1.0 / IDLE_AGREEMENT_RATIO <= self.idle_ratio <= IDLE_AGREEMENT_RATIO
         return self.explained_share >= MIN_LOAD_SIGNAL_R2 and idle_ok
 
     def describe(self) -> str:
-        idle = "" if self.idle_ratio is None else f", its idle at {self.idle_ratio:.2f} × the declared idle consumption"
+        idle = (f", its idle not judged (no declared idle consumption, or fewer than {MIN_IDLE_SAMPLES} idle seconds)"
+                if self.idle_ratio is None else f", its idle at {self.idle_ratio:.2f} × the declared idle consumption")
         lag = f" (aligned {self.lag_s:+d} s)" if self.lag_s else ""
         return f"as {self.form.replace('_', ' ')}{lag} it explains {100 * self.explained_share:.1f} % of the block-to-block CO2{idle}"
 

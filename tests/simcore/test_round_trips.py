@@ -77,9 +77,10 @@ class _VariatorLaw:
 
 
 def _vehicle(diesel_model: VehicleModel, shape: str, gearbox_type: str) -> VehicleModel:
+    """The known vehicle with map ``shape`` and ``gearbox_type``, its hot idle consumption declared (on its map)."""
     engine = diesel_model.spec.engine
     prior = initial_co2_parameters(engine.ignition_type, engine.is_turbo, engine.stroke_mm, diesel_model.co2.trg_c)
-    model = replace(diesel_model, co2=SHAPES[shape](prior, engine.stroke_mm))
+    model = _with_declared_idle(replace(diesel_model, co2=SHAPES[shape](prior, engine.stroke_mm)), 1.0)
     if gearbox_type == "automatic":
         drivetrain = replace(model.spec.drivetrain, gearbox_type="automatic", has_torque_converter=True)
         return replace(
@@ -321,6 +322,21 @@ def test_a_percent_torque_column_is_left_out_and_named(shape, diesel_model, wltc
     assert any(report.load_signal_note in warning for warning in report.warnings)
     assert recovered.co2 == without.co2
     assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
+
+
+@pytest.mark.parametrize("form", ["fuel_rate", "fuel_per_revolution"])
+def test_a_load_column_whose_idle_cannot_be_judged_is_left_out_and_named(form, diesel_model, wltc_conditions):
+    """Without a declared idle consumption the R² alone would decide, and it cannot tell a percent-torque column
+    read per revolution from a calculated load: even a right column is left out, saying why, and the bags decide."""
+    known = _vehicle(diesel_model, "official_diesel", "manual")
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=True, load_form=form)
+    spec = replace(known.spec, engine=replace(known.spec.engine, idle_fuel_g_s=None))
+    recovered, report = calibrate_vehicle(spec, measured, "wltp_h")
+    without, _ = calibrate_vehicle(spec, replace(measured, engine_load_pct=None), "wltp_h")
+    assert not report.load_signal_used
+    assert "its idle not judged" in report.load_signal_note
+    assert report.parameters[f"co2_load_signal_r2_{form}"] > co2_calibration.MIN_LOAD_SIGNAL_R2
+    assert recovered.co2 == without.co2
 
 
 def _degraded(column: np.ndarray, degradation: str) -> np.ndarray:
