@@ -43,6 +43,8 @@ MIN_SHIFT_SAMPLES = 200
 RATIO_STEP_CAP = 0.05
 """Cap of |Δ log(n/v)| per second: larger steps are gear changes, counted once whatever their size."""
 
+# A signal whose whole range is below this is flat: missing or stuck (its unit: km/h, rpm, °C).
+FLAT_RANGE = {"velocity_kmh": 1.0, "obd_velocity_kmh": 1.0, "engine_speed_rpm": 50.0, "coolant_temperature_c": 0.5}
 ALTERNATOR_MAX_MEAN_A = 1.0
 CURRENT_CORRELATION_LIMIT = 0.3
 STUCK_ENGINE_SPEED_S = 30
@@ -136,14 +138,22 @@ def _report_shift(findings: Findings, path: str, cycle: str, what: str, shift: i
         findings.warn(path, "time_shift", f"{cycle}: {what} is shifted by {lag}; {synchronise}.", float(shift))
 
 
+def _is_flat(series, name: str) -> bool:
+    """Whether signal ``name`` of ``series`` varies less than its ``FLAT_RANGE`` (``_check_flat`` reports it)."""
+    values = getattr(series, name)
+    return values is not None and float(np.ptp(values)) < FLAT_RANGE[name]
+
+
 def _check_time_shift(cycle: str, key: str, test: WltpTest, gearbox_type: str, findings: Findings) -> None:
+    """The lag of the OBD velocity and of the engine speed behind the dyno velocity; a flat signal has none to
+    estimate (its own error says it is flat)."""
     series = test.series
-    if series.velocity_kmh is None:
+    if series.velocity_kmh is None or _is_flat(series, "velocity_kmh"):
         return
-    if series.obd_velocity_kmh is not None:
+    if series.obd_velocity_kmh is not None and not _is_flat(series, "obd_velocity_kmh"):
         shift = velocity_shift_s(series.velocity_kmh, series.obd_velocity_kmh)
         _report_shift(findings, f"{key}.series.obd_velocity_kmh", cycle, "the OBD velocity", shift)
-    if gearbox_type != "cvt":
+    if gearbox_type != "cvt" and not _is_flat(series, "engine_speed_rpm"):
         shift = engine_speed_shift_s(series.velocity_kmh, series.engine_speed_rpm)
         if shift is not None:
             _report_shift(findings, f"{key}.series.engine_speed_rpm", cycle, "the engine speed", shift)
@@ -190,14 +200,13 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 def _check_flat(cycle: str, key: str, test: WltpTest, findings: Findings) -> None:
     series = test.series
-    limits = {"velocity_kmh": 1.0, "obd_velocity_kmh": 1.0, "engine_speed_rpm": 50.0, "coolant_temperature_c": 0.5}
-    for name, minimum_range in limits.items():
-        values = getattr(series, name)
-        if values is not None and np.ptp(values) < minimum_range:
+    for name in FLAT_RANGE:
+        if _is_flat(series, name):
+            values = getattr(series, name)
             findings.error(f"{key}.series.{name}", float(np.ptp(values)), "flat_signal",
                            f"a range of {np.ptp(values):g} is flat: the signal is missing or stuck.")
     coolant_rise = float(np.ptp(series.coolant_temperature_c))
-    if limits["coolant_temperature_c"] <= coolant_rise < 10.0:
+    if FLAT_RANGE["coolant_temperature_c"] <= coolant_rise < 10.0:
         findings.warn(f"{key}.series.coolant_temperature_c", "flat_signal",
                       f"{cycle}: the coolant temperature changes by only {coolant_rise:.1f} °C over a cold-start "
                       "WLTP; is the sensor stuck?", coolant_rise)
