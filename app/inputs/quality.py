@@ -297,6 +297,8 @@ def _check_bag_consistency(case: CaseInput, cycle: str, key: str, test: WltpTest
     if velocity is None or len(wltc.phase_names) != 4:
         return
     measured_km = cycles.phase_distances_km(series.times_s, velocity, wltc.phase_bounds_s)
+    if not (measured_km > 0.0).all():
+        return  # a trace that covers no distance in a phase is flat or cut short: its own error says so
     for phase, measured, theoretical in zip(wltc.phase_names, measured_km, theoretical_km, strict=True):
         deviation = measured / theoretical - 1
         if abs(deviation) > DISTANCE_WARNING:

@@ -89,12 +89,13 @@ def test_flat_signals_are_errors(dev_case_json):
     found(errors, "coolant_temperature_c", "flat_signal")
 
 
-@pytest.mark.parametrize(("name", "value"), [("obd_velocity_kmh", 0.0), ("engine_speed_rpm", 800.0)])
-def test_a_flat_signal_is_named_flat_not_shifted(dev_case_json, name, value):
-    """A flat signal has no lag to estimate: one error says it is flat, none reports a time shift of the search's
-    limit."""
+@pytest.mark.parametrize(("name", "value"), [("obd_velocity_kmh", 0.0), ("engine_speed_rpm", 800.0), ("velocity_kmh", 0.0)])
+def test_a_flat_signal_is_named_flat_not_shifted(dev_case_json, name, value, recwarn):
+    """A flat signal has no lag to estimate nor distance to weigh the bags with: one error says it is flat, none
+    reports a time shift of the search's limit, and no numpy warning leaks from a division by no distance."""
     errors, _ = outcome(dev_case_json, series_update(name, lambda v: np.full_like(v, value)))
     assert [(error.loc, error.rule) for error in errors if name in error.loc] == [(f"wltp_h.series.{name}", "flat_signal")]
+    assert not [warning for warning in recwarn if issubclass(warning.category, RuntimeWarning)]
 
 
 def test_engine_speed_stuck_while_driving_is_a_warning(dev_case_json):
