@@ -68,6 +68,9 @@ FITTED_CONSTANTS = (
      "physics, per-revolution and torque sets", "midpoint rule with one set left out: the table below"),
     ("simcore.calibrate.co2.IDLE_AGREEMENT_RATIO", lambda: co2_calibration.IDLE_AGREEMENT_RATIO,
      "physics, per-revolution and torque sets", "midpoint rule (in log) with one set left out: the table below"),
+    ("simcore.calibrate.co2.MIN_IDLE_SAMPLES", lambda: co2_calibration.MIN_IDLE_SAMPLES,
+     "none: the idle seconds needed to judge a column's idle (without them, or a declared idle, it is left out)",
+     "not fitted; the official files' start-stop engines idle 13-36 s in a WLTP, the others 241-249 s"),
     ("simcore.calibrate.co2.MAX_LOAD_SIGNAL_LAG_S", lambda: co2_calibration.MAX_LOAD_SIGNAL_LAG_S,
      "none: a logger's delay against the dyno (a second or two)", "not fitted: the range searched; every shared "
      "column is found at 0 s, a column made 2 s late at 2 s (the lag found is in each report)"),

@@ -24,7 +24,9 @@ the declared hot idle consumption (``IDLE_AGREEMENT_RATIO``), the one operating 
 where the engine idles cold as the map fitted on the reading raises it. A start-stop engine idles warm for a
 second or two in a whole test: its idle seconds are the cold ones before the system allows a stop.
 A column that agrees in no form is left out, and the calibration says so (``LoadSignalReading``): a wrong
-reading would shape the map after a signal that is not the fuel flow, and a bags-only fit is accurate.
+reading would shape the map after a signal that is not the fuel flow, and a bags-only fit is accurate. So is a
+column whose idle cannot be judged (no declared idle consumption, ``MIN_IDLE_SAMPLES``): the R² alone does not
+tell a percent-torque column read per revolution from a calculated load.
 
 The continuity of the warm map at idle is a hypothesis, not a fact: some engines idle on a separate branch
 of their control, well below their driving map. It is kept where the bags allow it: the fit with it is

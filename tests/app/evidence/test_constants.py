@@ -37,5 +37,6 @@ def test_the_load_thresholds_from_the_other_sets_sort_each_left_out_sets_reading
 def test_the_printed_table_lists_every_fitted_constant(runs):
     text = format_tables(runs)
     for name in ("OFFICIAL_SHAPE_WEIGHT", "SHAPE_PRIOR_SIGMA", "MIN_LOAD_SIGNAL_R2", "IDLE_AGREEMENT_RATIO",
-                 "LOCKED_SLIP_SHARE", "MIN_TIMES_IN_GEAR_S", "STRUCTURAL_ERROR_PCT", "CONTINUITY_CURVATURE_SIGMA"):
+                 "LOCKED_SLIP_SHARE", "MIN_TIMES_IN_GEAR_S", "STRUCTURAL_ERROR_PCT", "CONTINUITY_CURVATURE_SIGMA",
+                 "MIN_IDLE_SAMPLES"):
         assert name in text
