@@ -365,8 +365,9 @@ def co2_fits(
             proxy = fuel_flow_proxy(form, shifted_earlier(engine_load_pct, lag), series.engine_speed_rpm)
             rebuilt = rebuilt_instantaneous_co2_g_s(series.times_s, proxy, phase_bounds_s, bag_g)
             fit = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, rebuilt, idle_continuity=False)
-            r2 = _explained_share(_block_sums(_co2_g_s(series, fit[0], ctx), blocks), _block_sums(rebuilt, blocks))
-            reading = LoadSignalReading(form, r2, idle_ratio(series, rebuilt, fit[0], ctx), lag)
+            fitted_co2 = _co2_g_s(series, fit[0], ctx)
+            r2 = _explained_share(_block_sums(fitted_co2, blocks), _block_sums(rebuilt, blocks))
+            reading = LoadSignalReading(form, r2, idle_ratio(series, rebuilt, fitted_co2, ctx), lag)
             readings.append(reading)
             if reading.agrees and (chosen is None or r2 > chosen[0].explained_share):
                 chosen = (reading, fit, priors, rebuilt)
@@ -439,16 +440,16 @@ def _bags_only_fit(series, bag_g, bounds, ctx, initial: CO2Parameters, has_cold_
     return fit, priors, False
 
 
-def idle_ratio(series: OperatingSeries, rebuilt_co2_g_s: np.ndarray, params: CO2Parameters,
+def idle_ratio(series: OperatingSeries, rebuilt_co2_g_s: np.ndarray, fitted_co2_g_s: np.ndarray,
                ctx: EngineMapContext) -> float | None:
     """The rebuilt CO2 [g/s] summed over the idle seconds (running, disengaged) over what the declared hot idle
-    consumption gives there, raised while cold and with the idle speed as ``params`` raise it (the model's own
-    idle: ``simcore.co2.fuel_rate_at_points_g_s``); None without a declared idle or ``MIN_IDLE_SAMPLES`` idle
-    seconds."""
+    consumption gives there, raised while cold and with the idle speed as the fitted map raises it: the map's own
+    CO2 of those seconds (``fitted_co2_g_s``; ``simcore.co2.fuel_rate_at_points_g_s`` burns the declared idle,
+    raised, while idling); None without a declared idle or ``MIN_IDLE_SAMPLES`` idle seconds."""
     idle = series.idling & (series.engine_speed_rpm > 0.0)
     if ctx.idle_fuel_g_s is None or int(idle.sum()) < MIN_IDLE_SAMPLES:
         return None
-    return float(rebuilt_co2_g_s[idle].sum() / _co2_g_s(series, params, ctx)[idle].sum())
+    return float(rebuilt_co2_g_s[idle].sum() / fitted_co2_g_s[idle].sum())
 
 
 def _blocks(times_s: np.ndarray, phase_bounds_s: tuple[float, ...]) -> np.ndarray:
