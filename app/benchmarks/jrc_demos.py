@@ -155,7 +155,8 @@ def write_cases(demo: Path, dest: Path, forms: tuple[str, ...] = FORMS) -> dict:
     for form in forms:
         for sheet_name, series in as_published.items():
             column = load_column(form, series, full_load)
-            index = list(series).index(LOAD_COLUMN) + 1
+            ids = next(workbook[sheet_name].iter_rows(min_row=2, max_row=2, values_only=True))
+            index = ids.index(LOAD_COLUMN) + 1  # the sheet's own column: ids without a name are not in ``series``
             for offset, value in enumerate(series[LOAD_COLUMN]):
                 if column is None or not np.isnan(value):
                     workbook[sheet_name].cell(row=FIRST_DATA_ROW + offset, column=index).value = (

@@ -202,9 +202,9 @@ def _check_flat(cycle: str, key: str, test: WltpTest, findings: Findings) -> Non
     series = test.series
     for name in FLAT_RANGE:
         if _is_flat(series, name):
-            values = getattr(series, name)
-            findings.error(f"{key}.series.{name}", float(np.ptp(values)), "flat_signal",
-                           f"a range of {np.ptp(values):g} is flat: the signal is missing or stuck.")
+            spread = float(np.ptp(getattr(series, name)))
+            findings.error(f"{key}.series.{name}", spread, "flat_signal",
+                           f"a range of {spread:g} is flat: the signal is missing or stuck.")
     coolant_rise = float(np.ptp(series.coolant_temperature_c))
     if FLAT_RANGE["coolant_temperature_c"] <= coolant_rise < 10.0:
         findings.warn(f"{key}.series.coolant_temperature_c", "flat_signal",
