@@ -13,6 +13,11 @@ engine-load column may take, as the shared ``load-signal-cases`` README derives 
 * ``fuel-rate/``: the file as published (its column is exactly proportional to the fuel rate);
 * ``per-revolution/``: 100 · (fc / n) / max(fc / n), fc the fuel rate, n the engine speed (0 at n ≤ 300 rpm):
   an OBD calculated load;
+* ``full-load-share/``: 100 · (fc / n) / w(n), scaled to a maximum of 100, w(n) the full-load charge per stroke
+  at that speed: the full-load bmep of the ``T1_map`` curve over the engine capacity plus the friction mep of the
+  classic correlation 0.97 + 0.15·N + 0.05·N² bar (N in 1000 rpm; Heywood 1988, §13.6): an OBD calculated load
+  as SAE J1979 defines it (the charge over the full-load charge at the current speed), normalised on a map
+  that is neither the file's nor simcore's;
 * ``torque/``: 100 · P / P_fl(n), clipped to 0…100, P the engine power, P_fl the ``T1_map`` full-load curve:
   a percent-torque signal;
 * ``none/``: no column.
@@ -41,7 +46,7 @@ from simcore.cycles import phase_distances_km, phase_integrals
 RELEASE = "1.5.5.post0"
 DEMO_PREFIX = "co2mpas/demos/co2mpas_demo-"
 LOAD_COLUMN = "co2_normalization_references"
-FORMS = ("fuel-rate", "per-revolution", "torque", "none")
+FORMS = ("fuel-rate", "per-revolution", "full-load-share", "torque", "none")
 NEDC_SHEETS = ("NEDC-H", "NEDC-L")
 WLTP_SHEETS = ("WLTP-H", "WLTP-L")
 NEDC_PHASE_BOUNDS_S = (0.0, 780.0, 1180.0)
@@ -86,8 +91,8 @@ def sheet_columns(sheet) -> dict[str, np.ndarray]:
             for i, name in enumerate(ids) if isinstance(name, str)}
 
 
-def _declared_g_km(workbook, sheet: str) -> float | None:
-    label = f"target declared_co2_emission_value {sheet}"
+def _input_value(workbook, label: str) -> float | None:
+    """The number beside ``label`` on the ``Inputs`` sheet, or None."""
     for row in workbook["Inputs"].iter_rows(values_only=True):
         cells = [cell for cell in row if cell is not None]
         for i, cell in enumerate(cells[:-1]):
@@ -113,7 +118,7 @@ def nedc_truth(workbook) -> dict:
         km = phase_distances_km(times, velocity, NEDC_PHASE_BOUNDS_S)
         simulated = {"combined": float(grams.sum() / km.sum()), "udc": float(grams[0] / km[0]),
                      "eudc": float(grams[1] / km[1])}
-        declared = _declared_g_km(workbook, sheet)
+        declared = _input_value(workbook, f"target declared_co2_emission_value {sheet}")
         key = sheet.lower().replace("-", "_")
         truth["targets_in_file"][key] = {**simulated, "declared_g_km": declared}
         if declared and abs(simulated["combined"] / declared - 1.0) <= TRUTH_AGREEMENT:
@@ -121,21 +126,34 @@ def nedc_truth(workbook) -> dict:
     return truth
 
 
-def load_column(form: str, series: dict[str, np.ndarray], full_load: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+def load_column(form: str, series: dict[str, np.ndarray], full_load: tuple[np.ndarray, np.ndarray],
+                capacity_cc: float) -> np.ndarray | None:
     """The engine-load column [%] in ``form`` (module docstring) from a WLTP sheet's own series; None: no column."""
     speed = series["engine_speeds_out"]
     if form == "fuel-rate":
         return series[LOAD_COLUMN]
-    if form == "per-revolution":
+    if form in ("per-revolution", "full-load-share"):
         running = speed > ENGINE_OFF_BELOW_RPM
-        per_revolution = np.divide(series["target fuel_consumptions"], speed, out=np.zeros_like(speed), where=running)
-        return 100.0 * per_revolution / np.nanmax(per_revolution)
+        load = np.divide(series["target fuel_consumptions"], speed, out=np.zeros_like(speed), where=running)
+        if form == "full-load-share":
+            load = np.divide(load, full_load_charge_bar(speed, full_load, capacity_cc), out=np.zeros_like(speed),
+                             where=running)
+        return 100.0 * load / np.nanmax(load)
     if form == "torque":
         full_load_kw = np.interp(speed, *full_load)
         return np.clip(100.0 * series["target engine_powers_out"] / full_load_kw, 0.0, 100.0)
     if form == "none":
         return None
     raise ValueError(f"form {form!r}: one of {', '.join(FORMS)}")
+
+
+def full_load_charge_bar(speed_rpm: np.ndarray, full_load: tuple[np.ndarray, np.ndarray], capacity_cc: float) -> np.ndarray:
+    """The full-load charge per stroke at each speed, as the indicated mep [bar] it burns: the full-load bmep plus
+    the friction mep of the classic correlation (module docstring)."""
+    speed = np.maximum(np.asarray(speed_rpm, dtype=float), ENGINE_OFF_BELOW_RPM)
+    full_load_bmep = 1.2e6 * np.interp(speed, *full_load) / (capacity_cc * speed)
+    thousands = speed / 1000.0
+    return full_load_bmep + 0.97 + 0.15 * thousands + 0.05 * thousands**2
 
 
 def _full_load(workbook) -> tuple[np.ndarray, np.ndarray]:
@@ -149,12 +167,13 @@ def write_cases(demo: Path, dest: Path, forms: tuple[str, ...] = FORMS) -> dict:
     workbook = openpyxl.load_workbook(demo)
     truth = nedc_truth(workbook)
     full_load = _full_load(workbook)
+    capacity_cc = _input_value(workbook, "engine_capacity")
     name = "jrc-demo-" + demo.stem.rsplit("-", 1)[-1]
     as_published = {sheet: series for sheet in WLTP_SHEETS
                     if LOAD_COLUMN in (series := sheet_columns(workbook[sheet])) and not np.isnan(series[LOAD_COLUMN]).all()}
     for form in forms:
         for sheet_name, series in as_published.items():
-            column = load_column(form, series, full_load)
+            column = load_column(form, series, full_load, capacity_cc)
             ids = next(workbook[sheet_name].iter_rows(min_row=2, max_row=2, values_only=True))
             index = ids.index(LOAD_COLUMN) + 1  # the sheet's own column: ids without a name are not in ``series``
             for offset, value in enumerate(series[LOAD_COLUMN]):

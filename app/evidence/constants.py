@@ -9,10 +9,13 @@ shared set left out, from the others alone, and judged on the set left out:
   from the bags alone (without a usable engine-load column). The development sets hold two physics whose
   maps differ in exactly that shape, so the weight that suits one misses the other: the table shows how much.
 * the load-signal thresholds (``simcore.calibrate.co2.MIN_LOAD_SIGNAL_R2`` and ``IDLE_AGREEMENT_RATIO``): per
-  set, the evidence each reading of its load column gave; the threshold chosen from the other sets is the
-  midpoint between their wrong and their right readings, and the table says whether it sorts the left-out
-  set's readings right. Which reading is right for a set is how that set's column was made
-  (``KNOWN_COLUMN_FORMS``, from the sets' READMEs).
+  set, the evidence each reading of its load column gave. From the other sets, the idle threshold is the
+  midpoint (in log) between their right and their wrong readings' idle ratios; the R² threshold the midpoint
+  between their right readings and the wrong ones that idle threshold lets through (a wrong reading the idle
+  rejects asks nothing of the R²; where the idle rejects every wrong one, the R² is not bound by them and the
+  shipped limit judges, which is then the limit below which the map does not explain a column well enough to
+  shape it). The table says whether they sort the left-out set's readings right. Which reading is right for a
+  set is how that set's column was made (``KNOWN_COLUMN_FORMS``, from the sets' READMEs).
 
 The weight is set in each case's process before its calibration (``_run_case``): the model reads it there.
 """
@@ -65,7 +68,7 @@ FITTED_CONSTANTS = (
      "dev-cases (the only set whose fits keep the idle continuity)",
      "a weak prior, 10× the engine types' spread: the dev NEDC is the same from 3× on; the other sets do not use it"),
     ("simcore.calibrate.co2.MIN_LOAD_SIGNAL_R2", lambda: co2_calibration.MIN_LOAD_SIGNAL_R2,
-     "physics, per-revolution and torque sets", "midpoint rule with one set left out: the table below"),
+     "physics, per-revolution and torque sets", "midpoint rule against the wrong readings the idle lets through, one set left out: the table below"),
     ("simcore.calibrate.co2.IDLE_AGREEMENT_RATIO", lambda: co2_calibration.IDLE_AGREEMENT_RATIO,
      "physics, per-revolution and torque sets", "midpoint rule (in log) with one set left out: the table below"),
     ("simcore.calibrate.co2.MIN_IDLE_SAMPLES", lambda: co2_calibration.MIN_IDLE_SAMPLES,
@@ -184,18 +187,25 @@ def threshold_table(runs: list[CaseRun]) -> list[dict]:
                 continue
             for form, (r2, idle) in run.readings.items():
                 right = form == KNOWN_COLUMN_FORMS[run.case_set]
-                (r2_right if right else r2_wrong).append(r2)
+                if right:
+                    r2_right.append(r2)
+                else:
+                    r2_wrong.append((r2, idle))
                 if idle is not None:
                     # the idle test is symmetric in log: distance from 1 as a ratio ≥ 1
                     (idle_right if right else idle_wrong).append(max(idle, 1.0 / idle))
-        r2_threshold = _midpoint(r2_wrong, r2_right)
         # a wrong idle ratio is far from 1, a right one near it: the threshold lies between them
         idle_threshold = _midpoint(idle_right, idle_wrong, log=True) if idle_right and idle_wrong else None
+
+        def idle_agrees(idle: float | None) -> bool:
+            return idle is None or idle_threshold is None or max(idle, 1.0 / idle) <= idle_threshold
+
+        r2_threshold = _midpoint([r2 for r2, idle in r2_wrong if idle_agrees(idle)], r2_right)
+        judging_r2 = co2_calibration.MIN_LOAD_SIGNAL_R2 if r2_threshold is None else r2_threshold
         sorted_right = True
         for run in (r for r in shipped if r.case_set == left_out):
             for form, (r2, idle) in run.readings.items():
-                kept = (r2_threshold is None or r2 >= r2_threshold) and (
-                    idle is None or idle_threshold is None or max(idle, 1.0 / idle) <= idle_threshold)
+                kept = r2 >= judging_r2 and idle_agrees(idle)
                 sorted_right &= kept == (form == KNOWN_COLUMN_FORMS[left_out])
         rows.append({"left_out": left_out, "r2_threshold": r2_threshold, "idle_ratio_threshold": idle_threshold,
                      "sorts_left_out_right": sorted_right})
@@ -212,8 +222,10 @@ def format_tables(runs: list[CaseRun]) -> str:
     for row in weight_table(runs):
         lines.append(f"{row['left_out']:<36}{row['chosen_weight']:>8g}{row['n']:>5}{row['mean_pct']:>+9.2f}"
                      f"{row['std_pct']:>7.2f}{row['shipped_mean_pct']:>+16.2f}{row['shipped_std_pct']:>7.2f}")
-    lines += ["", "load-signal thresholds with one set left out (midpoint between the others' right and wrong readings; "
-              f"shipped R² {co2_calibration.MIN_LOAD_SIGNAL_R2:g}, idle ×/÷ {co2_calibration.IDLE_AGREEMENT_RATIO:g})",
+    lines += ["", "load-signal thresholds with one set left out (the idle: midpoint between the others' right and wrong "
+              "readings; the R²: midpoint between their right readings and the wrong ones that idle lets through, "
+              f"'–' where it lets none through and the shipped limit judges; shipped R² {co2_calibration.MIN_LOAD_SIGNAL_R2:g}, "
+              f"idle ×/÷ {co2_calibration.IDLE_AGREEMENT_RATIO:g})",
               f"{'set left out':<36}{'R² threshold':>14}{'idle ×/÷':>10}  sorts the left-out set's readings right"]
     for row in threshold_table(runs):
         r2 = f"{row['r2_threshold']:.4f}" if row["r2_threshold"] is not None else "–"

@@ -13,9 +13,11 @@ The fit is a maximum a posteriori estimate: one weighted least-squares problem o
   move it cheaply.
 
 What an engine-load column means depends on the car: the official demo files carry a column proportional to
-the fuel rate; an OBD *calculated load* (SAE J1979 PID 0x04) is the air or fuel per stroke over its maximum,
-so the fuel rate is that load times the engine speed; a percent-torque signal is the brake torque over the
-full-load torque, which says nothing about fuel the power model does not already know. A logger's column may
+the fuel rate; an OBD *calculated load* (SAE J1979 PID 0x04) is the air or fuel per stroke over a maximum: over
+one fixed maximum the fuel rate is that load times the engine speed; over the full-load charge at the current
+speed, as the standard defines it, the fuel rate is that load times the full-load fuel rate at that speed (the
+prior map's at the full-load curve); a percent-torque signal is the brake torque over the full-load torque,
+which says nothing about fuel the power model does not already know. A logger's column may
 run a second or two late against the dyno's series: each reading is first aligned on its best-correlating lag
 (``MAX_LOAD_SIGNAL_LAG_S``, ``load_signal_lag_s``). The column is read
 in each fuel form (``LOAD_SIGNAL_FORMS``) and kept in the form the evidence supports: the fitted map must
@@ -104,17 +106,23 @@ MAX_LOAD_SIGNAL_LAG_S = 5
 # signal is a proxy of the fuel flow, not a measurement of it.
 BLOCK_SIGMA_RELATIVE = 0.15
 # The fuel flows an engine-load column may stand for: the load itself (a signal proportional to the fuel
-# rate, as in the official demo files), or the load times the engine speed (a calculated load: fuel per stroke).
-LOAD_SIGNAL_FORMS = ("fuel_rate", "fuel_per_revolution")
+# rate, as in the official demo files), the load times the engine speed (a calculated load over a fixed maximum:
+# fuel per stroke), or the load times the full-load fuel rate at that speed (a calculated load over the full-load
+# charge at the current speed, SAE J1979's definition).
+LOAD_SIGNAL_FORMS = ("fuel_rate", "fuel_per_revolution", "full_load_fuel_share")
 # A reading of the load column is kept only where the fitted map explains this share of the rebuilt CO2's
-# block-to-block variance. The right reading of the shared files explains 0.9985-0.9994, a wrong one
-# 0.962-0.991 (``co2ta constants`` prints them per set); a noisier true signal that falls below is left out
-# and the bags alone decide, which is accurate, while a wrong reading kept shapes the map after the wrong flow.
+# block-to-block variance. The right reading of the shared files explains 0.9985-0.9994, a wrong one 0.960-0.997
+# (``co2ta constants`` prints them per set): the idle below rejects every wrong one, so this limit is the map's
+# agreement with a column of the right form: the official demo files whose own fuel columns fit 0.9916 and 0.9948
+# come out worse read (−2.49 and −5.37 % with the limit at 0.99, against −1.21 and −3.91 % without them). A
+# noisier true signal that falls below is left out and the bags alone decide, which is accurate, while a column
+# kept shapes the map after it.
 MIN_LOAD_SIGNAL_R2 = 0.995
 # The rebuilt CO2 at idle over what the declared hot idle consumption gives there (raised while the engine is cold,
 # and with its idle speed, as the map fitted on the reading raises it: ``simcore.co2``) must lie within this ratio
-# of 1 (either way): a right reading of the shared files gives 0.97-1.09, a wrong one 0.08-0.33 (percent torque),
-# 0.49-0.53 (a fuel rate read per revolution) or 1.72-1.77 (fuel per revolution read as a fuel rate). The declared
+# of 1 (either way): a right reading of the shared files gives 0.97-1.09, a wrong one 0.04-0.33 (percent torque),
+# 0.49-0.53 (a fuel rate read per revolution), 1.72-1.77 (fuel per revolution read as a fuel rate) or 0.23-0.55 (a
+# fuel rate or fuel per revolution read over the full-load charge: the full-load fuel is lowest at idle). The declared
 # idle consumption is itself a measurement with its own conditions (balanced battery, hot engine): a 30 %
 # disagreement is beyond what those explain. Judged on the warm idle alone, a start-stop engine had too few
 # seconds, and a percent-torque column read per revolution passed on its R² (0.998) alone.
@@ -167,6 +175,7 @@ class OperatingSeries:
     engine_power_kw: np.ndarray
     coolant_temperature_c: np.ndarray
     idling: np.ndarray  # running and disengaged from the wheels
+    full_load_power_kw: np.ndarray  # the full-load curve at each second's engine speed
 
 
 @dataclass(frozen=True)
@@ -261,14 +270,25 @@ def co2_priors(initial: CO2Parameters, has_cold_start: bool, has_load_signal: bo
     }
 
 
-def fuel_flow_proxy(form: str, engine_load_pct: np.ndarray, engine_speed_rpm: np.ndarray) -> np.ndarray:
-    """The fuel flow, up to a factor, that an engine-load column stands for in ``form`` (``LOAD_SIGNAL_FORMS``)."""
+def fuel_flow_proxy(form: str, engine_load_pct: np.ndarray, engine_speed_rpm: np.ndarray,
+                    full_load_fuel_g_s: np.ndarray) -> np.ndarray:
+    """The fuel flow, up to a factor, that an engine-load column stands for in ``form`` (``LOAD_SIGNAL_FORMS``);
+    ``full_load_fuel_g_s`` is the engine's fuel rate at full load at each second's speed (``full_load_fuel_g_s``)."""
     load = np.maximum(np.asarray(engine_load_pct, dtype=float), 0.0)
     if form == "fuel_rate":
         return load
     if form == "fuel_per_revolution":
         return load * np.maximum(np.asarray(engine_speed_rpm, dtype=float), 0.0)
+    if form == "full_load_fuel_share":
+        return load * full_load_fuel_g_s
     raise ValueError(f"unknown load-signal form {form!r}")
+
+
+def full_load_fuel_g_s(series: OperatingSeries, params: CO2Parameters, ctx: EngineMapContext) -> np.ndarray:
+    """The warm map's fuel rate [g/s] at the full-load curve, at each second's engine speed (0 with the engine off):
+    what a calculated load over the full-load charge at the current speed is a share of."""
+    warm = np.full(series.times_s.shape, params.trg_c)
+    return fuel_rate_g_s(series.full_load_power_kw, series.engine_speed_rpm, warm, params, ctx)
 
 
 def load_signal_lag_s(fuel_flow: np.ndarray, reference_g_s: np.ndarray) -> int:
@@ -360,9 +380,11 @@ def co2_fits(
         priors = co2_priors(initial, has_cold_start, has_load_signal=True)
         blocks = _blocks(series.times_s, phase_bounds_s)
         prior_co2 = _co2_g_s(series, initial, ctx)
+        full_load_fuel = full_load_fuel_g_s(series, initial, ctx)
         for form in LOAD_SIGNAL_FORMS:
-            lag = load_signal_lag_s(fuel_flow_proxy(form, engine_load_pct, series.engine_speed_rpm), prior_co2)
-            proxy = fuel_flow_proxy(form, shifted_earlier(engine_load_pct, lag), series.engine_speed_rpm)
+            lag = load_signal_lag_s(fuel_flow_proxy(form, engine_load_pct, series.engine_speed_rpm, full_load_fuel),
+                                    prior_co2)
+            proxy = fuel_flow_proxy(form, shifted_earlier(engine_load_pct, lag), series.engine_speed_rpm, full_load_fuel)
             rebuilt = rebuilt_instantaneous_co2_g_s(series.times_s, proxy, phase_bounds_s, bag_g)
             fit = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, rebuilt, idle_continuity=False)
             fitted_co2 = _co2_g_s(series, fit[0], ctx)

@@ -46,6 +46,7 @@ from simcore.engine import (
     brake_mean_effective_pressure_bar,
     engine_inertia_power_kw,
     full_load_curve,
+    full_load_power_kw,
     mean_piston_speed_ms,
 )
 from simcore.final_drive import final_drive_efficiency, final_drive_power_in_kw
@@ -287,7 +288,8 @@ def prepare_calibration(spec: VehicleSpec, test: WltpMeasurement, name: str) -> 
         for family in SHAPE_FAMILIES
     }
     idling = disengaged & engine_on
-    series = OperatingSeries(times, velocity, running_speed, engine_power, coolant, idling)
+    series = OperatingSeries(times, velocity, running_speed, engine_power, coolant, idling,
+                             full_load_power_kw(running_speed, full_load))
     bags = np.array([test.bag_co2_g_km[p] for p in WLTP_PHASES])
     has_cold_start = bool(np.any(coolant[engine_on] < thermostat - HOT_START_MARGIN_K))
     fits = co2_fits(series, bags, WLTC_PHASE_BOUNDS_S, ctx, initial_by_shape, has_cold_start, test.engine_load_pct)

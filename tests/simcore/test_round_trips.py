@@ -108,6 +108,10 @@ def _load_column(form: str, series: dict[str, np.ndarray], model: VehicleModel) 
         column = fuel
     elif form == "fuel_per_revolution":
         column = np.divide(fuel, speed, out=np.zeros_like(fuel), where=speed > 300.0)
+    elif form == "full_load_fuel_share":  # SAE J1979's calculated load: over the full-load charge at that speed
+        full_load_fuel = fuel_rate_g_s(full_load_power_kw(speed, (model.full_load_speeds_rpm, model.full_load_powers_kw)),
+                                       speed, np.full(speed.shape, model.co2.trg_c), model.co2, model.engine_map)
+        column = np.divide(fuel, full_load_fuel, out=np.zeros_like(fuel), where=speed > 300.0)
     else:  # percent of the full-load torque at that speed: 0 on overrun
         full_load = full_load_power_kw(speed, (model.full_load_speeds_rpm, model.full_load_powers_kw))
         column = np.clip(np.divide(power, full_load, out=np.zeros_like(power), where=full_load > 0.0), 0.0, 1.0)
@@ -292,16 +296,18 @@ def test_a_known_vehicle_comes_back_through_sensor_and_bag_noise(shape, gearbox_
     assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
 
 
-@pytest.mark.parametrize("form", ["fuel_rate", "fuel_per_revolution"])
+@pytest.mark.parametrize("form", ["fuel_rate", "fuel_per_revolution", "full_load_fuel_share"])
 @pytest.mark.parametrize("shape", ["official_diesel", "indicated"])
-def test_a_load_column_of_either_fuel_form_is_read_as_the_fuel_flow(form, shape, diesel_model, wltc_conditions, nedc_conditions):
-    """A column proportional to the fuel rate (the demo files) and an OBD calculated load (fuel per stroke)
-    carry the same information: each is recognised for what it is and brings the NEDC back."""
+def test_a_load_column_of_each_fuel_form_is_read_as_the_fuel_flow(form, shape, diesel_model, wltc_conditions, nedc_conditions):
+    """A column proportional to the fuel rate (the demo files) and an OBD calculated load (fuel per stroke over a
+    fixed maximum, or over the full-load charge at that speed, normalised on the car's own map, which the reading
+    knows only by its prior) carry the same information: each is recognised for what it is and brings the NEDC back."""
     known = _vehicle(diesel_model, shape, "manual")
     measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=True, load_form=form)
     recovered, report = calibrate_vehicle(known.spec, measured, "wltp_h")
     truth, predicted = _nedc(known, nedc_conditions.road_load), _nedc(recovered, nedc_conditions.road_load)
     assert report.load_signal_used and report.load_signal_note == ""
+    assert report.parameters["co2_load_signal_r2"] == report.parameters[f"co2_load_signal_r2_{form}"]  # the one read
     assert report.parameters[f"co2_load_signal_r2_{form}"] == max(
         value for name, value in report.parameters.items() if name.startswith("co2_load_signal_r2_")
     )
@@ -324,7 +330,7 @@ def test_a_percent_torque_column_is_left_out_and_named(shape, diesel_model, wltc
     assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
 
 
-@pytest.mark.parametrize("form", ["fuel_rate", "fuel_per_revolution"])
+@pytest.mark.parametrize("form", ["fuel_rate", "fuel_per_revolution", "full_load_fuel_share"])
 def test_a_load_column_whose_idle_cannot_be_judged_is_left_out_and_named(form, diesel_model, wltc_conditions):
     """Without a declared idle consumption the R² alone would decide, and it cannot tell a percent-torque column
     read per revolution from a calculated load: even a right column is left out, saying why, and the bags decide."""

@@ -15,6 +15,7 @@ from app.benchmarks.jrc_demos import (
     DEMO_PREFIX,
     LOAD_COLUMN,
     extract_demos,
+    full_load_charge_bar,
     nedc_truth,
     sheet_columns,
     write_cases,
@@ -72,3 +73,24 @@ def test_each_form_of_the_load_column_is_the_shared_sets(wheel, tmp_path):
     assert np.isnan(_load_column(tmp_path / "none" / "jrc-demo-0" / "case.xlsx")).all()
     assert json.loads((tmp_path / "torque" / "jrc-demo-0" / "truth.json").read_text())["nedc_h"]["combined"] == pytest.approx(
         json.loads((PHYSICS / "jrc-demo-0" / "truth.json").read_text())["nedc_h"]["combined"], rel=5e-4)
+
+
+@pytest.mark.slow
+def test_the_full_load_share_is_the_charge_per_stroke_over_the_full_load_charge_at_that_speed(wheel, tmp_path):
+    """SAE J1979's calculated load: the per-revolution column divided, second by second, by the full-load charge at
+    that speed, which rises with the T1 curve's torque (demo-0: 1911 cm³)."""
+    demo = extract_demos(wheel, tmp_path / "demos")[0]
+    write_cases(demo, tmp_path, ("per-revolution", "full-load-share"))
+    per_revolution = _load_column(tmp_path / "per-revolution" / "jrc-demo-0" / "case.xlsx")
+    share = _load_column(tmp_path / "full-load-share" / "jrc-demo-0" / "case.xlsx")
+    series = sheet_columns(openpyxl.load_workbook(demo, read_only=True, data_only=True)["WLTP-H"])
+    speed = series["engine_speeds_out"]
+    workbook = openpyxl.load_workbook(demo, read_only=True)
+    curve = [row[:2] for row in workbook["T1_map"].iter_rows(min_row=3, values_only=True) if isinstance(row[0], (int, float))]
+    charge = full_load_charge_bar(speed, (np.array([c[0] for c in curve]), np.array([c[1] for c in curve])), 1911.0)
+    running = per_revolution > 0.0
+    ratio = share[running] * charge[running] / per_revolution[running]
+    np.testing.assert_allclose(ratio, ratio[0], rtol=1e-9)
+    assert np.nanmax(share) == pytest.approx(100.0)
+    assert charge[running].max() / charge[running].min() > 1.5  # a normalisation that moves with the speed, not a constant
+    assert (share[(per_revolution == 0.0)] == 0.0).all()  # the engine off

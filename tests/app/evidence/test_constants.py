@@ -40,3 +40,26 @@ def test_the_printed_table_lists_every_fitted_constant(runs):
                  "LOCKED_SLIP_SHARE", "MIN_TIMES_IN_GEAR_S", "STRUCTURAL_ERROR_PCT", "CONTINUITY_CURVATURE_SIGMA",
                  "MIN_IDLE_SAMPLES"):
         assert name in text
+
+
+def test_a_wrong_reading_the_idle_rejects_does_not_bind_the_r2_threshold():
+    """The idle threshold comes first; the R² one is the midpoint between the right readings and the wrong ones the
+    idle lets through, so a wrong reading of high R² that the idle rejects asks nothing of it."""
+    from app.evidence.constants import CaseRun
+
+    def run(case_set, readings):
+        return CaseRun(case_set, "jrc-demo-0", 0.2, (0.0,), readings)
+
+    physics, per_revolution, torque = KNOWN_COLUMN_FORMS
+    runs = [
+        run(physics, {"fuel_rate": (0.999, 1.0), "fuel_per_revolution": (0.97, 0.5), "full_load_fuel_share": (0.96, 0.25)}),
+        run(per_revolution, {"fuel_rate": (0.96, 1.75), "fuel_per_revolution": (0.998, 1.2),
+                             "full_load_fuel_share": (0.997, 0.45)}),
+        run(torque, {"fuel_rate": (0.97, 0.3), "fuel_per_revolution": (0.99, 1.1), "full_load_fuel_share": (0.98, 0.1)}),
+    ]
+    rows = {row["left_out"]: row for row in threshold_table(runs)}
+    # without the torque set, no wrong reading passes the others' idle: the R² is not bound
+    assert rows[torque]["r2_threshold"] is None
+    # without the physics set, the idle threshold lies between 1.2 (right) and 1.1 (wrong): the torque column read
+    # per revolution passes it and binds the R²
+    assert rows[physics]["r2_threshold"] == pytest.approx(0.5 * (0.99 + 0.998))
