@@ -74,6 +74,9 @@ FITTED_CONSTANTS = (
     ("simcore.calibrate.co2.MIN_IDLE_SAMPLES", lambda: co2_calibration.MIN_IDLE_SAMPLES,
      "none: the idle seconds needed to judge a column's idle (without them, or a declared idle, it is left out)",
      "not fitted; the official files' start-stop engines idle 13-36 s in a WLTP, the others 241-249 s"),
+    ("simcore.calibrate.co2.MIN_FUEL_CUT_SAMPLES", lambda: co2_calibration.MIN_FUEL_CUT_SAMPLES,
+     "none: the fuel cut-off seconds a column's zero is read on (fewer: the column is read as it is)",
+     "not fitted; the official files' WLTP tests have 113-267 such seconds, on each of which every column reads 0"),
     ("simcore.calibrate.co2.MAX_LOAD_SIGNAL_LAG_S", lambda: co2_calibration.MAX_LOAD_SIGNAL_LAG_S,
      "none: a logger's delay against the dyno (a second or two)", "not fitted: the range searched; every shared "
      "column is found at 0 s, a column made 2 s late at 2 s (the lag found is in each report)"),

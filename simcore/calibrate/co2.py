@@ -17,9 +17,10 @@ the fuel rate; an OBD *calculated load* (SAE J1979 PID 0x04) is the air or fuel 
 one fixed maximum the fuel rate is that load times the engine speed; over the full-load charge at the current
 speed, as the standard defines it, the fuel rate is that load times the full-load fuel rate at that speed (the
 prior map's at the full-load curve); a percent-torque signal is the brake torque over the full-load torque,
-which says nothing about fuel the power model does not already know. A logger's column may
-run a second or two late against the dyno's series: each reading is first aligned on its best-correlating lag
-(``MAX_LOAD_SIGNAL_LAG_S``, ``load_signal_lag_s``). The column is read
+which says nothing about fuel the power model does not already know. A column may carry an offset (an affine
+signal, not zero at zero fuel): it is zeroed on the seconds the engine cuts its fuel (``load_signal_zero_pct``).
+A logger's column may run a second or two late against the dyno's series: each reading is first aligned on its
+best-correlating lag (``MAX_LOAD_SIGNAL_LAG_S``, ``load_signal_lag_s``). The column is read
 in each fuel form (``LOAD_SIGNAL_FORMS``) and kept in the form the evidence supports: the fitted map must
 explain the rebuilt CO2 block by block (``MIN_LOAD_SIGNAL_R2``), and the rebuilt CO2 at idle must agree with
 the declared hot idle consumption (``IDLE_AGREEMENT_RATIO``), the one operating point measured apart, raised
@@ -102,6 +103,12 @@ LOAD_BLOCK_S = 5.0
 # otherwise take a right reading below ``MIN_LOAD_SIGNAL_R2`` (on the shared official vehicles), and the
 # calibration does without the column.
 MAX_LOAD_SIGNAL_LAG_S = 5
+# Below its motoring drag a running engine in gear cuts its fuel (the prior map burns nothing there): a column that
+# stands for the fuel flow reads zero on those seconds (every official demo column, in every form, reads exactly 0 on
+# each of its 113-267 such seconds of a WLTP), and a column that reads otherwise there carries an offset, subtracted
+# before it is read: its median over those seconds, where there are at least this many (a few seconds at the edges of
+# a cut-off, where the prior map and the engine disagree, do not move a median).
+MIN_FUEL_CUT_SAMPLES = 20
 # The rebuilt CO2 of one block against the model (1 σ, relative to the phase's mean per block): the load
 # signal is a proxy of the fuel flow, not a measurement of it.
 BLOCK_SIGMA_RELATIVE = 0.15
@@ -191,6 +198,7 @@ class LoadSignalReading:
     explained_share: float
     idle_ratio: float | None
     lag_s: int = 0  # how late the column ran against the dyno's series, aligned before it was read
+    zero_pct: float = 0.0  # the column's reading at fuel cut-off, subtracted before it was read
 
     @property
     def agrees(self) -> bool:
@@ -206,8 +214,11 @@ class LoadSignalReading:
 
 def left_out_load_signal_note(readings: tuple[LoadSignalReading, ...]) -> str:
     """Why a load column agreeing in no form was left out, in one sentence."""
+    zero = readings[0].zero_pct if readings else 0.0
+    zeroed = f"zeroed at its fuel cut-off reading {zero:.3g} %, " if zero else ""
     return (
         "the engine-load column was left out: it cannot be reconciled with the bags and the engine ("
+        + zeroed
         + "; ".join(reading.describe() for reading in readings)
         + f"; a reading is kept at {100 * MIN_LOAD_SIGNAL_R2:.1f} % and an idle within ×/÷ {IDLE_AGREEMENT_RATIO:g})"
     )
@@ -289,6 +300,14 @@ def full_load_fuel_g_s(series: OperatingSeries, params: CO2Parameters, ctx: Engi
     what a calculated load over the full-load charge at the current speed is a share of."""
     warm = np.full(series.times_s.shape, params.trg_c)
     return fuel_rate_g_s(series.full_load_power_kw, series.engine_speed_rpm, warm, params, ctx)
+
+
+def load_signal_zero_pct(engine_load_pct: np.ndarray, fuel_cut: np.ndarray) -> float:
+    """An engine-load column's reading where the engine cuts its fuel (``fuel_cut``: running, in gear, below its
+    motoring drag): its median over those seconds, 0 with fewer than ``MIN_FUEL_CUT_SAMPLES`` of them."""
+    if int(fuel_cut.sum()) < MIN_FUEL_CUT_SAMPLES:
+        return 0.0
+    return float(np.median(np.asarray(engine_load_pct, dtype=float)[fuel_cut]))
 
 
 def load_signal_lag_s(fuel_flow: np.ndarray, reference_g_s: np.ndarray) -> int:
@@ -381,6 +400,9 @@ def co2_fits(
         blocks = _blocks(series.times_s, phase_bounds_s)
         prior_co2 = _co2_g_s(series, initial, ctx)
         full_load_fuel = full_load_fuel_g_s(series, initial, ctx)
+        fuel_cut = (series.engine_speed_rpm > 0.0) & ~series.idling & (prior_co2 <= 0.0)
+        zero = load_signal_zero_pct(engine_load_pct, fuel_cut)
+        engine_load_pct = np.asarray(engine_load_pct, dtype=float) - zero
         for form in LOAD_SIGNAL_FORMS:
             lag = load_signal_lag_s(fuel_flow_proxy(form, engine_load_pct, series.engine_speed_rpm, full_load_fuel),
                                     prior_co2)
@@ -389,7 +411,7 @@ def co2_fits(
             fit = _map_fit(series, bag_g, phase_bounds_s, ctx, priors, initial, rebuilt, idle_continuity=False)
             fitted_co2 = _co2_g_s(series, fit[0], ctx)
             r2 = _explained_share(_block_sums(fitted_co2, blocks), _block_sums(rebuilt, blocks))
-            reading = LoadSignalReading(form, r2, idle_ratio(series, rebuilt, fitted_co2, ctx), lag)
+            reading = LoadSignalReading(form, r2, idle_ratio(series, rebuilt, fitted_co2, ctx), lag, zero)
             readings.append(reading)
             if reading.agrees and (chosen is None or r2 > chosen[0].explained_share):
                 chosen = (reading, fit, priors, rebuilt)

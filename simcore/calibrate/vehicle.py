@@ -415,6 +415,7 @@ def finish_calibration(
         **{f"co2_load_signal_idle_ratio_{r.form}": r.idle_ratio for r in co2_fit.load_signal_readings
            if r.idle_ratio is not None},
         **{f"co2_load_signal_lag_s_{r.form}": float(r.lag_s) for r in co2_fit.load_signal_readings},
+        **({"co2_load_signal_zero_pct": co2_fit.load_signal_readings[0].zero_pct} if co2_fit.load_signal_readings else {}),
         "co2_idle_continuity_used": float(co2_fit.idle_continuity_used),
         "co2_official_shape": float(co2_fit.shape_family == "official"),
         **({} if co2_fit.shape_evidence is None else {"co2_shape_evidence": co2_fit.shape_evidence}),

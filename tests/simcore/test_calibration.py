@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from simcore import cycles
-from simcore.calibrate.co2 import load_signal_lag_s, shifted_earlier
+from simcore.calibrate.co2 import MIN_FUEL_CUT_SAMPLES, load_signal_lag_s, load_signal_zero_pct, shifted_earlier
 from simcore.calibrate.engine_speed import identify_slip
 from simcore.calibrate.vehicle import calibrate_vehicle
 from simcore.clutch_tc import SlipModel, slip_speed_rpm
@@ -375,3 +375,21 @@ def test_a_late_load_column_is_found_late_by_its_lag_and_moved_back():
     np.testing.assert_array_equal(shifted_earlier(late, 2)[:-2], reference[:-2])
     assert load_signal_lag_s(shifted_earlier(reference, 3), reference) == -3
     assert load_signal_lag_s(np.zeros_like(reference), reference) == 0  # a flat column: no lag, no warning
+
+
+def test_a_columns_zero_is_its_reading_where_the_engine_cuts_its_fuel():
+    """The median over the fuel cut-off seconds: a clean column's 0, an affine one's offset, whatever a few seconds at
+    a cut-off's edges read; too few such seconds tell nothing, and the column is read as it is."""
+    rng = np.random.default_rng(5)
+    fuel = rng.gamma(2.0, 5.0, 900)
+    fuel_cut = np.zeros(fuel.size, dtype=bool)
+    fuel_cut[100:160] = fuel_cut[400:430] = True
+    fuel[fuel_cut] = 0.0
+    edges = fuel.copy()
+    edges[[100, 101, 159, 400, 429]] = 30.0  # the engine still fired there, the prior map did not
+    assert load_signal_zero_pct(fuel, fuel_cut) == 0.0
+    assert load_signal_zero_pct(edges, fuel_cut) == 0.0
+    assert load_signal_zero_pct(0.5 * fuel + 7.5, fuel_cut) == pytest.approx(7.5)
+    few = np.zeros(fuel.size, dtype=bool)
+    few[:MIN_FUEL_CUT_SAMPLES - 1] = True
+    assert load_signal_zero_pct(fuel + 7.5, few) == 0.0

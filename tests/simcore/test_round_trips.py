@@ -384,6 +384,26 @@ def test_a_spoiled_fuel_column_is_kept_only_where_it_does_not_worsen_the_nedc(sh
     assert all(quality.passed for quality in report.quality), [q for q in report.quality if not q.passed]
 
 
+@pytest.mark.parametrize("form", ["fuel_rate", "fuel_per_revolution", "percent_torque"])
+def test_a_column_with_an_offset_is_zeroed_on_the_fuel_cut_off_seconds(form, diesel_model, wltc_conditions):
+    """An affine column (the signal plus a constant): where the engine cuts its fuel the column reads its offset,
+    which is subtracted before it is read; the calibration is then the clean column's, whatever the column's form
+    (a percent-torque one is left out as it is when clean)."""
+    known = _vehicle(diesel_model, "indicated", "manual")
+    measured = _measured_wltp(known, wltc_conditions.road_load, with_load_signal=True, load_form=form)
+    offset = 0.3 * float(measured.engine_load_pct.mean())
+    shifted = replace(measured, engine_load_pct=measured.engine_load_pct + offset)
+    clean, clean_report = calibrate_vehicle(known.spec, measured, "wltp_h")
+    recovered, report = calibrate_vehicle(known.spec, shifted, "wltp_h")
+    assert clean_report.parameters["co2_load_signal_zero_pct"] == 0.0
+    assert report.parameters["co2_load_signal_zero_pct"] == pytest.approx(offset, rel=1e-9)
+    assert report.load_signal_used == clean_report.load_signal_used == (form != "percent_torque")
+    for name in ("a", "b", "c", "a2", "l", "l1", "l2", "t"):
+        assert getattr(recovered.co2, name) == pytest.approx(getattr(clean.co2, name), rel=1e-6, abs=1e-9)
+    if not report.load_signal_used:
+        assert "zeroed at its fuel cut-off reading" in report.load_signal_note
+
+
 def _with_declared_idle(model: VehicleModel, share_of_map: float) -> VehicleModel:
     """``model`` idling on ``share_of_map`` of its warm map's fuel at idle speed and the idle's own loads, with that
     consumption declared."""

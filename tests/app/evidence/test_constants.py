@@ -38,7 +38,7 @@ def test_the_printed_table_lists_every_fitted_constant(runs):
     text = format_tables(runs)
     for name in ("OFFICIAL_SHAPE_WEIGHT", "SHAPE_PRIOR_SIGMA", "MIN_LOAD_SIGNAL_R2", "IDLE_AGREEMENT_RATIO",
                  "LOCKED_SLIP_SHARE", "MIN_TIMES_IN_GEAR_S", "STRUCTURAL_ERROR_PCT", "CONTINUITY_CURVATURE_SIGMA",
-                 "MIN_IDLE_SAMPLES"):
+                 "MIN_IDLE_SAMPLES", "MIN_FUEL_CUT_SAMPLES"):
         assert name in text
 
 
