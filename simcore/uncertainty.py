@@ -51,8 +51,8 @@ GEARBOX_WITHOUT_TRUTH = "gearbox_without_truth"
 # chosen by the family's bags, the shift limits fitted for the NEDC's operating classes; simcore-0.4.7, which aligns
 # a late load column, 0.4.8, which judges a load column's idle on a start-stop engine's cold idle too, 0.4.9,
 # which leaves out a column whose idle cannot be judged, 0.4.10, which reads a column as a share of the full-load
-# fuel at that speed too, and 0.4.11, which zeroes a column on the fuel cut-off seconds, give every shared case the
-# same values). Shape terms at their
+# fuel at that speed too, 0.4.11, which zeroes a column on the fuel cut-off seconds, and 0.4.12, whose solver stops
+# at a relative cost change of 1e-9, give every shared case the same values, within 1e-5 %). Shape terms at their
 # priors now has a term of its own (0: the values with a shape term informed, by the load signal or the idle, err
 # as much); 3 values have a load signal left out (the torque set), too few for a term.
 # No shared value comes from a calibration that failed a check: that term (``quality_check_failed``) is estimated

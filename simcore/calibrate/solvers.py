@@ -12,8 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Relative change of the cost, and of the scaled step, below which the solution is taken as found.
-TOLERANCE = 1e-12
+# Relative change of the cost, and of the scaled step, below which the solution is taken as found. The bags'
+# noise (0.3 %) cannot tell solutions that close apart: from 1e-12 to this, no NEDC value of the shared cases moves by
+# more than 1e-5 % while the map fits evaluate their residuals 26 % less often (21362 against 15746 evaluations).
+TOLERANCE = 1e-9
 MAX_ITERATIONS = 200
 
 
