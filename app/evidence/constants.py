@@ -179,6 +179,11 @@ def _midpoint(wrong: list[float], right: list[float], log: bool = False) -> floa
     return 0.5 * (max(wrong) + min(right))
 
 
+def _idle_agrees(idle: float | None, threshold: float | None) -> bool:
+    """Whether an idle ratio lies within ×/÷ ``threshold`` of 1 (a reading without one, or no threshold: yes)."""
+    return idle is None or threshold is None or max(idle, 1.0 / idle) <= threshold
+
+
 def threshold_table(runs: list[CaseRun]) -> list[dict]:
     """Per load-column set left out: the R² and idle thresholds from the others and whether they sort its readings."""
     shipped = [run for run in runs if run.weight == _shipped_weight() and run.case_set in KNOWN_COLUMN_FORMS and run.readings]
@@ -200,15 +205,12 @@ def threshold_table(runs: list[CaseRun]) -> list[dict]:
         # a wrong idle ratio is far from 1, a right one near it: the threshold lies between them
         idle_threshold = _midpoint(idle_right, idle_wrong, log=True) if idle_right and idle_wrong else None
 
-        def idle_agrees(idle: float | None) -> bool:
-            return idle is None or idle_threshold is None or max(idle, 1.0 / idle) <= idle_threshold
-
-        r2_threshold = _midpoint([r2 for r2, idle in r2_wrong if idle_agrees(idle)], r2_right)
+        r2_threshold = _midpoint([r2 for r2, idle in r2_wrong if _idle_agrees(idle, idle_threshold)], r2_right)
         judging_r2 = co2_calibration.MIN_LOAD_SIGNAL_R2 if r2_threshold is None else r2_threshold
         sorted_right = True
         for run in (r for r in shipped if r.case_set == left_out):
             for form, (r2, idle) in run.readings.items():
-                kept = r2 >= judging_r2 and idle_agrees(idle)
+                kept = r2 >= judging_r2 and _idle_agrees(idle, idle_threshold)
                 sorted_right &= kept == (form == KNOWN_COLUMN_FORMS[left_out])
         rows.append({"left_out": left_out, "r2_threshold": r2_threshold, "idle_ratio_threshold": idle_threshold,
                      "sorts_left_out_right": sorted_right})

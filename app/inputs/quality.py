@@ -87,9 +87,12 @@ def _all_finite(series) -> bool:
 
 
 def velocity_shift_s(reference_kmh: np.ndarray, other_kmh: np.ndarray, max_shift_s: int = MAX_SHIFT_S) -> int:
-    """Lag [s] maximising the normalised cross-correlation; > 0 when ``other`` lags ``reference``."""
+    """Lag [s] maximising the normalised cross-correlation; > 0 when ``other`` lags ``reference``; 0 where either is
+    flat (it correlates at no lag)."""
     reference = (reference_kmh - reference_kmh.mean()) / (reference_kmh.std() or 1.0)
     other = (other_kmh - other_kmh.mean()) / (other_kmh.std() or 1.0)
+    if not (reference.any() and other.any()):
+        return 0
     # only the lags within ±max_shift_s: sum over t of other[t + lag] · reference[t], zero outside
     padded = np.pad(other, max_shift_s)
     lags = np.arange(-max_shift_s, max_shift_s + 1)

@@ -15,7 +15,12 @@ import numpy as np
 import pytest
 
 from simcore import cycles
-from simcore.calibrate.co2 import MIN_FUEL_CUT_SAMPLES, load_signal_lag_s, load_signal_zero_pct, shifted_earlier
+from simcore.calibrate.co2 import (
+    MIN_FUEL_CUT_SAMPLES,
+    load_signal_lag_s,
+    load_signal_zero_pct,
+    shifted_earlier,
+)
 from simcore.calibrate.engine_speed import identify_slip
 from simcore.calibrate.vehicle import calibrate_vehicle
 from simcore.clutch_tc import SlipModel, slip_speed_rpm

@@ -8,7 +8,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from app.inputs import InputErrors, load_input
-from app.inputs.quality import _correlation, _robust_mean
+from app.inputs.quality import _correlation, _robust_mean, velocity_shift_s
+from simcore import cycles
 from tests.app.inputs.conftest import mutated_json
 
 
@@ -146,3 +147,10 @@ def test_the_correlation_of_two_currents_is_pearsons(pairs):
     if np.ptp(alternator) < 1e-3 or np.ptp(battery) < 1e-3:
         return  # the check correlates only currents that vary
     assert _correlation(alternator, battery) == pytest.approx(np.corrcoef(alternator, battery)[0, 1], abs=1e-9)
+
+
+def test_a_flat_velocity_has_no_lag_rather_than_the_searchs_limit():
+    trace = np.asarray(cycles.wltc("3b").velocity_kmh[:600], dtype=float)
+    assert velocity_shift_s(trace, np.concatenate((np.zeros(3), trace[:-3]))) == 3
+    assert velocity_shift_s(trace, np.zeros_like(trace)) == 0
+    assert velocity_shift_s(np.zeros_like(trace), trace) == 0
