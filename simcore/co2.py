@@ -182,24 +182,28 @@ def fmep_with_technologies_bar(
     VVA acts everywhere; EGR, lean burn and cylinder deactivation only in their regions, where the
     lowest fuel of the alternatives is taken (the engine control chooses the cheaper mode).
     """
-    tech = ctx.technologies
-    base = params.scaled(_VVA) if tech.has_variable_valve_actuation else params
+    base = params.scaled(_VVA) if ctx.technologies.has_variable_valve_actuation else params
     fmep = fuel_mean_effective_pressure_bar(bmep_bar, piston_speed_ms, friction_factor, base)
-    alternatives: list[tuple[CO2Parameters, float, tuple[float, float]]] = []
+    for multipliers, acr, region in _alternatives(ctx):
+        inside = _in_region(bmep_bar, piston_speed_ms, ctx, region)
+        alt = fuel_mean_effective_pressure_bar(bmep_bar, piston_speed_ms, friction_factor, base.scaled(multipliers), acr)
+        fmep = np.where(inside, np.minimum(fmep, alt), fmep)
+    return fmep
+
+
+def _alternatives(ctx: EngineMapContext) -> list[tuple[dict[str, float], float, tuple[float, float]]]:
+    """The declared technologies' alternative modes: (multipliers of the base map, active cylinder ratio, region)."""
+    tech = ctx.technologies
+    alternatives: list[tuple[dict[str, float], float, tuple[float, float]]] = []
     if tech.has_exhaust_gas_recirculation:
-        egr = _EGR["compression" if ctx.ignition_type == "compression" else "positive"]
-        alternatives.append((base.scaled(egr), 1.0, _REGION_EGR))
+        alternatives.append((_EGR["compression" if ctx.ignition_type == "compression" else "positive"], 1.0, _REGION_EGR))
     if tech.has_lean_burn and ctx.ignition_type == "positive":
-        alternatives.append((base.scaled(_LEAN_BURN), 1.0, _REGION_LEAN_BURN))
+        alternatives.append((_LEAN_BURN, 1.0, _REGION_LEAN_BURN))
     if tech.has_cylinder_deactivation:
         for ratio in tech.active_cylinder_ratios:
             if 0.0 < ratio < 1.0:
-                alternatives.append((base, ratio, _REGION_CYLINDER_DEACTIVATION))
-    for alt_params, acr, region in alternatives:
-        inside = _in_region(bmep_bar, piston_speed_ms, ctx, region)
-        alt = fuel_mean_effective_pressure_bar(bmep_bar, piston_speed_ms, friction_factor, alt_params, acr)
-        fmep = np.where(inside, np.minimum(fmep, alt), fmep)
-    return fmep
+                alternatives.append(({}, ratio, _REGION_CYLINDER_DEACTIVATION))
+    return alternatives
 
 
 def fuel_rate_g_s(
@@ -262,6 +266,78 @@ def fuel_rate_at_points_g_s(
     if points.idling is not None and ctx.idle_fuel_g_s is not None:
         fuel = np.where(points.idling, ctx.idle_fuel_g_s * factor * speed / ctx.idle_speed_rpm, fuel)
     return np.where(speed > 0.0, np.maximum(fuel, 0.0), 0.0)
+
+
+# The map's parameters a fit may vary, and the technology multipliers that scale them (``CO2Parameters.scaled``).
+MAP_PARAMETERS = ("a", "b", "c", "a2", "b2", "l", "l1", "l2", "t")
+
+
+def _fmep_gradient_bar(bmep_bar, piston_speed_ms, friction_factor, log_theta, params: CO2Parameters, acr: float,
+                       multipliers: dict[str, float], names: tuple[str, ...]) -> np.ndarray:
+    """d fmep / d parameter [bar per unit] of one branch of the map (``fuel_mean_effective_pressure_bar`` with the
+    parameters ``params`` scaled by ``multipliers``, at ``acr``), for each of ``names`` (rows): the derivative of
+    fmep = −2C / (B + √|B² − 4AC|) through A (a2, b2), B (a, b, c) and C (l, l1, l2, and t through θ^(−t))."""
+    n = np.asarray(piston_speed_ms, dtype=float)
+    quad = (params.a2 + params.b2 * n) / acr**2
+    lin = (params.a + (params.b + params.c * n) * n) / acr
+    friction = params.l + (params.l1 + params.l2 * n) * n
+    const = friction * friction_factor - np.asarray(bmep_bar, dtype=float) / acr
+    discriminant = lin * lin - 4.0 * quad * const
+    root = np.sqrt(np.abs(discriminant))
+    denominator = lin + root
+    valid = (denominator != 0.0) & (root != 0.0)
+    inverse_root = np.divide(np.sign(discriminant), root, out=np.zeros_like(root), where=valid)
+    inverse_denominator = np.divide(1.0, denominator, out=np.zeros_like(root), where=valid)
+
+    def d_fmep(d_quad, d_lin, d_const):
+        d_root = inverse_root * (lin * d_lin - 2.0 * (const * d_quad + quad * d_const))
+        return (-2.0 * d_const + 2.0 * const * inverse_denominator * (d_lin + d_root)) * inverse_denominator
+
+    zero = np.zeros_like(n)
+    partials = {  # (dA, dB, dC) per unit of each effective parameter
+        "a": (zero, 1.0 / acr + zero, zero), "b": (zero, n / acr, zero), "c": (zero, n * n / acr, zero),
+        "a2": (1.0 / acr**2 + zero, zero, zero), "b2": (n / acr**2, zero, zero),
+        "l": (zero, zero, friction_factor + zero), "l1": (zero, zero, n * friction_factor),
+        "l2": (zero, zero, n * n * friction_factor), "t": (zero, zero, friction * friction_factor * -log_theta),
+    }
+    return np.array([d_fmep(*partials[name]) * multipliers.get(name, 1.0) for name in names])
+
+
+def fuel_rate_and_gradient_at_points_g_s(
+    points: OperatingPoints, theta: np.ndarray, params: CO2Parameters, ctx: EngineMapContext, names: tuple[str, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fuel flow [g/s] at ``points`` with the coolant ratio θ (``temperature_ratio``), as ``fuel_rate_at_points_g_s``
+    burns it at θ^(−t), and its derivative with respect to each parameter of ``names`` (rows, ``MAP_PARAMETERS``):
+    of the branch of the map each second burns on (the technologies' cheapest in their regions), 0 where no fuel is
+    burnt."""
+    theta = np.broadcast_to(np.asarray(theta, dtype=float), points.engine_speed_rpm.shape)
+    factor = theta ** -params.t
+    log_theta = np.log(theta)
+    bmep, n = points.bmep_bar, points.piston_speed_ms
+    tech = ctx.technologies
+    vva = _VVA if tech.has_variable_valve_actuation else {}
+    base = params.scaled(vva)
+    fmep = fuel_mean_effective_pressure_bar(bmep, n, factor, base)
+    gradient = _fmep_gradient_bar(bmep, n, factor, log_theta, base, 1.0, vva, names)
+    for multipliers, acr, region in _alternatives(ctx):
+        inside = _in_region(bmep, n, ctx, region)
+        alt_params = base.scaled(multipliers)
+        alt = fuel_mean_effective_pressure_bar(bmep, n, factor, alt_params, acr)
+        cheaper = inside & (alt < fmep)
+        combined = {k: vva.get(k, 1.0) * multipliers.get(k, 1.0) for k in {*vva, *multipliers}}
+        gradient = np.where(cheaper, _fmep_gradient_bar(bmep, n, factor, log_theta, alt_params, acr, combined, names),
+                            gradient)
+        fmep = np.where(cheaper, alt, fmep)
+    speed = points.engine_speed_rpm
+    to_fuel = speed * ctx.capacity_cc / (1200.0 * ctx.lower_heating_value_kj_kg)
+    fuel, gradient = fmep * to_fuel, gradient * to_fuel
+    if points.idling is not None and ctx.idle_fuel_g_s is not None:
+        idle_fuel = ctx.idle_fuel_g_s * factor * speed / ctx.idle_speed_rpm
+        idle_gradient = np.array([idle_fuel * -log_theta if name == "t" else np.zeros_like(idle_fuel) for name in names])
+        fuel = np.where(points.idling, idle_fuel, fuel)
+        gradient = np.where(points.idling, idle_gradient, gradient)
+    burning = (speed > 0.0) & (fuel > 0.0)
+    return np.where(burning, fuel, 0.0), np.where(burning, gradient, 0.0)
 
 
 def co2_rate_g_s(fuel_g_s: np.ndarray, ctx: EngineMapContext) -> np.ndarray:

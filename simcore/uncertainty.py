@@ -51,8 +51,10 @@ GEARBOX_WITHOUT_TRUTH = "gearbox_without_truth"
 # chosen by the family's bags, the shift limits fitted for the NEDC's operating classes; simcore-0.4.7, which aligns
 # a late load column, 0.4.8, which judges a load column's idle on a start-stop engine's cold idle too, 0.4.9,
 # which leaves out a column whose idle cannot be judged, 0.4.10, which reads a column as a share of the full-load
-# fuel at that speed too, 0.4.11, which zeroes a column on the fuel cut-off seconds, and 0.4.12, whose solver stops
-# at a relative cost change of 1e-9, give every shared case the same values, within 1e-5 %). Shape terms at their
+# fuel at that speed too, 0.4.11, which zeroes a column on the fuel cut-off seconds, 0.4.12, whose solver stops at a
+# relative cost change of 1e-9, and 0.4.13, whose map fits take the map's derivative analytically, give every shared case the same
+# values, within 1e-5 %; the broken copies' ill-posed fits (bags swapped) land elsewhere within their wide intervals,
+# and the failed check's term was re-estimated: 3.14, 4.13, 2.66 before). Shape terms at their
 # priors now has a term of its own (0: the values with a shape term informed, by the load signal or the idle, err
 # as much); 3 values have a load signal left out (the torque set), too few for a term.
 # No shared value comes from a calibration that failed a check: that term (``quality_check_failed``) is estimated
@@ -60,9 +62,9 @@ GEARBOX_WITHOUT_TRUTH = "gearbox_without_truth"
 # calibration failed a check, of one bag 5 % high, the low and medium bags swapped, the capacity halved), beside
 # the other sources and the rest of each value's state; ``tests/app/evidence/test_check_corpus.py`` holds it.
 STRUCTURAL_ERROR_PCT: dict[str, dict[str, float]] = {
-    COMBINED: {"manual": 1.17, "automatic": 0.00, "shape_terms_at_priors": 0.00, "quality_check_failed": 3.14},
-    "udc": {"manual": 1.91, "automatic": 1.62, "shape_terms_at_priors": 0.00, "quality_check_failed": 4.13},
-    "eudc": {"manual": 0.78, "automatic": 1.52, "shape_terms_at_priors": 0.00, "quality_check_failed": 2.66},
+    COMBINED: {"manual": 1.17, "automatic": 0.00, "shape_terms_at_priors": 0.00, "quality_check_failed": 3.09},
+    "udc": {"manual": 1.91, "automatic": 1.62, "shape_terms_at_priors": 0.00, "quality_check_failed": 4.11},
+    "eudc": {"manual": 0.78, "automatic": 1.52, "shape_terms_at_priors": 0.00, "quality_check_failed": 2.60},
 }
 # On the WLTP self-check the other sources explain the whole error (it is judged against the bags the model
 # was fitted on).

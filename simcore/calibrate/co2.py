@@ -70,6 +70,7 @@ from simcore.co2 import (
     CO2Parameters,
     EngineMapContext,
     co2_rate_g_s,
+    fuel_rate_and_gradient_at_points_g_s,
     fuel_rate_at_points_g_s,
     fuel_rate_g_s,
     operating_points,
@@ -562,7 +563,22 @@ def _map_fit(series, bag_g, bounds, ctx, priors, start: CO2Parameters, rebuilt, 
     def residuals(x):
         return np.concatenate((data_residuals(x), (x - mean) / sigma))
 
-    fit = bounded_least_squares(residuals, x0, lower, upper, sigma)
+    def jacobian(x):
+        """d residuals / d x, the map's derivative taken analytically (``fuel_rate_and_gradient_at_points_g_s``)."""
+        params = parameters_of(x)
+        _, fuel_gradient = fuel_rate_and_gradient_at_points_g_s(points, theta, params, ctx, names)
+        co2_gradient = co2_rate_g_s(fuel_gradient, ctx)
+        parts = [(integrals @ co2_gradient.T) / bag_g[:, None] / np.reshape(BAG_SIGMA_RELATIVE, (-1, 1))]
+        if rebuilt is not None:
+            parts.append(np.column_stack([_block_sums(row, blocks) for row in co2_gradient]) / block_sigma[:, None])
+        elif idle_continuity:
+            _, idle_gradient = fuel_rate_and_gradient_at_points_g_s(idle_point, 1.0, params, ctx, names)
+            parts.append(idle_gradient.T / ctx.idle_fuel_g_s / IDLE_CONTINUITY_SIGMA_RELATIVE)
+        return np.vstack((*parts, np.diag(1.0 / sigma)))
+
+    if idle_continuity:
+        idle_point = operating_points(np.array([max(ctx.idle_load_power_kw, 1e-6)]), np.array([ctx.idle_speed_rpm]), ctx)
+    fit = bounded_least_squares(residuals, x0, lower, upper, sigma, jacobian=jacobian)
     covariance = np.linalg.pinv(fit.jacobian.T @ fit.jacobian)
     data = data_residuals(fit.x)
     whole = residuals(fit.x)

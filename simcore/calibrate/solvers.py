@@ -34,17 +34,22 @@ def bounded_least_squares(
     upper: np.ndarray,
     scale: np.ndarray,
     soft_l1: bool = False,
+    jacobian: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> LeastSquaresFit:
     """x in [lower, upper] minimising Σ ρ(r_i(x)²), with ρ(z) = z, or ρ(z) = 2(√(1 + z) − 1) for ``soft_l1``
     (a robust loss: quadratic for small residuals, linear for large ones).
 
-    Levenberg–Marquardt on the variables divided by ``scale`` (their typical magnitudes), the Jacobian by
-    forward differences; the soft-L1 loss by reweighting each residual with √ρ′ = (1 + r²)^(−1/4), whose
-    fixed point is the loss's own minimum. A variable resting on a bound while the gradient pushes it out is
-    held there for the step; the others take the damped Gauss–Newton step, projected on the box.
+    Levenberg–Marquardt on the variables divided by ``scale`` (their typical magnitudes), with the Jacobian
+    d r / d x given (``jacobian``) or by forward differences; the soft-L1 loss by reweighting each residual with
+    √ρ′ = (1 + r²)^(−1/4), whose fixed point is the loss's own minimum. A variable resting on a bound while the
+    gradient pushes it out is held there for the step; the others take the damped Gauss–Newton step, projected on
+    the box.
     """
     lower, upper, scale = (np.asarray(v, dtype=float) for v in (lower, upper, scale))
     x = np.clip(np.asarray(x0, dtype=float), lower, upper)
+
+    def derivative(at: np.ndarray, r_at: np.ndarray) -> np.ndarray:
+        return jacobian(at) if jacobian is not None else _jacobian(residuals, at, r_at, scale, upper)
 
     def cost(r: np.ndarray) -> float:
         return float(np.sum(2.0 * (np.sqrt(1.0 + r * r) - 1.0))) if soft_l1 else float(r @ r)
@@ -55,11 +60,11 @@ def bounded_least_squares(
     for _ in range(MAX_ITERATIONS):
         # d r / d(x / scale), each residual weighted by √ρ′ at the current point (1 for plain least squares)
         weights = (1.0 + r * r) ** -0.25 if soft_l1 else np.ones_like(r)
-        jacobian = weights[:, None] * _jacobian(residuals, x, r, scale, upper) * scale
-        gradient = jacobian.T @ (weights * r)
+        scaled = weights[:, None] * derivative(x, r) * scale
+        gradient = scaled.T @ (weights * r)
         held = ((x <= lower) & (gradient > 0.0)) | ((x >= upper) & (gradient < 0.0))
         free = ~held
-        normal = jacobian[:, free].T @ jacobian[:, free]
+        normal = scaled[:, free].T @ scaled[:, free]
         diagonal = np.diag(np.maximum(np.diag(normal), 1e-12))
         while damping < 1e12:
             step = np.zeros_like(x)
@@ -79,7 +84,7 @@ def bounded_least_squares(
         if change < TOLERANCE or moved < TOLERANCE:
             break
     weights = (1.0 + r * r) ** -0.25 if soft_l1 else np.ones_like(r)
-    return LeastSquaresFit(x, weights[:, None] * _jacobian(residuals, x, r, scale, upper))
+    return LeastSquaresFit(x, weights[:, None] * derivative(x, r))
 
 
 def _jacobian(function, x, at_x, scale, upper) -> np.ndarray:

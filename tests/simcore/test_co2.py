@@ -1,18 +1,24 @@
 """The extended Willans fuel map against hand calculations in SI units."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from simcore.co2 import (
+    MAP_PARAMETERS,
     CO2Parameters,
     EngineMapContext,
     co2_rate_g_s,
     fuel_consumption_l_100km,
     fuel_mean_effective_pressure_bar,
+    fuel_rate_and_gradient_at_points_g_s,
+    fuel_rate_at_points_g_s,
     fuel_rate_g_s,
+    operating_points,
     temperature_factor,
+    temperature_ratio,
 )
 from simcore.types import Technologies
 
@@ -191,3 +197,36 @@ def test_variable_valve_actuation_acts_everywhere():
     ctx = context(Technologies(has_variable_valve_actuation=True))
     for point in (INSIDE, OUTSIDE_LOAD, OUTSIDE_SPEED):
         assert not math.isclose(fuel_at(*point, params=FULL, ctx=ctx), fuel_at(*point, params=FULL))
+
+
+@pytest.mark.parametrize(("technologies", "ignition_type"), [
+    (NO_TECHNOLOGIES, "compression"),
+    (Technologies(has_variable_valve_actuation=True, has_exhaust_gas_recirculation=True), "positive"),
+    (Technologies(has_lean_burn=True, has_cylinder_deactivation=True, active_cylinder_ratios=(0.5, 1.0)), "positive"),
+    (Technologies(has_exhaust_gas_recirculation=True, has_cylinder_deactivation=True, active_cylinder_ratios=(0.5,)),
+     "compression"),
+])
+def test_the_maps_gradient_is_its_derivative_on_every_branch(technologies, ignition_type):
+    """The analytic derivative the calibration's solver takes (``fuel_rate_and_gradient_at_points_g_s``) against a
+    central difference of the map itself, cold and warm, idling and driving, on every technology's branch; and the
+    fuel it returns is the map's."""
+    rng = np.random.default_rng(7)
+    ctx = context(technologies, ignition_type, idle_fuel_g_s=0.15)
+    speed = rng.uniform(700.0, 4500.0, 400)
+    speed[:20] = 0.0
+    power = rng.uniform(-15.0, 90.0, 400)
+    idling = np.zeros(400, dtype=bool)
+    idling[20:60] = True
+    points = operating_points(power, speed, ctx, idling)
+    theta = temperature_ratio(rng.uniform(20.0, 95.0, 400), TRG_C)
+    params = replace(FULL, b2=0.0001, l1=-0.05)
+    fuel, gradient = fuel_rate_and_gradient_at_points_g_s(points, theta, params, ctx, MAP_PARAMETERS)
+    np.testing.assert_allclose(fuel, fuel_rate_at_points_g_s(points, theta ** -params.t, params, ctx), rtol=1e-12)
+    for row, name in zip(gradient, MAP_PARAMETERS, strict=True):
+        h = 1e-6 * max(abs(getattr(params, name)), 1e-2)
+        up, down = (fuel_rate_at_points_g_s(points, theta ** -trial.t, trial, ctx)
+                    for trial in (replace(params, **{name: getattr(params, name) + s * h}) for s in (1, -1)))
+        central = (up - down) / (2.0 * h)
+        smooth = np.abs(up - down) < 1e-3  # off the branch switches and the fuel cut-off's edge
+        assert smooth.sum() > 300
+        np.testing.assert_allclose(row[smooth], central[smooth], rtol=1e-5, atol=1e-9, err_msg=name)
