@@ -517,11 +517,15 @@ def _explained_share(model: np.ndarray, observed: np.ndarray) -> float:
     return 1.0 - float(residual @ residual) / total if total > 0.0 else 0.0
 
 
+def _idle_point(ctx: EngineMapContext):
+    """The warm map's operating point at the idle speed, driving what the engine drives at idle
+    (``idle_load_power_kw``)."""
+    return operating_points(np.array([max(ctx.idle_load_power_kw, 1e-6)]), np.array([ctx.idle_speed_rpm]), ctx)
+
+
 def _map_idle_fuel_g_s(params: CO2Parameters, ctx: EngineMapContext) -> float:
-    """The warm map's fuel [g/s] at the idle speed, driving what the engine drives at idle (``idle_load_power_kw``)."""
-    speed = np.array([ctx.idle_speed_rpm])
-    power = np.array([max(ctx.idle_load_power_kw, 1e-6)])
-    return float(fuel_rate_g_s(power, speed, np.array([params.trg_c]), params, ctx)[0])
+    """The warm map's fuel [g/s] at its idle point (``_idle_point``)."""
+    return float(fuel_rate_at_points_g_s(_idle_point(ctx), 1.0, params, ctx)[0])
 
 
 def _map_fit(series, bag_g, bounds, ctx, priors, start: CO2Parameters, rebuilt, idle_continuity: bool):
@@ -568,16 +572,14 @@ def _map_fit(series, bag_g, bounds, ctx, priors, start: CO2Parameters, rebuilt, 
         params = parameters_of(x)
         _, fuel_gradient = fuel_rate_and_gradient_at_points_g_s(points, theta, params, ctx, names)
         co2_gradient = co2_rate_g_s(fuel_gradient, ctx)
-        parts = [(integrals @ co2_gradient.T) / bag_g[:, None] / np.reshape(BAG_SIGMA_RELATIVE, (-1, 1))]
+        parts = [(integrals @ co2_gradient.T) / bag_g[:, None] / BAG_SIGMA_RELATIVE]
         if rebuilt is not None:
             parts.append(np.column_stack([_block_sums(row, blocks) for row in co2_gradient]) / block_sigma[:, None])
         elif idle_continuity:
-            _, idle_gradient = fuel_rate_and_gradient_at_points_g_s(idle_point, 1.0, params, ctx, names)
+            _, idle_gradient = fuel_rate_and_gradient_at_points_g_s(_idle_point(ctx), 1.0, params, ctx, names)
             parts.append(idle_gradient.T / ctx.idle_fuel_g_s / IDLE_CONTINUITY_SIGMA_RELATIVE)
         return np.vstack((*parts, np.diag(1.0 / sigma)))
 
-    if idle_continuity:
-        idle_point = operating_points(np.array([max(ctx.idle_load_power_kw, 1e-6)]), np.array([ctx.idle_speed_rpm]), ctx)
     fit = bounded_least_squares(residuals, x0, lower, upper, sigma, jacobian=jacobian)
     covariance = np.linalg.pinv(fit.jacobian.T @ fit.jacobian)
     data = data_residuals(fit.x)
