@@ -170,27 +170,6 @@ def _in_region(bmep, piston_speed, ctx: EngineMapContext, region: tuple[float, f
     return (bmep <= region[0] * ctx.max_bmep_bar) & (piston_speed <= region[1] * ctx.max_piston_speed_ms)
 
 
-def fmep_with_technologies_bar(
-    bmep_bar: np.ndarray,
-    piston_speed_ms: np.ndarray,
-    friction_factor: np.ndarray,
-    params: CO2Parameters,
-    ctx: EngineMapContext,
-) -> np.ndarray:
-    """fmep [bar] with the declared technologies, each active in its bmep / piston-speed region.
-
-    VVA acts everywhere; EGR, lean burn and cylinder deactivation only in their regions, where the
-    lowest fuel of the alternatives is taken (the engine control chooses the cheaper mode).
-    """
-    base = params.scaled(_VVA) if ctx.technologies.has_variable_valve_actuation else params
-    fmep = fuel_mean_effective_pressure_bar(bmep_bar, piston_speed_ms, friction_factor, base)
-    for multipliers, acr, region in _alternatives(ctx):
-        inside = _in_region(bmep_bar, piston_speed_ms, ctx, region)
-        alt = fuel_mean_effective_pressure_bar(bmep_bar, piston_speed_ms, friction_factor, base.scaled(multipliers), acr)
-        fmep = np.where(inside, np.minimum(fmep, alt), fmep)
-    return fmep
-
-
 def _alternatives(ctx: EngineMapContext) -> list[tuple[dict[str, float], float, tuple[float, float]]]:
     """The declared technologies' alternative modes: (multipliers of the base map, active cylinder ratio, region)."""
     tech = ctx.technologies
@@ -259,16 +238,50 @@ def fuel_rate_at_points_g_s(
     points: OperatingPoints, friction_factor: np.ndarray | float, params: CO2Parameters, ctx: EngineMapContext
 ) -> np.ndarray:
     """Fuel flow [g/s] at ``points`` for a given friction factor θ^(−t) (1 = warm engine)."""
+    return _fuel_on_branches_g_s(points, friction_factor, params, ctx)[0]
+
+
+def _fuel_on_branches_g_s(points: OperatingPoints, friction_factor: np.ndarray | float, params: CO2Parameters,
+                          ctx: EngineMapContext, log_theta: np.ndarray | None = None,
+                          names: tuple[str, ...] = ()) -> tuple[np.ndarray, np.ndarray | None]:
+    """Fuel flow [g/s] at ``points`` and, for ``names``, its derivative by each (rows; ``log_theta`` = ln θ for t).
+
+    VVA acts everywhere; EGR, lean burn and cylinder deactivation only in their regions, where the lowest fuel of
+    the alternatives is taken (the engine control chooses the cheaper mode), and its derivative with it. While the
+    engine idles the declared idle consumption is burnt (module docstring); no fuel where it is off or motored.
+    """
     speed = points.engine_speed_rpm
     factor = np.broadcast_to(np.asarray(friction_factor, dtype=float), speed.shape)
-    fmep = fmep_with_technologies_bar(points.bmep_bar, points.piston_speed_ms, factor, params, ctx)
+    bmep, n = points.bmep_bar, points.piston_speed_ms
+    vva = _VVA if ctx.technologies.has_variable_valve_actuation else {}
+    base = params.scaled(vva) if vva else params
+    fmep = fuel_mean_effective_pressure_bar(bmep, n, factor, base)
+    gradient = _fmep_gradient_bar(bmep, n, factor, log_theta, base, 1.0, vva, names) if names else None
+    for multipliers, acr, region in _alternatives(ctx):
+        inside = _in_region(bmep, n, ctx, region)
+        alt_params = base.scaled(multipliers)
+        alt = fuel_mean_effective_pressure_bar(bmep, n, factor, alt_params, acr)
+        if names:
+            combined = {k: vva.get(k, 1.0) * multipliers.get(k, 1.0) for k in {*vva, *multipliers}}
+            gradient = np.where(inside & (alt < fmep),
+                                _fmep_gradient_bar(bmep, n, factor, log_theta, alt_params, acr, combined, names), gradient)
+        fmep = np.where(inside, np.minimum(fmep, alt), fmep)
     fuel = fmep * speed * ctx.capacity_cc / (1200.0 * ctx.lower_heating_value_kj_kg)
+    if names:
+        gradient = gradient * (speed * ctx.capacity_cc / (1200.0 * ctx.lower_heating_value_kj_kg))
     if points.idling is not None and ctx.idle_fuel_g_s is not None:
-        fuel = np.where(points.idling, ctx.idle_fuel_g_s * factor * speed / ctx.idle_speed_rpm, fuel)
-    return np.where(speed > 0.0, np.maximum(fuel, 0.0), 0.0)
+        idle_fuel = ctx.idle_fuel_g_s * factor * speed / ctx.idle_speed_rpm
+        fuel = np.where(points.idling, idle_fuel, fuel)
+        if names:
+            idle_gradient = np.array([idle_fuel * -log_theta if name == "t" else np.zeros_like(idle_fuel)
+                                      for name in names])
+            gradient = np.where(points.idling, idle_gradient, gradient)
+    if names:
+        gradient = np.where((speed > 0.0) & (fuel > 0.0), gradient, 0.0)
+    return np.where(speed > 0.0, np.maximum(fuel, 0.0), 0.0), gradient
 
 
-# The map's parameters a fit may vary, and the technology multipliers that scale them (``CO2Parameters.scaled``).
+# The map's parameters a fit may vary: the rows ``fuel_rate_and_gradient_at_points_g_s`` can give.
 MAP_PARAMETERS = ("a", "b", "c", "a2", "b2", "l", "l1", "l2", "t")
 
 
@@ -304,40 +317,14 @@ def _fmep_gradient_bar(bmep_bar, piston_speed_ms, friction_factor, log_theta, pa
 
 
 def fuel_rate_and_gradient_at_points_g_s(
-    points: OperatingPoints, theta: np.ndarray, params: CO2Parameters, ctx: EngineMapContext, names: tuple[str, ...]
+    points: OperatingPoints, theta: np.ndarray | float, params: CO2Parameters, ctx: EngineMapContext,
+    names: tuple[str, ...]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fuel flow [g/s] at ``points`` with the coolant ratio θ (``temperature_ratio``), as ``fuel_rate_at_points_g_s``
     burns it at θ^(−t), and its derivative with respect to each parameter of ``names`` (rows, ``MAP_PARAMETERS``):
-    of the branch of the map each second burns on (the technologies' cheapest in their regions), 0 where no fuel is
-    burnt."""
+    of the branch of the map each second burns on, 0 where no fuel is burnt."""
     theta = np.broadcast_to(np.asarray(theta, dtype=float), points.engine_speed_rpm.shape)
-    factor = theta ** -params.t
-    log_theta = np.log(theta)
-    bmep, n = points.bmep_bar, points.piston_speed_ms
-    tech = ctx.technologies
-    vva = _VVA if tech.has_variable_valve_actuation else {}
-    base = params.scaled(vva)
-    fmep = fuel_mean_effective_pressure_bar(bmep, n, factor, base)
-    gradient = _fmep_gradient_bar(bmep, n, factor, log_theta, base, 1.0, vva, names)
-    for multipliers, acr, region in _alternatives(ctx):
-        inside = _in_region(bmep, n, ctx, region)
-        alt_params = base.scaled(multipliers)
-        alt = fuel_mean_effective_pressure_bar(bmep, n, factor, alt_params, acr)
-        cheaper = inside & (alt < fmep)
-        combined = {k: vva.get(k, 1.0) * multipliers.get(k, 1.0) for k in {*vva, *multipliers}}
-        gradient = np.where(cheaper, _fmep_gradient_bar(bmep, n, factor, log_theta, alt_params, acr, combined, names),
-                            gradient)
-        fmep = np.where(cheaper, alt, fmep)
-    speed = points.engine_speed_rpm
-    to_fuel = speed * ctx.capacity_cc / (1200.0 * ctx.lower_heating_value_kj_kg)
-    fuel, gradient = fmep * to_fuel, gradient * to_fuel
-    if points.idling is not None and ctx.idle_fuel_g_s is not None:
-        idle_fuel = ctx.idle_fuel_g_s * factor * speed / ctx.idle_speed_rpm
-        idle_gradient = np.array([idle_fuel * -log_theta if name == "t" else np.zeros_like(idle_fuel) for name in names])
-        fuel = np.where(points.idling, idle_fuel, fuel)
-        gradient = np.where(points.idling, idle_gradient, gradient)
-    burning = (speed > 0.0) & (fuel > 0.0)
-    return np.where(burning, fuel, 0.0), np.where(burning, gradient, 0.0)
+    return _fuel_on_branches_g_s(points, theta ** -params.t, params, ctx, np.log(theta), names)
 
 
 def co2_rate_g_s(fuel_g_s: np.ndarray, ctx: EngineMapContext) -> np.ndarray:
