@@ -42,6 +42,7 @@ import numpy as np
 import openpyxl
 
 from simcore.cycles import phase_distances_km, phase_integrals
+from simcore.engine import brake_mean_effective_pressure_bar, full_load_power_kw
 
 RELEASE = "1.5.5.post0"
 DEMO_PREFIX = "co2mpas/demos/co2mpas_demo-"
@@ -140,8 +141,7 @@ def load_column(form: str, series: dict[str, np.ndarray], full_load: tuple[np.nd
                              where=running)
         return 100.0 * load / np.nanmax(load)
     if form == "torque":
-        full_load_kw = np.interp(speed, *full_load)
-        return np.clip(100.0 * series["target engine_powers_out"] / full_load_kw, 0.0, 100.0)
+        return np.clip(100.0 * series["target engine_powers_out"] / full_load_power_kw(speed, full_load), 0.0, 100.0)
     if form == "none":
         return None
     raise ValueError(f"form {form!r}: one of {', '.join(FORMS)}")
@@ -151,7 +151,7 @@ def full_load_charge_bar(speed_rpm: np.ndarray, full_load: tuple[np.ndarray, np.
     """The full-load charge per stroke at each speed, as the indicated mep [bar] it burns: the full-load bmep plus
     the friction mep of the classic correlation (module docstring)."""
     speed = np.maximum(np.asarray(speed_rpm, dtype=float), ENGINE_OFF_BELOW_RPM)
-    full_load_bmep = 1.2e6 * np.interp(speed, *full_load) / (capacity_cc * speed)
+    full_load_bmep = brake_mean_effective_pressure_bar(full_load_power_kw(speed, full_load), speed, capacity_cc)
     thousands = speed / 1000.0
     return full_load_bmep + 0.97 + 0.15 * thousands + 0.05 * thousands**2
 
