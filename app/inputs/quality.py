@@ -239,12 +239,6 @@ def _robust_mean(values: np.ndarray) -> float:
     return float(inside.mean()) if inside.size else float(values.mean())
 
 
-def _correlation(x: np.ndarray, y: np.ndarray) -> float:
-    """Pearson's correlation coefficient of two series that are not constant."""
-    x_centred, y_centred = x - x.mean(), y - y.mean()
-    return float(x_centred @ y_centred / np.sqrt((x_centred @ x_centred) * (y_centred @ y_centred)))
-
-
 def _check_currents(cycle: str, key: str, test: WltpTest, findings: Findings) -> None:
     series = test.series
     alternator, battery = series.alternator_current_a, series.battery_current_a
@@ -260,7 +254,7 @@ def _check_currents(cycle: str, key: str, test: WltpTest, findings: Findings) ->
             findings.warn(f"{key}.series.alternator_current_a", "flat_signal",
                           f"{cycle}: the alternator current is constant ({alternator[0]:g} A) throughout.")
     if alternator is not None and battery is not None and np.ptp(alternator) > 0 and np.ptp(battery) > 0:
-        correlation = _correlation(alternator_sign * alternator, battery)
+        correlation = float(np.corrcoef(alternator_sign * alternator, battery)[0, 1])
         if correlation > CURRENT_CORRELATION_LIMIT:
             findings.error(f"{key}.series.battery_current_a", round(correlation, 2), "current_sign",
                            f"a correlation of {round(correlation, 2):+g} with the alternator current's magnitude "

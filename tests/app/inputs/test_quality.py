@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from app.inputs import InputErrors, load_input
-from app.inputs.quality import _correlation, _robust_mean, velocity_shift_s
+from app.inputs.quality import _robust_mean, velocity_shift_s
 from simcore import cycles
 from tests.app.inputs.conftest import mutated_json
 
@@ -139,14 +139,6 @@ def test_the_outlier_robust_mean_of_a_current_is_the_mean_between_its_5th_and_95
     inside = currents[(currents >= low) & (currents <= high)]
     expected = inside.mean() if inside.size else currents.mean()  # [0, 1]: no value lies within 0.05 … 0.95
     assert _robust_mean(currents) == pytest.approx(expected, rel=1e-12, abs=1e-9)
-
-
-@given(st.lists(st.tuples(st.floats(-50, 50), st.floats(-50, 50)), min_size=3, max_size=400))
-def test_the_correlation_of_two_currents_is_pearsons(pairs):
-    alternator, battery = np.array(pairs).T
-    if np.ptp(alternator) < 1e-3 or np.ptp(battery) < 1e-3:
-        return  # the check correlates only currents that vary
-    assert _correlation(alternator, battery) == pytest.approx(np.corrcoef(alternator, battery)[0, 1], abs=1e-9)
 
 
 def test_a_flat_velocity_has_no_lag_rather_than_the_searchs_limit():
