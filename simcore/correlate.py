@@ -5,6 +5,14 @@ with the models calibrated on WLTP-H and NEDC-L with those of WLTP-L. NEDC bound
 start, battery state of charge 99 %, one dyno axis, the NEDC profile for the gearbox type (the R83
 schedule for manual boxes), the declared start-stop activation time. Every result also carries the
 self-prediction of each WLTP test on the theoretical WLTC, the calibration's own quality signal.
+
+An engine-load column that agrees with its WLTP test (``simcore.calibrate.co2``) shapes the fuel map within the
+phases, where the bags cannot see; the agreement tests cannot always tell its form: a calculated load over the
+full-load charge at each speed, read per revolution, explains the block-to-block CO2 as well as read right (R²
+0.996 against 0.996 on textbook columns of the dev vehicles) with its idle within the limit, and takes the NEDC
+4-6 % off. So the NEDC is predicted with the column and on the bags alone, and the column is left out, saying why,
+where its NEDC lies outside the 95 % interval of the bags' own prediction: the bags are the measurement, and a
+right column moves the NEDC within it (by at most 1.8 % on every shared and JRC vehicle, none of them left out).
 """
 
 from __future__ import annotations
@@ -189,11 +197,60 @@ def failure_message(cycle: str, quality: FitQuality) -> str:
     return f"{cycle}: {quality.submodel} failed its quality limit ({measured})"
 
 
-def _family_shape_family(prepared: list[PreparedCalibration]) -> str | None:
-    """The fuel map's shape family from the bags of every test calibrated without a load signal: one engine
-    in each (``simcore.calibrate.co2.choose_shape_family``). None where no test was."""
-    evidence = [test.shape_evidence for test in prepared if test.shape_evidence is not None]
+def _family_shape_family(bags_only: list[PreparedCalibration]) -> str | None:
+    """The fuel map's shape family from the bags of every test calibrated without a load signal (``bags_only``):
+    one engine in each (``simcore.calibrate.co2.choose_shape_family``). None where no test was."""
+    evidence = [test.shape_evidence for test in bags_only if test.shape_evidence is not None]
     return choose_shape_family(evidence) if evidence else None
+
+
+def _predicted_nedc(model: VehicleModel, report: CalibrationReport, road_load: RoadLoad, name: str,
+                    declared: float | None) -> CycleResult:
+    """The NEDC ``name`` of ``model``, with its 95 % intervals for the calibration ``report`` tells of."""
+    conditions, cycle = nedc_conditions(model, road_load, name, declared)
+    predicted = simulate(model, conditions, cycle.clutch_disengaged)
+    structural = structural_error(calibration_state(report, model.spec.drivetrain.gearbox_type))
+    return with_uncertainty(model, predicted, conditions, structural)
+
+
+def load_signal_contradiction(nedc_name: str, form: str, with_signal: CycleResult, bags_only: CycleResult) -> str:
+    """Why a load column that agrees with the WLTP test is left out: the NEDC it predicts lies outside the 95 %
+    interval of the bags' own prediction (the module docstring); '' where it lies inside."""
+    low, high = bags_only.uncertainty.interval_g_km
+    if low <= with_signal.co2_g_km <= high:
+        return ""
+    move = (with_signal.co2_g_km / bags_only.co2_g_km - 1.0) * 100.0
+    return (
+        f"the engine-load column was left out: read as {form.replace('_', ' ')} it agrees with the test, but it "
+        f"takes the {nedc_name.upper().replace('_', '-')} to {with_signal.co2_g_km:.1f} g/km, {move:+.2f} % from the "
+        f"bags' own prediction of {bags_only.co2_g_km:.1f} g/km and outside its 95 % interval "
+        f"({low:.1f}-{high:.1f} g/km): the column's shape of the map contradicts the bags"
+    )
+
+
+def _weigh_load_signals(pairs, prepared: dict[str, PreparedCalibration], with_signal: set[str]):
+    """Each test of ``with_signal`` (a load-column reading agrees with it) that predicts an NEDC, calibrated with the
+    column and on its bags alone, and the column weighed by the NEDC each predicts (``load_signal_contradiction``):
+    (the calibration kept, by test, with the shape family it was finished under, None for the column's; the
+    column's NEDC prediction, by test; why a column was left out, by test)."""
+    finished: dict[str, tuple[str | None, VehicleModel, CalibrationReport]] = {}
+    signal_predictions: dict[str, CycleResult] = {}
+    contradictions: dict[str, str] = {}
+    for wltp_name, _, nedc_name, nedc_road_load, declared in pairs:
+        if wltp_name not in with_signal or nedc_road_load is None:
+            continue
+        finished[wltp_name] = (None, *finish_calibration(prepared[wltp_name]))
+        signal_predictions[wltp_name] = _predicted_nedc(*finished[wltp_name][1:], nedc_road_load, nedc_name, declared)
+        # the family's shape as it would be with this test's column left out
+        family = _family_shape_family([prepared[name] for name in prepared if name not in with_signal - {wltp_name}])
+        bags_only = finish_calibration(prepared[wltp_name], family, use_load_signal=False)
+        note = load_signal_contradiction(nedc_name, prepared[wltp_name].load_signal_form,
+                                         signal_predictions[wltp_name],
+                                         _predicted_nedc(*bags_only, nedc_road_load, nedc_name, declared))
+        if note:
+            contradictions[wltp_name] = note
+            finished[wltp_name] = (family, *bags_only)
+    return finished, signal_predictions, contradictions
 
 
 def correlate(case: CorrelationCase) -> CorrelationResult:
@@ -214,11 +271,23 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
     models: dict[str, VehicleModel] = {}
     prepared = {wltp_name: prepare_calibration(case.vehicle, test, wltp_name)
                 for wltp_name, test, *_ in pairs if test is not None}
-    family_shape = _family_shape_family(list(prepared.values()))
+    with_signal = {name for name, test in prepared.items() if test.load_signal_form is not None}
+    finished, signal_predictions, contradictions = _weigh_load_signals(pairs, prepared, with_signal)
+    family_shape = _family_shape_family([prepared[name] for name in prepared
+                                         if name not in with_signal or name in contradictions])
     for wltp_name, test, nedc_name, nedc_road_load, declared in pairs:
         if test is None:
             continue
-        model, report = finish_calibration(prepared[wltp_name], family_shape)
+        if wltp_name in contradictions:
+            family, model, report = finished[wltp_name]
+            if family != family_shape:
+                model, report = finish_calibration(prepared[wltp_name], family_shape, use_load_signal=False)
+            report = replace(report, load_signal_note=contradictions[wltp_name],
+                             warnings=(*report.warnings, f"{wltp_name}: {contradictions[wltp_name]}"))
+        elif wltp_name in finished:
+            _, model, report = finished[wltp_name]
+        else:
+            model, report = finish_calibration(prepared[wltp_name], family_shape)
         models[wltp_name], calibrations[wltp_name] = model, report
         failures += _failures(report)
         warnings += list(report.warnings)
@@ -234,10 +303,8 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
                 f"{measured:.2f} g/km (tolerance ±{WLTP_SELF_CHECK_TOLERANCE_PCT:g} %)"
             )
         if nedc_name is not None and nedc_road_load is not None:
-            nedc_cond, cycle = nedc_conditions(model, nedc_road_load, nedc_name, declared)
-            predicted = simulate(model, nedc_cond, cycle.clutch_disengaged)
-            structural = structural_error(calibration_state(report, model.spec.drivetrain.gearbox_type))
-            predicted = with_uncertainty(model, predicted, nedc_cond, structural)
+            predicted = (signal_predictions[wltp_name] if wltp_name in signal_predictions and wltp_name not in contradictions
+                         else _predicted_nedc(model, report, nedc_road_load, nedc_name, declared))
             predictions[nedc_name] = _declared_equivalent(predicted, case)
     # an engineering cycle runs on the models of vehicle H, or of L in a family of L alone
     reference = "wltp_h" if "wltp_h" in models else "wltp_l"

@@ -26,7 +26,9 @@ explain the rebuilt CO2 block by block (``MIN_LOAD_SIGNAL_R2``), and the rebuilt
 the declared hot idle consumption (``IDLE_AGREEMENT_RATIO``), the one operating point measured apart, raised
 where the engine idles cold as the map fitted on the reading raises it. A start-stop engine idles warm for a
 second or two in a whole test: its idle seconds are the cold ones before the system allows a stop.
-A column that agrees in no form is left out, and the calibration says so (``LoadSignalReading``): a wrong
+A column that agrees in no form is left out, and the calibration says so (``LoadSignalReading``); one that agrees
+is weighed once more by the NEDC it predicts against the bags' own (``simcore.correlate``), so the bags-only fits
+are made beside it. A wrong
 reading would shape the map after a signal that is not the fuel flow, and a bags-only fit is accurate. So is a
 column whose idle cannot be judged (no declared idle consumption, ``MIN_IDLE_SAMPLES``): the R² alone does not
 tell a percent-torque column read per revolution from a calculated load.
@@ -118,6 +120,8 @@ BLOCK_SIGMA_RELATIVE = 0.15
 # fuel per stroke), or the load times the full-load fuel rate at that speed (a calculated load over the full-load
 # charge at the current speed, SAE J1979's definition).
 LOAD_SIGNAL_FORMS = ("fuel_rate", "fuel_per_revolution", "full_load_fuel_share")
+# ``co2_fits``' name of the fit a reading of the load column shaped (the others are named by shape family).
+LOAD_SIGNAL_FIT = "load_signal"
 # A reading of the load column is kept only where the fitted map explains this share of the rebuilt CO2's
 # block-to-block variance. The right reading of the shared files explains 0.9985-0.9994, a wrong one 0.960-0.997
 # (``co2ta constants`` prints them per set): the idle below rejects every wrong one, so this limit is the map's
@@ -387,10 +391,10 @@ def co2_fits(
     has_cold_start: bool,
     engine_load_pct: np.ndarray | None = None,
 ) -> dict[str, CO2Fit]:
-    """Willans parameters reproducing the measured bags (see the module docstring for the estimate): the fit
-    under each map shape family the bags weigh, by family: one, the load signal's, where a reading of the engine
-    load shaped the map; one per family of ``initial_by_shape`` (the priors of each,
-    ``simcore.co2.SHAPE_FAMILIES``) where the bags alone decide, each carrying the evidence between them."""
+    """Willans parameters reproducing the measured bags (see the module docstring for the estimate), by name: one
+    fit per map shape family of ``initial_by_shape`` (the priors of each, ``simcore.co2.SHAPE_FAMILIES``) on the bags
+    alone, each carrying the evidence between them; and ``LOAD_SIGNAL_FIT``, where a reading of the engine load
+    agrees and shaped the map."""
     initial = initial_by_shape["blended"]
     distances = phase_distances_km(series.times_s, series.velocity_kmh, phase_bounds_s)
     bag_g = np.asarray(bag_co2_g_km, dtype=float) * distances
@@ -416,28 +420,34 @@ def co2_fits(
             readings.append(reading)
             if reading.agrees and (chosen is None or r2 > chosen[0].explained_share):
                 chosen = (reading, fit, priors, rebuilt)
-    if chosen is not None:
-        reading, fit, priors, rebuilt = chosen
-        return {"blended": _co2_fit(series, bag_g, phase_bounds_s, ctx, fit, priors, tuple(readings), reading.form,
-                                    False, rebuilt, "blended", None)}
-    # no signal, or none that reads as the fuel flow: the bags alone decide
+    # the bags alone, also beside a column that reads as the fuel flow: the correlation weighs one against the other
     fits = {name: _bags_only_fit(series, bag_g, phase_bounds_s, ctx, start, has_cold_start)
             for name, start in initial_by_shape.items()}
     evidence = shape_evidence({name: found[0] for name, found in fits.items()})
-    return {
+    found = {
         name: _co2_fit(series, bag_g, phase_bounds_s, ctx, fit, priors, tuple(readings), None, continuity, None,
                        name, evidence)
         for name, (fit, priors, continuity) in fits.items()
     }
+    if chosen is not None:
+        reading, fit, priors, rebuilt = chosen
+        found[LOAD_SIGNAL_FIT] = _co2_fit(series, bag_g, phase_bounds_s, ctx, fit, priors, tuple(readings),
+                                          reading.form, False, rebuilt, "blended", None)
+    return found
 
 
-def fit_of_shape_family(fits: dict[str, CO2Fit], shape_family: str | None) -> CO2Fit:
-    """Of ``co2_fits``: the load signal's where it shaped the map; else the fit under ``shape_family`` (a family's
-    choice, ``choose_shape_family``), or under this test's own choice where None."""
-    if len(fits) == 1:
-        return next(iter(fits.values()))
-    evidence = next(iter(fits.values())).shape_evidence
+def fit_of_shape_family(fits: dict[str, CO2Fit], shape_family: str | None, use_load_signal: bool = True) -> CO2Fit:
+    """Of ``co2_fits``: the load signal's where it shaped the map (and ``use_load_signal``); else the bags-only fit
+    under ``shape_family`` (a family's choice, ``choose_shape_family``), or under this test's own choice where None."""
+    if use_load_signal and LOAD_SIGNAL_FIT in fits:
+        return fits[LOAD_SIGNAL_FIT]
+    evidence = bags_only_shape_evidence(fits)
     return fits[shape_family or choose_shape_family([evidence])]
+
+
+def bags_only_shape_evidence(fits: dict[str, CO2Fit]) -> float | None:
+    """The ``shape_evidence`` of ``co2_fits``' bags-only fits."""
+    return next(fit for name, fit in fits.items() if name != LOAD_SIGNAL_FIT).shape_evidence
 
 
 def _co2_fit(series, bag_g, bounds, ctx, fit, priors, readings, form, idle_continuity, rebuilt, family, evidence) -> CO2Fit:

@@ -12,8 +12,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from simcore.calibrate.co2 import (
+    LOAD_SIGNAL_FIT,
     CO2Fit,
     OperatingSeries,
+    bags_only_shape_evidence,
     co2_fits,
     fit_of_shape_family,
     left_out_load_signal_note,
@@ -193,9 +195,15 @@ class PreparedCalibration:
 
     @property
     def shape_evidence(self) -> float | None:
-        """How much better the official map shape fits this test's bags (``simcore.calibrate.co2.shape_evidence``);
-        None where the load signal shaped the map."""
-        return next(iter(self.co2_fits.values())).shape_evidence
+        """How much better the official map shape fits this test's bags (``simcore.calibrate.co2.shape_evidence``)."""
+        return bags_only_shape_evidence(self.co2_fits)
+
+    @property
+    def load_signal_form(self) -> str | None:
+        """The reading of the engine-load column that agrees with the bags and the engine and shaped a map
+        (``simcore.calibrate.co2.LOAD_SIGNAL_FORMS``); None where none does."""
+        fit = self.co2_fits.get(LOAD_SIGNAL_FIT)
+        return None if fit is None else fit.load_signal_form
 
 
 def calibrate_vehicle(
@@ -303,10 +311,11 @@ def prepare_calibration(spec: VehicleSpec, test: WltpMeasurement, name: str) -> 
 
 
 def finish_calibration(
-    prepared: PreparedCalibration, shape_family: str | None = None
+    prepared: PreparedCalibration, shape_family: str | None = None, use_load_signal: bool = True
 ) -> tuple[VehicleModel, CalibrationReport]:
-    """The fuel map under ``shape_family`` (``simcore.calibrate.co2.fit_of_shape_family``), the submodels it
-    shapes, the re-simulation of the measured test and the report of every submodel's fit quality."""
+    """The fuel map under ``shape_family`` (``simcore.calibrate.co2.fit_of_shape_family``; the load signal's where
+    it agrees and ``use_load_signal``), the submodels it shapes, the re-simulation of the measured test and the
+    report of every submodel's fit quality."""
     spec, test, name = prepared.spec, prepared.test, prepared.name
     warnings = list(prepared.warnings)
     times = np.asarray(test.times_s, dtype=float)
@@ -319,9 +328,9 @@ def finish_calibration(
                                        prepared.speed_velocity_ratios, prepared.gears)
     slip, shifting, electrics, cvt = prepared.slip, prepared.shifting, prepared.electrics, prepared.cvt
     engine_power, running_speed = prepared.engine_power_kw, prepared.running_speed_rpm
-    co2_fit = fit_of_shape_family(prepared.co2_fits, shape_family)
+    co2_fit = fit_of_shape_family(prepared.co2_fits, shape_family, use_load_signal)
     load_signal_note = ""
-    if co2_fit.load_signal_readings and not co2_fit.load_signal_used:
+    if co2_fit.load_signal_readings and not co2_fit.load_signal_used and prepared.load_signal_form is None:
         load_signal_note = left_out_load_signal_note(co2_fit.load_signal_readings)
         warnings.append(f"{name}: {load_signal_note}")
     fuel = fuel_rate_g_s(engine_power, running_speed, coolant, co2_fit.parameters, ctx, prepared.idling)
