@@ -301,19 +301,18 @@ def _fmep_gradient_bar(bmep_bar, piston_speed_ms, friction_factor, log_theta, pa
     valid = (denominator != 0.0) & (root != 0.0)
     inverse_root = np.divide(np.sign(discriminant), root, out=np.zeros_like(root), where=valid)
     inverse_denominator = np.divide(1.0, denominator, out=np.zeros_like(root), where=valid)
-
-    def d_fmep(d_quad, d_lin, d_const):
-        d_root = inverse_root * (lin * d_lin - 2.0 * (const * d_quad + quad * d_const))
-        return (-2.0 * d_const + 2.0 * const * inverse_denominator * (d_lin + d_root)) * inverse_denominator
-
-    zero = np.zeros_like(n)
-    partials = {  # (dA, dB, dC) per unit of each effective parameter
-        "a": (zero, 1.0 / acr + zero, zero), "b": (zero, n / acr, zero), "c": (zero, n * n / acr, zero),
-        "a2": (1.0 / acr**2 + zero, zero, zero), "b2": (n / acr**2, zero, zero),
-        "l": (zero, zero, friction_factor + zero), "l1": (zero, zero, n * friction_factor),
-        "l2": (zero, zero, n * n * friction_factor), "t": (zero, zero, friction * friction_factor * -log_theta),
+    # d fmep = by_quad · dA + by_lin · dB + by_const · dC, with d root = (B dB − 2 (C dA + A dC)) / root
+    twice_const_over_d2 = 2.0 * const * inverse_denominator * inverse_denominator
+    by_quad = -2.0 * const * twice_const_over_d2 * inverse_root
+    by_lin = twice_const_over_d2 * (1.0 + lin * inverse_root)
+    by_const = -2.0 * inverse_denominator - 2.0 * quad * twice_const_over_d2 * inverse_root
+    rows = {  # per unit of each effective parameter
+        "a": lambda: by_lin / acr, "b": lambda: by_lin * n / acr, "c": lambda: by_lin * n * n / acr,
+        "a2": lambda: by_quad / acr**2, "b2": lambda: by_quad * n / acr**2,
+        "l": lambda: by_const * friction_factor, "l1": lambda: by_const * n * friction_factor,
+        "l2": lambda: by_const * n * n * friction_factor, "t": lambda: by_const * friction * friction_factor * -log_theta,
     }
-    return np.array([d_fmep(*partials[name]) * multipliers.get(name, 1.0) for name in names])
+    return np.array([rows[name]() * multipliers.get(name, 1.0) for name in names])
 
 
 def fuel_rate_and_gradient_at_points_g_s(
