@@ -85,8 +85,8 @@ def load_column(form: str, fuel_g_s: np.ndarray, engine_kw: np.ndarray, engine_s
     raise ValueError(f"form {form!r}: one of {', '.join(FORMS)}")
 
 
-def write_case(folder: Path, dest: Path) -> str:
-    """``dest/FORM/CASE/{case.xlsx,truth.json}`` for each of ``FORMS``."""
+def write_case(folder: Path, dest: Path, forms: tuple[str, ...] = FORMS) -> str:
+    """``dest/FORM/CASE/{case.xlsx,truth.json}`` for each of ``forms``."""
     case = json.loads((folder / "case.json").read_text())
     vehicle = case["all_cycles"]
     columns = {}
@@ -95,8 +95,8 @@ def write_case(folder: Path, dest: Path) -> str:
         speed = series["engine_speeds_out"]
         fuel, power = textbook_fuel_and_power(series["velocities"], speed, series["engine_coolant_temperatures"],
                                               case["cycles"][sheet], vehicle)
-        columns[sheet] = {form: load_column(form, fuel, power, speed, vehicle) for form in FORMS}
-    for form in FORMS:
+        columns[sheet] = {form: load_column(form, fuel, power, speed, vehicle) for form in forms}
+    for form in forms:
         workbook = openpyxl.load_workbook(folder / "case.xlsx")
         for sheet, _ in TESTS:
             ids = next(workbook[sheet].iter_rows(min_row=2, max_row=2, values_only=True))
