@@ -231,8 +231,8 @@ def load_signal_contradiction(nedc_name: str, form: str, with_signal: CycleResul
 def _weigh_load_signals(pairs, prepared: dict[str, PreparedCalibration], with_signal: set[str]):
     """Each test of ``with_signal`` (a load-column reading agrees with it) that predicts an NEDC, calibrated with the
     column and on its bags alone, and the column weighed by the NEDC each predicts (``load_signal_contradiction``):
-    (the calibration kept, by test, with the shape family it was finished under, None for the column's; the
-    column's NEDC prediction, by test; why a column was left out, by test)."""
+    (the calibration kept, by test, with the shape family it was finished under, None for the column's; the NEDC
+    prediction of each column kept, by test; why a column was left out, by test)."""
     finished: dict[str, tuple[str | None, VehicleModel, CalibrationReport]] = {}
     signal_predictions: dict[str, CycleResult] = {}
     contradictions: dict[str, str] = {}
@@ -250,6 +250,7 @@ def _weigh_load_signals(pairs, prepared: dict[str, PreparedCalibration], with_si
         if note:
             contradictions[wltp_name] = note
             finished[wltp_name] = (family, *bags_only)
+            del signal_predictions[wltp_name]
     return finished, signal_predictions, contradictions
 
 
@@ -303,7 +304,7 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
                 f"{measured:.2f} g/km (tolerance ±{WLTP_SELF_CHECK_TOLERANCE_PCT:g} %)"
             )
         if nedc_name is not None and nedc_road_load is not None:
-            predicted = (signal_predictions[wltp_name] if wltp_name in signal_predictions and wltp_name not in contradictions
+            predicted = (signal_predictions[wltp_name] if wltp_name in signal_predictions
                          else _predicted_nedc(model, report, nedc_road_load, nedc_name, declared))
             predictions[nedc_name] = _declared_equivalent(predicted, case)
     # an engineering cycle runs on the models of vehicle H, or of L in a family of L alone
