@@ -71,11 +71,15 @@ def test_jobs_queued_when_the_api_host_dies_run_after_it_restarts(database_url, 
     finally:
         service.stop()
     assert_each_job_completed_exactly_once(session_factory, job_ids)
-    logs = (tmp_path / "serve-1.log").read_text() + (tmp_path / "serve-2.log").read_text()
+    killed, restarted = ((tmp_path / name).read_text().splitlines() for name in ("serve-1.log", "serve-2.log"))
     for job_id in job_ids:  # one logfmt line per event; the job id is a field of the API's and the worker's
-        lines = [line for line in logs.splitlines() if f"job_id={job_id}" in line]
+        lines = [line for line in killed + restarted if f"job_id={job_id}" in line]
         assert any("logger=co2ta.api" in line and "queued" in line for line in lines), job_id
-        assert any("logger=co2ta.worker" in line and "succeeded" in line for line in lines), job_id
+        assert any("logger=co2ta.worker" in line and "claimed" in line for line in lines), job_id
+        # The kill may land between a result's commit and its log line: a job the killed service finished may
+        # lack its line; every job the restarted service ran (at least one: ``unfinished``) has it.
+        if any(f"job_id={job_id}" in line for line in restarted):
+            assert any("logger=co2ta.worker" in line and "succeeded" in line for line in lines), job_id
 
 
 def test_records_reach_a_receiver_that_was_down_later_once_per_idempotency_key(
