@@ -22,7 +22,7 @@ from dataclasses import replace
 import numpy as np
 
 from simcore import MODEL_VERSION
-from simcore.calibrate.co2 import choose_shape_family
+from simcore.calibrate.co2 import shape_family_weights
 from simcore.calibrate.vehicle import (
     PreparedCalibration,
     finish_calibration,
@@ -57,6 +57,7 @@ from simcore.uncertainty import (
     StructuralError,
     calibration_state,
     cycle_uncertainty,
+    shape_mixture,
     structural_error,
 )
 
@@ -197,11 +198,30 @@ def failure_message(cycle: str, quality: FitQuality) -> str:
     return f"{cycle}: {quality.submodel} failed its quality limit ({measured})"
 
 
-def _family_shape_family(bags_only: list[PreparedCalibration]) -> str | None:
-    """The fuel map's shape family from the bags of every test calibrated without a load signal (``bags_only``):
-    one engine in each (``simcore.calibrate.co2.choose_shape_family``). None where no test was."""
+def _family_shape_weights(bags_only: list[PreparedCalibration]) -> dict[str | None, float]:
+    """The posterior weight of each fuel-map shape family from the bags of every test calibrated without a load
+    signal (``bags_only``): one engine in each (``simcore.calibrate.co2.shape_family_weights``). Each test's own
+    choice ({None: 1}) where no test was."""
     evidence = [test.shape_evidence for test in bags_only if test.shape_evidence is not None]
-    return choose_shape_family(evidence) if evidence else None
+    return shape_family_weights(evidence) if evidence else {None: 1.0}
+
+
+# One test's calibrations: (weight, model, report) per map shape family, the heavier first; None for the load
+# signal's map or a test's own choice.
+Calibrations = list[tuple[float, VehicleModel, CalibrationReport]]
+
+
+def _bags_only_calibrations(prepared: PreparedCalibration, weights: dict[str | None, float]) -> Calibrations:
+    """``prepared`` finished on its bags alone under each shape family of ``weights``, the heavier first, each
+    report carrying the official shape's weight."""
+    official = weights.get("official", 0.0)
+    calibrations = []
+    for family, weight in sorted(weights.items(), key=lambda item: -item[1]):
+        model, report = finish_calibration(prepared, family, use_load_signal=False)
+        if family is not None:
+            report = replace(report, parameters={**report.parameters, "co2_official_shape_weight": official})
+        calibrations.append((weight, model, report))
+    return calibrations
 
 
 def _predicted_nedc(model: VehicleModel, report: CalibrationReport, road_load: RoadLoad, name: str,
@@ -211,6 +231,12 @@ def _predicted_nedc(model: VehicleModel, report: CalibrationReport, road_load: R
     predicted = simulate(model, conditions, cycle.clutch_disengaged)
     structural = structural_error(calibration_state(report, model.spec.drivetrain.gearbox_type))
     return with_uncertainty(model, predicted, conditions, structural)
+
+
+def _mixed_nedc(calibrations: Calibrations, road_load: RoadLoad, name: str, declared: float | None) -> CycleResult:
+    """The NEDC ``name`` under each calibration, weighed (``simcore.uncertainty.shape_mixture``)."""
+    return shape_mixture([(weight, _predicted_nedc(model, report, road_load, name, declared))
+                          for weight, model, report in calibrations])
 
 
 def load_signal_contradiction(nedc_name: str, form: str, with_signal: CycleResult, bags_only: CycleResult) -> str:
@@ -231,25 +257,26 @@ def load_signal_contradiction(nedc_name: str, form: str, with_signal: CycleResul
 def _weigh_load_signals(pairs, prepared: dict[str, PreparedCalibration], with_signal: set[str]):
     """Each test of ``with_signal`` (a load-column reading agrees with it) that predicts an NEDC, calibrated with the
     column and on its bags alone, and the column weighed by the NEDC each predicts (``load_signal_contradiction``):
-    (the calibration kept, by test, with the shape family it was finished under, None for the column's; the NEDC
-    prediction of each column kept, by test; why a column was left out, by test)."""
-    finished: dict[str, tuple[str | None, VehicleModel, CalibrationReport]] = {}
+    (the calibrations kept, by test, with the shape families' weights they were finished under, {None: 1} for the
+    column's; the NEDC prediction of each column kept, by test; why a column was left out, by test)."""
+    finished: dict[str, tuple[dict[str | None, float], Calibrations]] = {}
     signal_predictions: dict[str, CycleResult] = {}
     contradictions: dict[str, str] = {}
     for wltp_name, _, nedc_name, nedc_road_load, declared in pairs:
         if wltp_name not in with_signal or nedc_road_load is None:
             continue
-        finished[wltp_name] = (None, *finish_calibration(prepared[wltp_name]))
-        signal_predictions[wltp_name] = _predicted_nedc(*finished[wltp_name][1:], nedc_road_load, nedc_name, declared)
+        model, report = finish_calibration(prepared[wltp_name])
+        finished[wltp_name] = ({None: 1.0}, [(1.0, model, report)])
+        signal_predictions[wltp_name] = _predicted_nedc(model, report, nedc_road_load, nedc_name, declared)
         # the family's shape as it would be with this test's column left out
-        family = _family_shape_family([prepared[name] for name in prepared if name not in with_signal - {wltp_name}])
-        bags_only = finish_calibration(prepared[wltp_name], family, use_load_signal=False)
+        weights = _family_shape_weights([prepared[name] for name in prepared if name not in with_signal - {wltp_name}])
+        bags_only = _bags_only_calibrations(prepared[wltp_name], weights)
         note = load_signal_contradiction(nedc_name, prepared[wltp_name].load_signal_form,
                                          signal_predictions[wltp_name],
-                                         _predicted_nedc(*bags_only, nedc_road_load, nedc_name, declared))
+                                         _mixed_nedc(bags_only, nedc_road_load, nedc_name, declared))
         if note:
             contradictions[wltp_name] = note
-            finished[wltp_name] = (family, *bags_only)
+            finished[wltp_name] = (weights, bags_only)
             del signal_predictions[wltp_name]
     return finished, signal_predictions, contradictions
 
@@ -274,27 +301,36 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
                 for wltp_name, test, *_ in pairs if test is not None}
     with_signal = {name for name, test in prepared.items() if test.load_signal_form is not None}
     finished, signal_predictions, contradictions = _weigh_load_signals(pairs, prepared, with_signal)
-    family_shape = _family_shape_family([prepared[name] for name in prepared
-                                         if name not in with_signal or name in contradictions])
+    family_weights = _family_shape_weights([prepared[name] for name in prepared
+                                            if name not in with_signal or name in contradictions])
     for wltp_name, test, nedc_name, nedc_road_load, declared in pairs:
         if test is None:
             continue
         if wltp_name in contradictions:
-            family, model, report = finished[wltp_name]
-            if family != family_shape:
-                model, report = finish_calibration(prepared[wltp_name], family_shape, use_load_signal=False)
-            report = replace(report, load_signal_note=contradictions[wltp_name],
-                             warnings=(*report.warnings, f"{wltp_name}: {contradictions[wltp_name]}"))
+            weights, test_calibrations = finished[wltp_name]
+            if weights != family_weights:
+                test_calibrations = _bags_only_calibrations(prepared[wltp_name], family_weights)
+            test_calibrations = [
+                (weight, model, replace(report, load_signal_note=contradictions[wltp_name],
+                                        warnings=(*report.warnings, f"{wltp_name}: {contradictions[wltp_name]}")))
+                for weight, model, report in test_calibrations
+            ]
         elif wltp_name in finished:
-            _, model, report = finished[wltp_name]
+            test_calibrations = finished[wltp_name][1]
+        elif wltp_name in with_signal:
+            test_calibrations = [(1.0, *finish_calibration(prepared[wltp_name]))]
         else:
-            model, report = finish_calibration(prepared[wltp_name], family_shape)
+            test_calibrations = _bags_only_calibrations(prepared[wltp_name], family_weights)
+        _, model, report = test_calibrations[0]
         models[wltp_name], calibrations[wltp_name] = model, report
         failures += _failures(report)
         warnings += list(report.warnings)
         conditions, wltc_warnings = theoretical_wltc_conditions(model, test, wltp_name)
         warnings += wltc_warnings
-        self_check = with_uncertainty(model, simulate(model, conditions), conditions, SELF_CHECK_STRUCTURAL_ERROR)
+        self_check = shape_mixture([
+            (weight, with_uncertainty(each, simulate(each, conditions), conditions, SELF_CHECK_STRUCTURAL_ERROR))
+            for weight, each, _ in test_calibrations
+        ])
         self_checks[wltp_name] = self_check
         measured = measured_combined_g_km(test)
         check = deviation_pct(self_check.co2_g_km, measured)
@@ -305,7 +341,7 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
             )
         if nedc_name is not None and nedc_road_load is not None:
             predicted = (signal_predictions[wltp_name] if wltp_name in signal_predictions
-                         else _predicted_nedc(model, report, nedc_road_load, nedc_name, declared))
+                         else _mixed_nedc(test_calibrations, nedc_road_load, nedc_name, declared))
             predictions[nedc_name] = _declared_equivalent(predicted, case)
     # an engineering cycle runs on the models of vehicle H, or of L in a family of L alone
     reference = "wltp_h" if "wltp_h" in models else "wltp_l"

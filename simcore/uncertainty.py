@@ -27,7 +27,7 @@ import numpy as np
 from simcore.calibrate.co2 import SHAPE_PRIOR_SIGMA
 from simcore.co2 import CO2Parameters, EngineMapContext, co2_rate_g_s, fuel_rate_g_s
 from simcore.cycles import phase_distances_km, phase_integrals
-from simcore.types import CalibrationReport, CalibrationState, CycleUncertainty, GearboxType
+from simcore.types import CalibrationReport, CalibrationState, CycleResult, CycleUncertainty, GearboxType
 
 Z_95 = 1.959964
 # A mean absolute error is 0.8 σ for a normal error.
@@ -45,7 +45,10 @@ GEARBOX_WITHOUT_TRUTH = "gearbox_without_truth"
 # (``app.validation.structural_estimate``; ``tests/app/test_structural_constants.py`` fails when they drift
 # from it). A term a phase lacks had too few values to be estimated: its values were pooled into the others'.
 # No CVT has a known NEDC: a gearbox type without a term takes the largest gearbox term of the phase.
-# Estimated on 2026-12-25 with the model of simcore-0.4.6 (the alternator's state-of-charge strategy, the shift
+# Re-estimated on 2026-12-25 with simcore-0.4.15, which weighs the two fuel-map shapes by their posterior where the
+# bags leave the shape open (``simcore.calibrate.co2.shape_family_weights``): combined manual 1.17 → 1.10, UDC 1.91 /
+# 1.62 → 1.82 / 1.66, EUDC 0.78 / 1.52 → 0.76 / 1.46; the failed check's 3.09, 4.11, 2.60 → 3.17, 4.26, 2.62.
+# Estimated before with the model of simcore-0.4.6 (the alternator's state-of-charge strategy, the shift
 # limits' slopes among equals, the idle continuity at the idle's own loads with the map's curvature fitted, the
 # box's minimum time in gear, the converter locked from the gear the WLTP shows it locked, the map's shape family
 # chosen by the family's bags, the shift limits fitted for the NEDC's operating classes; simcore-0.4.7, which aligns
@@ -62,9 +65,9 @@ GEARBOX_WITHOUT_TRUTH = "gearbox_without_truth"
 # calibration failed a check, of one bag 5 % high, the low and medium bags swapped, the capacity halved), beside
 # the other sources and the rest of each value's state; ``tests/app/evidence/test_check_corpus.py`` holds it.
 STRUCTURAL_ERROR_PCT: dict[str, dict[str, float]] = {
-    COMBINED: {"manual": 1.17, "automatic": 0.00, "shape_terms_at_priors": 0.00, "quality_check_failed": 3.09},
-    "udc": {"manual": 1.91, "automatic": 1.62, "shape_terms_at_priors": 0.00, "quality_check_failed": 4.11},
-    "eudc": {"manual": 0.78, "automatic": 1.52, "shape_terms_at_priors": 0.00, "quality_check_failed": 2.60},
+    COMBINED: {"manual": 1.10, "automatic": 0.00, "shape_terms_at_priors": 0.00, "quality_check_failed": 3.17},
+    "udc": {"manual": 1.82, "automatic": 1.66, "shape_terms_at_priors": 0.00, "quality_check_failed": 4.26},
+    "eudc": {"manual": 0.76, "automatic": 1.46, "shape_terms_at_priors": 0.00, "quality_check_failed": 2.62},
 }
 # On the WLTP self-check the other sources explain the whole error (it is judged against the bags the model
 # was fitted on).
@@ -203,3 +206,43 @@ def _parameter_slope(g_km, params: CO2Parameters, name: str, variance: float) ->
     step = 0.1 * float(np.sqrt(max(variance, 0.0))) or 1e-6 * max(abs(getattr(params, name)), 1.0)
     value = getattr(params, name)
     return (g_km(replace(params, **{name: value + step})) - g_km(replace(params, **{name: value - step}))) / (2 * step)
+
+
+def shape_mixture(weighted: list[tuple[float, CycleResult]]) -> CycleResult:
+    """One cycle predicted under each fuel-map shape family with its posterior weight (``weighted``, the heavier
+    first; ``simcore.calibrate.co2.shape_family_weights``): the weighted mean of every value and of each source's
+    variance. The spread of the families' values about their mean is not added: on the shared sets it does not
+    follow the errors (its correlation with the mean's |error| is −0.31 over the 54 NEDC values calibrated on their
+    bags alone, −0.24 on the UDC), which the structural term, estimated beside the other sources, holds. The series
+    are the heavier family's, its CO2 rate the weighted one."""
+    if len(weighted) == 1:
+        return weighted[0][1]
+    weights = np.array([weight for weight, _ in weighted])
+    results = [result for _, result in weighted]
+    heavier = results[0]
+
+    def mean(values) -> float:
+        return float(np.dot(weights, values))
+
+    def mixed_uncertainty(value: float, uncertainties: list[CycleUncertainty], phases: dict) -> CycleUncertainty:
+        variances = np.array([u.sigma_g_km**2 for u in uncertainties])
+        total = mean(variances)
+        sigma = float(np.sqrt(total))
+        shares = {source: mean(variances * [u.variance_shares[source] for u in uncertainties]) / total
+                  for source in uncertainties[0].variance_shares}
+        return replace(uncertainties[0], interval_g_km=(value - Z_95 * sigma, value + Z_95 * sigma), sigma_g_km=sigma,
+                       variance_shares=shares,
+                       structural_sigma_g_km=float(np.sqrt(mean([u.structural_sigma_g_km**2 for u in uncertainties]))),
+                       phases=phases)
+
+    co2_g_km = mean([r.co2_g_km for r in results])
+    phases_g_km = {phase: mean([r.phases_g_km[phase] for r in results]) for phase in heavier.phases_g_km}
+    uncertainty = None
+    if heavier.uncertainty is not None:
+        phase_uncertainties = {phase: mixed_uncertainty(phases_g_km[phase], [r.uncertainty.phases[phase] for r in results], {})
+                               for phase in heavier.uncertainty.phases}
+        uncertainty = mixed_uncertainty(co2_g_km, [r.uncertainty for r in results], phase_uncertainties)
+    fuel = None if heavier.fuel_l_100km is None else mean([r.fuel_l_100km for r in results])
+    series = {**heavier.series, "co2_g_s": np.tensordot(weights, [r.series["co2_g_s"] for r in results], axes=1)}
+    return replace(heavier, co2_g_km=co2_g_km, phases_g_km=phases_g_km, fuel_l_100km=fuel, series=series,
+                   uncertainty=uncertainty)

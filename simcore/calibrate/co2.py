@@ -44,14 +44,19 @@ on the bags with its curvature held reaches the idle above the declared consumpt
 
 Without a usable load signal the map's speed shape is a prior, and the development sets hold two families of
 engines (``simcore.co2.initial_co2_parameters``): the blend of both that the dev generator's engines follow, and the
-official tool's own maps. The bags are fitted under each, and the official map is taken where it fits the bags of
-the family's tests (the same engine in each) better by more than a 95 % test of one degree of freedom
-(``choose_shape_family``, ``SHAPE_FAMILY_CHI2_95``), each test's evidence divided by the dispersion of its better
-fit where its bags scatter beyond their stated uncertainty (``shape_evidence``). On the official tool's 3 vehicles
+official tool's own maps. The bags are fitted under each, and each is weighed by its posterior on the bags of the
+family's tests (the same engine in each; ``shape_family_weights``), the prior odds set so that the two weigh the same
+where the official map fits better by a 95 % test of one degree of freedom (``SHAPE_FAMILY_CHI2_95``; the heavier
+one is the map reported, ``choose_shape_family``), each test's evidence divided by the dispersion of its better
+fit where its bags scatter beyond their stated uncertainty (``shape_evidence``). The NEDC is the weighted mean of
+both maps' predictions (``simcore.uncertainty.shape_mixture``): a hard choice made bags within their noise jump the
+NEDC by the whole gap between the maps (case-013's noise-free bags, within 0.4 % of its measured ones, take the
+official map and its NEDC 4.6 % lower); weighed, the dev values' σ falls from 1.51 to 1.44 % and the official
+tool's 3 vehicles without their load signal go from +0.46 / 0.66 % to +0.39 / 0.29 % (mean / σ). On the official tool's 3 vehicles
 without their load signal the official map fits better by 6.7 to 9.8 in the objective, 2.3 to 9.8 as evidence:
-jrc-demo-0 takes it (NEDC −0.23 % against the blend's +1.78 %), the other two keep the blend (+0.64, +1.49 %); all
-24 dev families keep the blend (3 of them would take the official map on the objective alone: case-013 H from +0.60 to
-−4.06 %); on simcore's own round trips with 0.5 % bag noise 1 of 36 single tests of the blend's or the
+jrc-demo-0 gives it 0.95 (its NEDC −0.14 %, the blend's +1.78 %), the other two 0.31 and 0.46; the 24 dev
+families give the blend 0.5 to 1 (3 of them would take the official map on the objective alone: case-013 H from +0.60
+to −4.06 %); on simcore's own round trips with 0.5 % bag noise 1 of 36 single tests of the blend's or the
 indicated map's engines takes the official map (a family sums the evidence of its tests).
 
 With four bags the levels (efficiency ``a``, friction ``l``, cold exponent ``t``) are fitted and the shape
@@ -163,6 +168,9 @@ IDLE_CONTINUITY_CHI2_95 = 3.841
 # The official tool's map shape is taken over the blend where it lowers the family's whole objective by more
 # than this (the same 95 % quantile of χ² with one degree of freedom: the choice is one discrete parameter).
 SHAPE_FAMILY_CHI2_95 = IDLE_CONTINUITY_CHI2_95
+# Below this posterior weight a map shape is not simulated: the two shapes' NEDC values differ by at most 9 % on
+# the shared sets, so it moves no value by more than 0.01 % (a cost cut, not a fitted constant).
+NEGLIGIBLE_SHAPE_WEIGHT = 0.001
 # Shape terms: the spread of real engines around the engine-type values (1 σ). It covers both the official
 # tool's default maps (efficiency rising with piston speed, b ≈ 0.01-0.03) and an indicated-efficiency map
 # whose friction alone rises with speed (b = 0, l1 and l2 from the classic friction correlation).
@@ -376,9 +384,22 @@ def shape_evidence(fits: dict[str, tuple]) -> float:
     return (fits["blended"][5] - fits["official"][5]) / dispersion
 
 
+def shape_family_weights(evidence: list[float]) -> dict[str, float]:
+    """The posterior weight of each map shape of a family's engine from the bags of its tests (``shape_evidence``
+    of each, summed: a fall of χ², so a likelihood ratio of exp(Δ/2)), with the prior odds of the official map
+    exp(−``SHAPE_FAMILY_CHI2_95``/2): the two weigh the same where the test of one degree of freedom decides.
+    A weight below ``NEGLIGIBLE_SHAPE_WEIGHT`` is dropped (the other family takes all)."""
+    official = 1.0 / (1.0 + np.exp(-(sum(evidence) - SHAPE_FAMILY_CHI2_95) / 2.0))
+    if official < NEGLIGIBLE_SHAPE_WEIGHT:
+        return {"blended": 1.0}
+    if official > 1.0 - NEGLIGIBLE_SHAPE_WEIGHT:
+        return {"official": 1.0}
+    return {"blended": float(1.0 - official), "official": float(official)}
+
+
 def choose_shape_family(evidence: list[float]) -> str:
-    """The map shape of a family's engine from the bags of its tests (``shape_evidence`` of each): the official
-    tool's where, summed, it fits them better by more than ``SHAPE_FAMILY_CHI2_95``."""
+    """The map shape of a family's engine that weighs more (``shape_family_weights``): the official tool's where,
+    summed, it fits the bags better by more than ``SHAPE_FAMILY_CHI2_95``."""
     return "official" if sum(evidence) > SHAPE_FAMILY_CHI2_95 else "blended"
 
 

@@ -1,12 +1,19 @@
-"""The structural part of an interval: the calibration's state and the terms it adds."""
+"""The structural part of an interval: the calibration's state and the terms it adds; two map shapes weighed into one
+prediction."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from simcore.types import CalibrationReport, CalibrationState, FitQuality
-from simcore.uncertainty import GEARBOX_WITHOUT_TRUTH, calibration_state, structural_error
+from simcore.types import CalibrationReport, CalibrationState, CycleResult, CycleUncertainty, FitQuality
+from simcore.uncertainty import (
+    GEARBOX_WITHOUT_TRUTH,
+    Z_95,
+    calibration_state,
+    shape_mixture,
+    structural_error,
+)
 
 
 def _report(parameters=None, passed=True, load_signal_used=True, load_signal_note="") -> CalibrationReport:
@@ -50,3 +57,29 @@ def test_a_calibration_that_failed_a_check_is_widened_in_every_phase_by_the_ship
             term = STRUCTURAL_ERROR_PCT[phase]["quality_check_failed"]
             assert term > 2.0
             assert pct == pytest.approx(np.hypot(clean.pct[phase], term))
+
+
+def _predicted(co2_g_km: float, udc_g_km: float, sigma_g_km: float, shares: dict[str, float]) -> CycleResult:
+    def uncertainty(value: float, phases: dict) -> CycleUncertainty:
+        return CycleUncertainty((value - Z_95 * sigma_g_km, value + Z_95 * sigma_g_km), sigma_g_km, shares, 0.5 * sigma_g_km,
+                                phases=phases)
+
+    times = np.arange(5.0)
+    return CycleResult("nedc_h", co2_g_km, {"udc": udc_g_km}, 1.0, {"times_s": times, "co2_g_s": np.full(5, co2_g_km)},
+                       fuel_l_100km=co2_g_km / 25.0,
+                       uncertainty=uncertainty(co2_g_km, {"udc": uncertainty(udc_g_km, {})}))
+
+
+def test_two_map_shapes_are_weighed_into_one_prediction():
+    blended = _predicted(150.0, 190.0, 2.0, {"co2_parameters": 0.25, "structural": 0.75})
+    official = _predicted(140.0, 180.0, 4.0, {"co2_parameters": 0.5, "structural": 0.5})
+    mixed = shape_mixture([(0.75, blended), (0.25, official)])
+    assert mixed.co2_g_km == pytest.approx(147.5) and mixed.phases_g_km["udc"] == pytest.approx(187.5)
+    assert mixed.fuel_l_100km == pytest.approx(147.5 / 25.0)
+    np.testing.assert_allclose(mixed.series["co2_g_s"], 147.5)
+    variance = 0.75 * 4.0 + 0.25 * 16.0
+    assert mixed.uncertainty.sigma_g_km == pytest.approx(np.sqrt(variance))
+    assert mixed.uncertainty.interval_g_km == pytest.approx((147.5 - Z_95 * np.sqrt(variance), 147.5 + Z_95 * np.sqrt(variance)))
+    assert mixed.uncertainty.variance_shares == pytest.approx({"co2_parameters": (0.75 + 2.0) / 7.0, "structural": (2.25 + 2.0) / 7.0})
+    assert mixed.uncertainty.phases["udc"].interval_g_km[0] == pytest.approx(187.5 - Z_95 * np.sqrt(variance))
+    assert shape_mixture([(1.0, official)]) is official
