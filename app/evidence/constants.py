@@ -53,7 +53,8 @@ FITTED_CONSTANTS = (
      "NEDC mean and σ on both; with one set left out: the table below"),
     ("simcore.calibrate.co2.SHAPE_FAMILY_CHI2_95", lambda: co2_calibration.SHAPE_FAMILY_CHI2_95,
      "none: the 95 % quantile of χ² with one degree of freedom",
-     "the official map over the blend where a family's bags favour it beyond it (each test's evidence over its fit's dispersion)"),
+     "the prior odds of the official map against the blend, exp(−3.841/2): the two shapes weigh the same where a "
+     "family's bags favour the official one by it (each test's evidence over its fit's dispersion)"),
     ("simcore.calibrate.co2.SHAPE_PRIOR_SIGMA", lambda: co2_calibration.SHAPE_PRIOR_SIGMA,
      "the spread between the official tool's default maps and an indicated-efficiency map",
      "set to cover both families (physics, not a fit); used only with a load column"),
