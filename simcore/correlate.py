@@ -13,6 +13,10 @@ full-load charge at each speed, read per revolution, explains the block-to-block
 4-6 % off. So the NEDC is predicted with the column and on the bags alone, and the column is left out, saying why,
 where its NEDC lies outside the 95 % interval of the bags' own prediction: the bags are the measurement, and a
 right column moves the NEDC within it (by at most 1.8 % on every shared and JRC vehicle, none of them left out).
+
+Calibrated on its bags alone, a test's fuel map has two shapes the bags weigh (``simcore.calibrate.co2``), one
+posterior for the family's engine from the evidence of all its tests calibrated so: each test is finished under
+both, and its NEDC and WLTP self-check are their weighted means; its report is the heavier shape's.
 """
 
 from __future__ import annotations
