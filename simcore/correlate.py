@@ -210,8 +210,8 @@ def _family_shape_weights(bags_only: list[PreparedCalibration]) -> dict[str | No
     return shape_family_weights(evidence) if evidence else {None: 1.0}
 
 
-# One test's calibrations: (weight, model, report) per map shape family, the heavier first; None for the load
-# signal's map or a test's own choice.
+# One test's calibrations: (weight, model, report) per fuel-map shape it was finished under, the heavier first; one,
+# of weight 1, where the load signal shaped the map or a single shape was weighed.
 Calibrations = list[tuple[float, VehicleModel, CalibrationReport]]
 
 
