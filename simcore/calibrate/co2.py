@@ -52,8 +52,8 @@ fit where its bags scatter beyond their stated uncertainty (``shape_evidence``).
 both maps' predictions (``simcore.uncertainty.shape_mixture``): a hard choice made bags within their noise jump the
 NEDC by the whole gap between the maps (case-013's noise-free bags, within 0.4 % of its measured ones, take the
 official map and its NEDC 4.6 % lower); weighed, the dev values' σ falls from 1.51 to 1.44 % and the official
-tool's 3 vehicles without their load signal go from +0.46 / 0.66 % to +0.39 / 0.29 % (mean / σ). On the official tool's 3 vehicles
-without their load signal the official map fits better by 6.7 to 9.8 in the objective, 2.3 to 9.8 as evidence:
+tool's 3 vehicles without their load signal go from −0.23, +0.64, +1.49 % to −0.14, +0.80, +0.51 %. On those 3
+the official map fits better by 6.7 to 9.8 in the objective, 2.3 to 9.8 as evidence:
 jrc-demo-0 gives it 0.95 (its NEDC −0.14 %, the blend's +1.78 %), the other two 0.31 and 0.46; the 24 dev
 families give the blend 0.5 to 1 (3 of them would take the official map on the objective alone: case-013 H from +0.60
 to −4.06 %); on simcore's own round trips with 0.5 % bag noise 1 of 36 single tests of the blend's or the
@@ -399,8 +399,9 @@ def shape_family_weights(evidence: list[float]) -> dict[str, float]:
 
 def choose_shape_family(evidence: list[float]) -> str:
     """The map shape of a family's engine that weighs more (``shape_family_weights``): the official tool's where,
-    summed, it fits the bags better by more than ``SHAPE_FAMILY_CHI2_95``."""
-    return "official" if sum(evidence) > SHAPE_FAMILY_CHI2_95 else "blended"
+    summed, it fits the bags better by more than ``SHAPE_FAMILY_CHI2_95``; the blend at a tie."""
+    weights = shape_family_weights(evidence)
+    return max(weights, key=weights.get)
 
 
 def co2_fits(
