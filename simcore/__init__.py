@@ -4,4 +4,4 @@ Pure numpy/scipy/scikit-learn. No web, no database, no file formats beyond the p
 regulatory data tables (cycles, fuels).
 """
 
-MODEL_VERSION = "simcore-0.4.15"
+MODEL_VERSION = "simcore-0.4.16"

@@ -17,6 +17,10 @@ right column moves the NEDC within it (by at most 1.8 % on every shared and JRC 
 Calibrated on its bags alone, a test's fuel map has two shapes the bags weigh (``simcore.calibrate.co2``), one
 posterior for the family's engine from the evidence of all its tests calibrated so: each test is finished under
 both, and its NEDC and WLTP self-check are their weighted means; its report is the heavier shape's.
+
+An automatic's shift model is the family's: the tests of an interpolation family share their powertrain, so one
+box's limits are fitted on the gears of all its tests at once (``simcore.calibrate.shifting.calibrate_shifting``),
+where each test alone would extrapolate its own load to the NEDC's cruises. Every other submodel but the map's shape is the test's own.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from simcore.calibrate.vehicle import (
     PreparedCalibration,
     finish_calibration,
     measured_combined_g_km,
-    prepare_calibration,
+    prepare_family,
 )
 from simcore.cycles import (
     WLTC_CLASS3B_MIN_VELOCITY_KMH,
@@ -301,8 +305,7 @@ def correlate(case: CorrelationCase) -> CorrelationResult:
         ("wltp_m", case.wltp_m, None, None, None),
     )
     models: dict[str, VehicleModel] = {}
-    prepared = {wltp_name: prepare_calibration(case.vehicle, test, wltp_name)
-                for wltp_name, test, *_ in pairs if test is not None}
+    prepared = prepare_family(case.vehicle, {wltp_name: test for wltp_name, test, *_ in pairs if test is not None})
     with_signal = {name for name, test in prepared.items() if test.load_signal_form is not None}
     finished, signal_predictions, contradictions = _weigh_load_signals(pairs, prepared, with_signal)
     family_weights = _family_shape_weights([prepared[name] for name in prepared

@@ -45,29 +45,19 @@ GEARBOX_WITHOUT_TRUTH = "gearbox_without_truth"
 # (``app.validation.structural_estimate``; ``tests/app/test_structural_constants.py`` fails when they drift
 # from it). A term a phase lacks had too few values to be estimated: its values were pooled into the others'.
 # No CVT has a known NEDC: a gearbox type without a term takes the largest gearbox term of the phase.
-# Re-estimated on 2026-12-25 with simcore-0.4.15, which weighs the two fuel-map shapes by their posterior where the
-# bags leave the shape open (``simcore.calibrate.co2.shape_family_weights``): combined manual 1.17 → 1.10, UDC 1.91 /
-# 1.62 → 1.82 / 1.66, EUDC 0.78 / 1.52 → 0.76 / 1.46; the failed check's 3.09, 4.11, 2.60 → 3.17, 4.26, 2.62.
-# Estimated before with the model of simcore-0.4.6 (the alternator's state-of-charge strategy, the shift
-# limits' slopes among equals, the idle continuity at the idle's own loads with the map's curvature fitted, the
-# box's minimum time in gear, the converter locked from the gear the WLTP shows it locked, the map's shape family
-# chosen by the family's bags, the shift limits fitted for the NEDC's operating classes; simcore-0.4.7, which aligns
-# a late load column, 0.4.8, which judges a load column's idle on a start-stop engine's cold idle too, 0.4.9,
-# which leaves out a column whose idle cannot be judged, 0.4.10, which reads a column as a share of the full-load
-# fuel at that speed too, 0.4.11, which zeroes a column on the fuel cut-off seconds, 0.4.12, whose solver stops at a
-# relative cost change of 1e-9, and 0.4.13, whose map fits take the map's derivative analytically, give every shared case the same
-# values, within 1e-5 %; the broken copies' ill-posed fits (bags swapped) land elsewhere within their wide intervals,
-# and the failed check's term was re-estimated: 3.14, 4.13, 2.66 before). Shape terms at their
-# priors now has a term of its own (0: the values with a shape term informed, by the load signal or the idle, err
-# as much); 3 values have a load signal left out (the torque set), too few for a term.
+# Re-estimated with simcore-0.4.16, which calibrates an automatic's shift model on all the family's tests at once
+# (``simcore.calibrate.shifting.calibrate_shifting``): UDC automatic 1.66 → 1.50, EUDC automatic 1.46 → 1.12. The
+# history of these terms is in ``docs/benchmarks.md``. Shape terms at their priors has a term of its own (0: the
+# values with a shape term informed, by the load signal or the idle, err as much); 3 values have a load signal left
+# out (the torque set), too few for a term.
 # No shared value comes from a calibration that failed a check: that term (``quality_check_failed``) is estimated
 # on the shared cases broken one way at a time (``co2ta checks ../shared/data``: the 127 NEDC values whose
 # calibration failed a check, of one bag 5 % high, the low and medium bags swapped, the capacity halved), beside
 # the other sources and the rest of each value's state; ``tests/app/evidence/test_check_corpus.py`` holds it.
 STRUCTURAL_ERROR_PCT: dict[str, dict[str, float]] = {
-    COMBINED: {"manual": 1.10, "automatic": 0.00, "shape_terms_at_priors": 0.00, "quality_check_failed": 3.17},
-    "udc": {"manual": 1.82, "automatic": 1.66, "shape_terms_at_priors": 0.00, "quality_check_failed": 4.26},
-    "eudc": {"manual": 0.76, "automatic": 1.46, "shape_terms_at_priors": 0.00, "quality_check_failed": 2.62},
+    COMBINED: {"manual": 1.10, "automatic": 0.00, "shape_terms_at_priors": 0.00, "quality_check_failed": 3.15},
+    "udc": {"manual": 1.82, "automatic": 1.50, "shape_terms_at_priors": 0.00, "quality_check_failed": 4.27},
+    "eudc": {"manual": 0.76, "automatic": 1.12, "shape_terms_at_priors": 0.00, "quality_check_failed": 2.59},
 }
 # On the WLTP self-check the other sources explain the whole error (it is judged against the bags the model
 # was fitted on).

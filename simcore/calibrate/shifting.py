@@ -17,7 +17,8 @@ WLTP's); on a synthetic box whose limits saturate with the load the NEDC's engin
 
 from __future__ import annotations
 
-from dataclasses import replace
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -62,7 +63,33 @@ def operating_weights(velocity_kmh: np.ndarray, target_velocity_kmh: np.ndarray)
     return np.where(moving, ratio[classes], 0.0)
 
 
-def calibrate_shifting(
+@dataclass(frozen=True)
+class ShiftingObservation:
+    """One WLTP test's gear use and what decides it, at 1 Hz: the gears identified [-] (0 = neutral), the
+    velocity [km/h], the wheel power [kW], the gears the engine could drive each second (``feasible_gears``),
+    the moving seconds, the speed-velocity ratios [rpm/(km/h)] and each second's weight in the limits' fit
+    (``operating_weights``)."""
+
+    gears: np.ndarray
+    velocity_kmh: np.ndarray
+    wheel_power_kw: np.ndarray
+    feasible: np.ndarray
+    moving: np.ndarray
+    speed_velocity_ratios: np.ndarray
+    weights: np.ndarray
+
+    @property
+    def n_gears(self) -> int:
+        return self.speed_velocity_ratios.size - 1
+
+    def engine_speed_error_rpm(self, limits: ShiftLimits) -> float:
+        """Mean absolute engine-speed error [rpm] of the gears ``limits`` predict, over the moving seconds."""
+        svr, moving = self.speed_velocity_ratios, self.moving
+        predicted = predict_gears(limits, self.velocity_kmh, self.wheel_power_kw, self.feasible)
+        return float(np.mean(np.abs(self.velocity_kmh[moving] * (svr[predicted[moving]] - svr[self.gears[moving]]))))
+
+
+def observe_shifting(
     gears: np.ndarray,
     velocity_kmh: np.ndarray,
     wheel_power_kw: np.ndarray,
@@ -72,11 +99,46 @@ def calibrate_shifting(
     min_driving_speed_rpm: float,
     full_load: tuple[np.ndarray, np.ndarray],
     target_velocity_kmh: np.ndarray,
-) -> tuple[ShiftLimits, dict[str, float], float]:
-    """Fit both candidate models, each with every minimum time in gear (``MIN_TIMES_IN_GEAR_S``), the seconds
-    weighted towards the operating classes of the cycle to predict (``target_velocity_kmh``, 1 Hz;
-    ``operating_weights``); keep the one whose predicted gears best reproduce the engine speed, its limits then
-    moved together by the offset that reproduces the engine speed best.
+) -> ShiftingObservation:
+    """A test's ``ShiftingObservation``, its seconds weighted towards the operating classes of the cycle to
+    predict (``target_velocity_kmh``, 1 Hz)."""
+    velocity = np.asarray(velocity_kmh, dtype=float)
+    return ShiftingObservation(
+        gears=np.asarray(gears, dtype=int),
+        velocity_kmh=velocity,
+        wheel_power_kw=np.asarray(wheel_power_kw, dtype=float),
+        feasible=feasible_gears(velocity, gearbox_power_kw, svr, min_driving_speed_rpm, *full_load),
+        moving=(velocity > 0.0) & (np.asarray(engine_speed_rpm, dtype=float) > 0.0),
+        speed_velocity_ratios=np.asarray(svr, dtype=float),
+        weights=operating_weights(velocity, target_velocity_kmh),
+    )
+
+
+def _joined(observations: Sequence[ShiftingObservation]) -> tuple[np.ndarray, ...]:
+    """The tests' gears, velocities, wheel powers, feasible gears and weights end to end, each followed by a
+    neutral standstill second so that no shift decision spans two tests."""
+    standstill = (np.zeros(1, dtype=int), np.zeros(1), np.zeros(1),
+                  np.ones((1, observations[0].feasible.shape[1]), dtype=bool), np.zeros(1))
+    columns: tuple[list, ...] = ([], [], [], [], [])
+    for o in observations:
+        for column, own, gap in zip(columns, (o.gears, o.velocity_kmh, o.wheel_power_kw, o.feasible, o.weights),
+                                    standstill, strict=True):
+            column += [own, gap]
+    return tuple(np.concatenate(column) for column in columns)
+
+
+def calibrate_shifting(observations: Sequence[ShiftingObservation]) -> tuple[ShiftLimits, dict[str, float], float]:
+    """Fit both candidate models, each with every minimum time in gear (``MIN_TIMES_IN_GEAR_S``), on the seconds
+    of every test of the family at once (``ShiftingObservation``); keep the one whose predicted gears best
+    reproduce the engine speed, its limits then moved together by the offset that reproduces the engine speed
+    best.
+
+    The tests of an interpolation family share their gearbox and its controller: vehicles H and L drive the same
+    trace at different loads, so their seconds together tell how the limits move with the load (GSPV) where
+    each test alone leaves it open. Fitted apart, the limits of the same box differed enough between H and L to
+    put the NEDC's 70 km/h cruise a gear apart (dev case-024: 1592 against 2119 rpm, its NEDC-H's EUDC −5.3 %
+    against −0.6 % for L); fitted together, the dev automatics' 20 NEDC values came out at σ 1.02 % against
+    1.45 % (EUDC 1.31 against 1.86 %, ``docs/benchmarks.md``).
 
     A box that holds each gear it engages for a few seconds passes its gears at that pace through a hard
     acceleration: without that minimum the limits fitted to its seconds come out too high (the seconds it held
@@ -88,22 +150,21 @@ def calibrate_shifting(
     or lag of the predicted shifts (the box shifting up earlier than the data, lugging the engine).
 
     Returns the chosen limits, per candidate the mean absolute engine-speed error [rpm] on the moving samples
-    (the selection score), and the offset [km/h].
+    averaged over the tests (the selection score), and the offset [km/h].
     """
-    n_gears = svr.size - 1
-    feasible = feasible_gears(velocity_kmh, gearbox_power_kw, svr, min_driving_speed_rpm, *full_load)
-    moving = (velocity_kmh > 0.0) & (engine_speed_rpm > 0.0)
-    scores: dict[str, float] = {}
-    weights = operating_weights(velocity_kmh, target_velocity_kmh)
+    n_gears = observations[0].n_gears
+    if any(o.n_gears != n_gears for o in observations):
+        raise ValueError("the tests calibrated together must have the same number of gears")
+    gears, velocity, power, feasible, weights = _joined(observations)
 
     def speed_error_rpm(limits: ShiftLimits) -> float:
-        predicted = predict_gears(limits, velocity_kmh, wheel_power_kw, feasible)
-        return float(np.mean(np.abs(velocity_kmh[moving] * (svr[predicted[moving]] - svr[gears[moving]]))))
+        return float(np.mean([o.engine_speed_error_rpm(limits) for o in observations]))
 
+    scores: dict[str, float] = {}
     best, best_error = None, np.inf
     for kind in ("CMV", "GSPV"):
         for min_time_s in MIN_TIMES_IN_GEAR_S:
-            limits = fit_limits(gears, velocity_kmh, wheel_power_kw, n_gears, kind, feasible, min_time_s, weights)
+            limits = fit_limits(gears, velocity, power, n_gears, kind, feasible, min_time_s, weights)
             error = speed_error_rpm(limits)
             scores[kind] = min(scores.get(kind, np.inf), error)
             if error < best_error:

@@ -2,12 +2,13 @@
 
 kinematics (radius, ratios, gears) → idle and thermostat → driveline power and slip → shifting (automatic)
 → electrics → CO2 parameters → coolant balance → start-stop, then a re-simulation of the measured test
-with the complete model, which gives each submodel's fit quality against its stated limit.
+with the complete model, which gives each submodel's fit quality against its stated limit. An automatic's shift
+model is fitted on every test of the family at once (``prepare_family``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -35,7 +36,7 @@ from simcore.calibrate.gears import (
     identify_radius_factor,
     identify_speed_velocity_ratios,
 )
-from simcore.calibrate.shifting import calibrate_shifting
+from simcore.calibrate.shifting import ShiftingObservation, calibrate_shifting, observe_shifting
 from simcore.calibrate.start_stop import calibrate_start_stop
 from simcore.calibrate.thermal import calibrate_thermal
 from simcore.clutch_tc import SlipModel, coupling_power_in_kw
@@ -182,9 +183,7 @@ class PreparedCalibration:
     gears: np.ndarray
     kinematics_quality: FitQuality
     slip: SlipModel
-    shifting: ShiftLimits | None
-    shifting_scores: dict[str, float]
-    shift_offset_kmh: float | None
+    shifting_observation: ShiftingObservation | None
     cvt: CVTModel | None
     electrics: ElectricsModel
     engine_power_kw: np.ndarray
@@ -192,6 +191,10 @@ class PreparedCalibration:
     idling: np.ndarray
     engine_map: EngineMapContext
     co2_fits: dict[str, CO2Fit]
+    # An automatic's shift model, calibrated on every test of the family at once (``prepare_family``).
+    shifting: ShiftLimits | None = None
+    shifting_scores: dict[str, float] = field(default_factory=dict)
+    shift_offset_kmh: float | None = None
 
     @property
     def shape_evidence(self) -> float | None:
@@ -211,11 +214,27 @@ def calibrate_vehicle(
 ) -> tuple[VehicleModel, CalibrationReport]:
     """All submodels calibrated on one WLTP test, and the report of their fit quality; the fuel map's shape
     family ``shape_family``, or this test's own choice where None."""
-    return finish_calibration(prepare_calibration(spec, test, name), shape_family)
+    return finish_calibration(prepare_family(spec, {name: test})[name], shape_family)
 
 
-def prepare_calibration(spec: VehicleSpec, test: WltpMeasurement, name: str) -> PreparedCalibration:
-    """The calibration of one WLTP test up to its fuel map (``PreparedCalibration``)."""
+def prepare_family(spec: VehicleSpec, tests: dict[str, WltpMeasurement]) -> dict[str, PreparedCalibration]:
+    """Each WLTP test of a family calibrated up to its fuel map (``PreparedCalibration``), an automatic's shift
+    model on all of them at once (``simcore.calibrate.shifting.calibrate_shifting``: one box, one controller)."""
+    prepared = {name: _prepare_test(spec, test, name) for name, test in tests.items()}
+    # Tests whose gears were identified differently (a gear missing from one) cannot share limits.
+    by_gear_count: dict[int, list[str]] = {}
+    for name, p in prepared.items():
+        if p.shifting_observation is not None:
+            by_gear_count.setdefault(p.shifting_observation.n_gears, []).append(name)
+    for names in by_gear_count.values():
+        shifting, scores, offset = calibrate_shifting([prepared[name].shifting_observation for name in names])
+        for name in names:
+            prepared[name] = replace(prepared[name], shifting=shifting, shifting_scores=scores, shift_offset_kmh=offset)
+    return prepared
+
+
+def _prepare_test(spec: VehicleSpec, test: WltpMeasurement, name: str) -> PreparedCalibration:
+    """One test calibrated up to its fuel map, the shift model's observation made but not yet fitted."""
     warnings: list[str] = []
     times = np.asarray(test.times_s, dtype=float)
     velocity = np.asarray(test.velocity_kmh, dtype=float)
@@ -235,7 +254,7 @@ def prepare_calibration(spec: VehicleSpec, test: WltpMeasurement, name: str) -> 
         spec.engine.full_load_powers_kw,
     )
     cvt = None
-    shifting, shifting_scores, shift_offset = None, {}, None
+    shifting_observation = None
     if spec.drivetrain.gearbox_type == "cvt":
         # No gears: the variator's input turns with the engine; its model is the calibrated regressor.
         radius, gear_ratios, svr = dynamic_rolling_radius_m(spec.drivetrain.tyre_code), (), np.zeros(2)
@@ -267,7 +286,7 @@ def prepare_calibration(spec: VehicleSpec, test: WltpMeasurement, name: str) -> 
     )
     if spec.drivetrain.gearbox_type == "automatic":
         # The limits are fitted for the cycle the correlation predicts (``simcore.calibrate.shifting``).
-        shifting, shifting_scores, shift_offset = calibrate_shifting(
+        shifting_observation = observe_shifting(
             gears, velocity, wheel_power, gearbox_out, engine_speed, svr,
             MIN_DRIVING_SPEED_IDLE_RATIO * idle.hot_idle_rpm, full_load, nedc("automatic").velocity_kmh,
         )
@@ -304,8 +323,8 @@ def prepare_calibration(spec: VehicleSpec, test: WltpMeasurement, name: str) -> 
     return PreparedCalibration(
         spec=spec, test=test, name=name, warnings=tuple(warnings), thermostat_c=thermostat, idle=idle,
         full_load=full_load, dynamic_radius_m=radius, gear_ratios=gear_ratios, speed_velocity_ratios=svr, gears=gears,
-        kinematics_quality=kinematics_quality, slip=slip, shifting=shifting, shifting_scores=shifting_scores,
-        shift_offset_kmh=shift_offset, cvt=cvt, electrics=electrics, engine_power_kw=engine_power,
+        kinematics_quality=kinematics_quality, slip=slip, shifting_observation=shifting_observation, cvt=cvt,
+        electrics=electrics, engine_power_kw=engine_power,
         running_speed_rpm=running_speed, idling=idling, engine_map=ctx, co2_fits=fits,
     )
 

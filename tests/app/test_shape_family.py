@@ -16,7 +16,7 @@ import pytest
 
 from app.inputs import load_input_path
 from simcore.calibrate.co2 import SHAPE_FAMILY_CHI2_95, shape_family_weights
-from simcore.calibrate.vehicle import calibrate_vehicle, finish_calibration, prepare_calibration
+from simcore.calibrate.vehicle import calibrate_vehicle, finish_calibration, prepare_family
 from simcore.correlate import _predicted_nedc, correlate
 
 SHARED_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
@@ -71,7 +71,7 @@ def _bags_between(case, truth: dict, share: float):
 
 
 def _family_predictions(case, wltp_name: str, nedc_name: str) -> dict[str, float]:
-    prepared = prepare_calibration(case.vehicle, getattr(case, wltp_name), wltp_name)
+    prepared = prepare_family(case.vehicle, {wltp_name: getattr(case, wltp_name)})[wltp_name]
     return {family: _predicted_nedc(*finish_calibration(prepared, family, use_load_signal=False),
                                     getattr(case, nedc_name), nedc_name, None).co2_g_km
             for family in ("blended", "official")}

@@ -178,7 +178,7 @@ def test_a_gear_whose_seconds_leave_its_slope_open_takes_the_slope_the_other_gea
 
 
 def test_shifted_limits_move_together_and_the_calibration_keeps_the_offset_with_the_least_speed_error():
-    from simcore.calibrate.shifting import calibrate_shifting, shifted
+    from simcore.calibrate.shifting import calibrate_shifting, observe_shifting, shifted
 
     limits = ShiftLimits("CMV", (17.0, 33.0, math.inf), (0.0, 11.0, 24.0))
     moved = shifted(limits, 1.5)
@@ -193,8 +193,8 @@ def test_shifted_limits_move_together_and_the_calibration_keeps_the_offset_with_
                         (0.4, 0.6, 0.6, 0.8, 0.8, 0.0), (0.0, 0.1, 0.2, 0.3, 0.3, 0.3))
     gears = predict_gears(truth, velocity, power, feasible)
     full_load = (np.array([0.0, 9000.0]), np.array([500.0, 500.0]))
-    chosen, scores, offset = calibrate_shifting(gears, velocity, power, power, velocity * svr[gears], svr, 0.0, full_load,
-                                                velocity)
+    chosen, scores, offset = calibrate_shifting(
+        [observe_shifting(gears, velocity, power, power, velocity * svr[gears], svr, 0.0, full_load, velocity)])
     moving = velocity > 0.0
     predicted = predict_gears(chosen, velocity, power, feasible)
     error = float(np.mean(np.abs(velocity[moving] * (svr[predicted[moving]] - svr[gears[moving]]))))
@@ -235,7 +235,7 @@ def test_fit_limits_leaves_out_the_seconds_a_gear_is_held_because_it_was_just_en
 
 
 def test_the_calibration_finds_the_minimum_time_in_gear_by_the_engine_speed_it_reproduces():
-    from simcore.calibrate.shifting import calibrate_shifting
+    from simcore.calibrate.shifting import calibrate_shifting, observe_shifting
 
     velocity, power = wltc_with_wheel_power()
     svr = np.array([0.0, 150.0, 100.0, 75.0, 58.0, 47.0, 38.0, 31.0, 25.0])
@@ -245,9 +245,41 @@ def test_the_calibration_finds_the_minimum_time_in_gear_by_the_engine_speed_it_r
                             (0.0, 7.0, 12.0, 18.0, 24.0, 31.0, 40.0, 50.0), min_time_in_gear_s=min_time_s)
         gears = predict_gears(truth, velocity, power, all_feasible(velocity.size, 8))
         speed = velocity * svr[gears]
-        limits, _, _ = calibrate_shifting(gears, velocity, power, power, speed, svr, 0.0, full_load,
-                                          cycles.nedc("automatic").velocity_kmh)
+        limits, _, _ = calibrate_shifting([observe_shifting(gears, velocity, power, power, speed, svr, 0.0, full_load,
+                                                            cycles.nedc("automatic").velocity_kmh)])
         assert limits.min_time_in_gear_s == min_time_s
+
+
+def test_a_family_calibrates_one_box_on_both_its_loads():
+    """Vehicle L drives the WLTC light, vehicle H heavy, and the box's limits rise with the wheel power (GSPV).
+    Each test alone extrapolates its limits to its NEDC's light cruises from its own load; both together see
+    how the limits move with the load, and predict each vehicle's NEDC gears closer to the box's."""
+    from simcore.calibrate.shifting import calibrate_shifting, observe_shifting
+
+    svr = np.array([0.0, 150.0, 100.0, 75.0, 58.0, 47.0, 38.0, 31.0, 25.0])
+    full_load = (np.array([600.0, 6000.0]), np.array([400.0, 400.0]))
+    truth = ShiftLimits("GSPV", (10.0, 16.0, 23.0, 30.0, 38.0, 48.0, 60.0, math.inf),
+                        (0.0, 6.0, 11.0, 17.0, 23.0, 30.0, 38.0, 48.0),
+                        (1.0,) * 7 + (0.0,), (0.0,) + (0.5,) * 7, min_time_in_gear_s=2)
+    nedc = np.asarray(cycles.nedc("automatic").velocity_kmh, dtype=float)
+
+    def observed(velocity: np.ndarray, load_factor: float):
+        power = (1500.0 * np.gradient(velocity / 3.6) + 150.0 + 0.04 * velocity**2) * velocity / 3600.0 * load_factor
+        gears = predict_gears(truth, velocity, power, all_feasible(velocity.size, 8))
+        return observe_shifting(gears, velocity, power, power, velocity * svr[gears], svr, 0.0, full_load, nedc)
+
+    wltc = np.asarray(cycles.wltc("3b").velocity_kmh, dtype=float)
+    loads = {"L": 0.6, "H": 1.6}
+    wltp = {vehicle: observed(wltc, load) for vehicle, load in loads.items()}
+    together = calibrate_shifting(list(wltp.values()))[0]
+    reversed_order = calibrate_shifting(list(reversed(wltp.values())))[0]
+    assert np.allclose(together.up_kmh, reversed_order.up_kmh) and np.allclose(together.down_kmh, reversed_order.down_kmh)
+    error_alone = error_together = 0.0
+    for vehicle, load in loads.items():
+        own_nedc = observed(nedc, load)
+        error_alone += own_nedc.engine_speed_error_rpm(calibrate_shifting([wltp[vehicle]])[0])
+        error_together += own_nedc.engine_speed_error_rpm(together)
+    assert error_together < 0.5 * error_alone
 
 
 def _throttle_map_gears(velocity_kmh: np.ndarray, power_kw: np.ndarray, lift) -> np.ndarray:
