@@ -20,7 +20,8 @@ both, and its NEDC and WLTP self-check are their weighted means; its report is t
 
 An automatic's shift model is the family's: the tests of an interpolation family share their powertrain, so one
 box's limits are fitted on the gears of all its tests at once (``simcore.calibrate.shifting.calibrate_shifting``),
-where each test alone would extrapolate its own load to the NEDC's cruises. Every other submodel but the map's shape is the test's own.
+where each test alone would extrapolate its own load to the NEDC's cruises. Every other submodel but the map's
+shape is the test's own.
 """
 
 from __future__ import annotations

@@ -282,6 +282,22 @@ def test_a_family_calibrates_one_box_on_both_its_loads():
     assert error_together < 0.5 * error_alone
 
 
+def test_tests_of_different_boxes_are_not_calibrated_together():
+    from simcore.calibrate.shifting import calibrate_shifting, observe_shifting
+
+    full_load = (np.array([600.0, 6000.0]), np.array([400.0, 400.0]))
+    velocity = np.asarray(cycles.wltc("3b").velocity_kmh, dtype=float)
+    power = 0.02 * velocity
+
+    def observed(svr: np.ndarray):
+        gears = np.where(velocity > 0.0, 1, 0)
+        return observe_shifting(gears, velocity, power, power, velocity * svr[gears], svr, 0.0, full_load, velocity)
+
+    six, eight = observed(np.r_[0.0, np.linspace(150.0, 30.0, 6)]), observed(np.r_[0.0, np.linspace(150.0, 25.0, 8)])
+    with pytest.raises(ValueError, match="same number of gears"):
+        calibrate_shifting([six, eight])
+
+
 def _throttle_map_gears(velocity_kmh: np.ndarray, power_kw: np.ndarray, lift) -> np.ndarray:
     """The gears of an 8-speed box whose limits are not lines in the load: each up-shift speed is a light-load
     speed times ``lift(power)``, each down-shift speed 0.8 of the up-shift speed below."""
