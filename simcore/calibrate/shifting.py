@@ -136,9 +136,9 @@ def calibrate_shifting(observations: Sequence[ShiftingObservation]) -> tuple[Shi
     The tests of an interpolation family share their gearbox and its controller: vehicles H and L drive the same
     trace at different loads, so their seconds together tell how the limits move with the load (GSPV) where
     each test alone leaves it open. Fitted apart, the limits of the same box differed enough between H and L to
-    put the NEDC's 70 km/h cruise a gear apart (dev case-024: 1592 against 2119 rpm, its NEDC-H's EUDC −5.3 %
-    against −0.6 % for L); fitted together, the dev automatics' 20 NEDC values came out at σ 1.02 % against
-    1.45 % (EUDC 1.31 against 1.86 %, ``docs/benchmarks.md``).
+    put the NEDC's 70 km/h cruise a gear apart (dev case-024: 1602 against 2114 rpm, its NEDC-H's EUDC −5.3 %
+    against −0.6 % for L); fitted together, the dev automatics' 20 NEDC values came out at σ 0.99 % against
+    1.42 % (EUDC 1.28 against 1.82 %, ``docs/benchmarks.md``).
 
     A box that holds each gear it engages for a few seconds passes its gears at that pace through a hard
     acceleration: without that minimum the limits fitted to its seconds come out too high (the seconds it held
