@@ -4,14 +4,13 @@ automatic whose two tests, calibrated apart, put the NEDC's 70 km/h cruise a gea
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
+from helpers.shared_data import SHARED_DATA
 
 from app.inputs import load_input_path
 from simcore.correlate import correlate
 
-SHARED_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 FOLDER = SHARED_DATA / "dev-cases" / "case-024"
 
 

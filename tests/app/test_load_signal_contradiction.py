@@ -9,14 +9,13 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from helpers.shared_data import SHARED_DATA
 
 from app.benchmarks.dev_load_columns import load_column, textbook_fuel_and_power
 from app.inputs import load_input_path
 from simcore.calibrate.co2 import MIN_LOAD_SIGNAL_R2
 from simcore.correlate import correlate, load_signal_contradiction
 from simcore.types import CycleResult, CycleUncertainty
-
-SHARED_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 
 
 def _case(path: Path):

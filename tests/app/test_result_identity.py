@@ -13,6 +13,7 @@ from pathlib import Path
 
 import orjson
 import pytest
+from helpers.shared_data import SHARED_DATA
 
 from app.canonical import large_canonical_json
 from app.correlation import run_correlation
@@ -20,7 +21,7 @@ from app.inputs import demo_path, load_input_path
 from app.process.forkserver import fork_server_context
 from app.validation import validate
 
-DEV_CASES = Path(__file__).resolve().parents[3] / "shared" / "data" / "dev-cases"
+DEV_CASES = SHARED_DATA / "dev-cases"
 CASES = [demo_path(), *sorted(DEV_CASES.glob("case-*/case.xlsx"))]
 
 

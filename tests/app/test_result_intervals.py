@@ -4,9 +4,9 @@ its own structural term, carried into the result document; Ki applied to them as
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
+from helpers.shared_data import SHARED_DATA
 
 from app.correlation import run_correlation
 from app.inputs import demo_path, load_input_path
@@ -60,7 +60,7 @@ def test_the_document_carries_each_phases_interval_and_what_widened_them():
 
 
 def test_a_cvt_no_truth_stands_behind_takes_the_largest_gearbox_term_and_says_so():
-    cvt_case = Path(__file__).resolve().parents[3] / "shared" / "data" / "co2mpas-physics-cases" / "jrc-demo-9" / "case.xlsx"
+    cvt_case = SHARED_DATA / "co2mpas-physics-cases" / "jrc-demo-9" / "case.xlsx"
     validated = load_input_path(cvt_case, mode="declaration")
     assert validated.case.drivetrain.gearbox_type == "cvt"
     result, document = correlate(validated.to_simcore()), run_correlation(validated)

@@ -13,13 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.shared_data import SHARED_DATA
 
 from app.inputs import load_input_path
 from simcore.calibrate.co2 import SHAPE_FAMILY_CHI2_95, shape_family_weights
 from simcore.calibrate.vehicle import calibrate_vehicle, finish_calibration, prepare_family
 from simcore.correlate import _predicted_nedc, correlate
-
-SHARED_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 
 
 def _case(folder: Path):

@@ -5,15 +5,13 @@ check has no value in the shared sets as given; ``tests/app/evidence/test_check_
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
+from helpers.shared_data import SHARED_DATA
 
 from app.evidence.broken_inputs import QUALITY_FLAG
 from app.validation import case_folders, self_check_structural_pct, structural_estimate, validate
 from simcore.uncertainty import SELF_CHECK_STRUCTURAL_ERROR_PCT, STRUCTURAL_ERROR_PCT
 
-SHARED_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 SHARED_SETS = {"dev-cases", "co2mpas-physics-cases", "load-signal-cases/per-revolution", "load-signal-cases/torque",
                "load-signal-cases/none"}
 # The constants are kept to two decimals.

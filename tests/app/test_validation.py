@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.shared_data import SHARED_DATA
 
-SHARED_DEV_CASES = Path(__file__).resolve().parents[3] / "shared" / "data" / "dev-cases"
+SHARED_DEV_CASES = SHARED_DATA / "dev-cases"
 # A sanity bound, far wider than the accuracy targets (those are measured by `co2ta validate` and reported):
 # a prediction this far off means the correlation chain is broken, not merely inaccurate.
 SANITY_BOUND_PCT = 10.0

@@ -2,10 +2,10 @@
 
 import hashlib
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.shared_data import SHARED_DATA
 
 from simcore import cycles
 from simcore._tables import data_file_bytes
@@ -25,7 +25,7 @@ WLTC_3B_PHASE_SPEED_SUMS_KMH = (11140.3, 17121.2, 25782.2, 29714.9)
 WLTC_SPEED_SUMS_KMH = {"2": 81536.9, "3a": 83496.9, "3b": 83758.6}
 
 # shared/ lies beside the repository (in a session and in CI alike).
-SHARED_CYCLE_CHECKS = [Path(__file__).resolve().parents[3] / "shared" / "data" / "cycles" / "cycle_checks.json"]
+SHARED_CYCLE_CHECKS = [SHARED_DATA / "cycles" / "cycle_checks.json"]
 
 
 def distances(cycle: cycles.Cycle) -> np.ndarray:

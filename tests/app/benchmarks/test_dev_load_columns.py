@@ -4,15 +4,15 @@ the input layer as the engine load, in the form asked for."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.shared_data import SHARED_DATA
 
 from app.benchmarks.dev_load_columns import load_column, textbook_fuel_and_power, write_case
 from app.inputs import load_input_path
 
-DEV = Path(__file__).resolve().parents[4] / "shared" / "data" / "dev-cases" / "case-006"
+DEV = SHARED_DATA / "dev-cases" / "case-006"
 
 
 def _series(csv: str) -> np.ndarray:

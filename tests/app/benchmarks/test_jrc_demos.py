@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import openpyxl
 import pytest
+from helpers.shared_data import SHARED_DATA
 
 from app.benchmarks.jrc_demos import (
     DEMO_PREFIX,
@@ -21,8 +22,7 @@ from app.benchmarks.jrc_demos import (
     write_cases,
 )
 
-SHARED = Path(__file__).resolve().parents[4] / "shared" / "data"
-PHYSICS = SHARED / "co2mpas-physics-cases"
+PHYSICS = SHARED_DATA / "co2mpas-physics-cases"
 
 
 @pytest.fixture(scope="module")
@@ -66,8 +66,8 @@ def _load_column(path: Path) -> np.ndarray:
 def test_each_form_of_the_load_column_is_the_shared_sets(wheel, tmp_path):
     demo = extract_demos(wheel, tmp_path / "demos")[0]
     write_cases(demo, tmp_path)
-    for form, shared in (("per-revolution", SHARED / "load-signal-cases" / "per-revolution"),
-                         ("torque", SHARED / "load-signal-cases" / "torque"), ("fuel-rate", PHYSICS)):
+    for form, shared in (("per-revolution", SHARED_DATA / "load-signal-cases" / "per-revolution"),
+                         ("torque", SHARED_DATA / "load-signal-cases" / "torque"), ("fuel-rate", PHYSICS)):
         ours, theirs = _load_column(tmp_path / form / "jrc-demo-0" / "case.xlsx"), _load_column(shared / "jrc-demo-0" / "case.xlsx")
         np.testing.assert_allclose(ours, theirs, atol=1e-9, equal_nan=True)
     assert np.isnan(_load_column(tmp_path / "none" / "jrc-demo-0" / "case.xlsx")).all()

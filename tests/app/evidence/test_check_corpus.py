@@ -8,11 +8,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers.shared_data import SHARED_DATA
 
 from app.evidence.broken_inputs import AS_GIVEN, QUALITY_FLAG, check_corpus, quality_check_term, rates
 from simcore.uncertainty import STRUCTURAL_ERROR_PCT
 
-SHARED = Path(__file__).resolve().parents[4] / "shared" / "data"
 # Two physics, both gearbox kinds, a family of L alone, and a column that must be left out.
 CASES = {
     "dev-cases": ("case-002", "case-009", "case-013"),
@@ -26,7 +26,7 @@ def corpus(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("corpus")
     for case_set, names in CASES.items():
         for name in names:
-            shutil.copytree(SHARED / case_set / name, root / case_set / name)
+            shutil.copytree(SHARED_DATA / case_set / name, root / case_set / name)
     return root
 
 
@@ -77,7 +77,7 @@ def test_the_values_of_a_calibration_that_failed_a_check_are_kept_with_their_tru
 def test_the_shipped_term_of_a_failed_check_is_the_estimate_from_every_shared_case_broken():
     """``STRUCTURAL_ERROR_PCT``'s ``quality_check_failed`` term is what ``co2ta checks ../shared/data`` estimates;
     the shipped intervals of those values then cover the truth about 95 % of the time."""
-    everything = check_corpus(SHARED, workers=2)
+    everything = check_corpus(SHARED_DATA, workers=2)
     estimate = quality_check_term(everything)
     assert estimate == {phase: pytest.approx(terms[QUALITY_FLAG], abs=0.05) for phase, terms in STRUCTURAL_ERROR_PCT.items()}
     flagged = [check for outcome in everything for check in outcome.intervals if check.phase == "combined"]

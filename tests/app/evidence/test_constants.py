@@ -4,21 +4,19 @@ two shared sets (a dev case and the official demo vehicles with their three load
 from __future__ import annotations
 
 import shutil
-from pathlib import Path
 
 import pytest
+from helpers.shared_data import SHARED_DATA
 
 from app.evidence.constants import KNOWN_COLUMN_FORMS, format_tables, run_grid, threshold_table, weight_table
-
-SHARED = Path(__file__).resolve().parents[4] / "shared" / "data"
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("sets")
-    shutil.copytree(SHARED / "dev-cases" / "case-002", root / "dev-cases" / "case-002")
+    shutil.copytree(SHARED_DATA / "dev-cases" / "case-002", root / "dev-cases" / "case-002")
     for case_set in KNOWN_COLUMN_FORMS:
-        shutil.copytree(SHARED / case_set / "jrc-demo-0", root / case_set / "jrc-demo-0")
+        shutil.copytree(SHARED_DATA / case_set / "jrc-demo-0", root / case_set / "jrc-demo-0")
     return run_grid(root, workers=2)
 
 

@@ -7,17 +7,17 @@ from __future__ import annotations
 import csv
 import io
 import json
-from pathlib import Path
 
 import numpy as np
 import openpyxl
 import pytest
 from access_helpers import bearer
 from access_world import case_for, world_of
+from helpers.shared_data import SHARED_DATA
 
 from app.inputs import load_input_path
 
-DEV_CASES = Path(__file__).resolve().parents[4] / "shared" / "data" / "dev-cases"
+DEV_CASES = SHARED_DATA / "dev-cases"
 MANUFACTURER_B_CASES = ("case-006", "case-007", "case-008")
 
 

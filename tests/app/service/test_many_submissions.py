@@ -15,9 +15,9 @@ import json
 import os
 import time
 from collections import Counter
-from pathlib import Path
 
 import pytest
+from helpers.shared_data import SHARED_DATA
 from sqlalchemy import func, select
 
 from app.db.models import Job, Result
@@ -31,7 +31,7 @@ SUBMISSIONS = int(os.environ.get("CO2TA_TEST_MANY_SUBMISSIONS", "1000"))
 
 
 # shared/ lies beside the repository (in a session and in CI alike)
-MANUAL_CASE = Path(__file__).resolve().parents[4] / "shared" / "data" / "dev-cases" / "case-006" / "case.xlsx"
+MANUAL_CASE = SHARED_DATA / "dev-cases" / "case-006" / "case.xlsx"
 
 
 @pytest.fixture(scope="module")
